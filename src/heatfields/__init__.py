@@ -1,0 +1,46 @@
+"""heatfields: smooth geometric fields from heat diffusion on what a robot senses."""
+
+from __future__ import annotations
+
+__version__ = "0.1.0"
+
+from .errors import (  # noqa: E402
+    FileFormatError,
+    GeometryError,
+    HeatfieldsError,
+    HeatfieldsWarning,
+    InputError,
+    MissingDependencyError,
+    SolverError,
+    StabilityError,
+)
+
+from .geometry.pointcloud import PointCloud  # noqa: E402
+from .operators.laplacian import Laplacian, laplacian  # noqa: E402
+from .operators.gradient import SurfaceGradient, surface_gradient_operator  # noqa: E402
+from .diffusion.heat import HeatSolver, diffusion_time  # noqa: E402
+from .diffusion.spectral import SpectralBasis  # noqa: E402
+from .diffusion.geodesic import GeodesicSolver, geodesic_distance, transport_tangent_vectors  # noqa: E402
+
+__all__ = [
+    "__version__",
+    "PointCloud",
+    "Laplacian",
+    "laplacian",
+    "SurfaceGradient",
+    "surface_gradient_operator",
+    "HeatSolver",
+    "diffusion_time",
+    "SpectralBasis",
+    "GeodesicSolver",
+    "geodesic_distance",
+    "transport_tangent_vectors",
+    "HeatfieldsError",
+    "InputError",
+    "GeometryError",
+    "SolverError",
+    "StabilityError",
+    "FileFormatError",
+    "MissingDependencyError",
+    "HeatfieldsWarning",
+]

@@ -1,0 +1,1 @@
+"""Sub-commands of the ``heatfields`` CLI, one module each (see :mod:`heatfields.cli`)."""

@@ -1,0 +1,18 @@
+"""Heat diffusion: backward Euler, spectral bases, heat kernels, geodesics, transport."""
+
+from ._factor import SPDFactor, cholesky_backend
+from .geodesic import GeodesicSolver, geodesic_distance, transport_tangent_vectors
+from .heat import HeatSolver, as_laplacian, diffusion_time
+from .spectral import SpectralBasis
+
+__all__ = [
+    "SPDFactor",
+    "cholesky_backend",
+    "HeatSolver",
+    "as_laplacian",
+    "diffusion_time",
+    "SpectralBasis",
+    "GeodesicSolver",
+    "geodesic_distance",
+    "transport_tangent_vectors",
+]

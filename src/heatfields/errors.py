@@ -1,0 +1,53 @@
+"""Exception hierarchy of heatfields.
+
+Every error raised on purpose by the library derives from :class:`HeatfieldsError`, so a
+caller can catch one type. Subclasses also derive from the matching builtin (``ValueError``,
+``OSError``, ...) so generic handlers keep working. Messages say what was received and how
+to fix it.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "HeatfieldsError",
+    "InputError",
+    "GeometryError",
+    "SolverError",
+    "StabilityError",
+    "FileFormatError",
+    "MissingDependencyError",
+    "HeatfieldsWarning",
+]
+
+
+class HeatfieldsError(Exception):
+    """Root of every exception raised by heatfields."""
+
+
+class InputError(HeatfieldsError, ValueError):
+    """An argument has the wrong shape, type, range, or contains NaN / inf."""
+
+
+class GeometryError(HeatfieldsError, ValueError):
+    """The geometry is degenerate for the requested operation (too few points, duplicates,
+    collinear or disconnected clouds, a query inside an object, ...)."""
+
+
+class SolverError(HeatfieldsError, RuntimeError):
+    """A numerical solver failed (factorisation, eigen-solver, non-convergence)."""
+
+
+class StabilityError(HeatfieldsError, ValueError):
+    """An explicit time step violates its stability (CFL) bound."""
+
+
+class FileFormatError(HeatfieldsError, OSError):
+    """A file could not be read or written: unknown extension, truncated or malformed."""
+
+
+class MissingDependencyError(HeatfieldsError, ImportError):
+    """An optional dependency needed for a feature is not installed."""
+
+
+class HeatfieldsWarning(UserWarning):
+    """Warnings emitted by heatfields (e.g. a degenerate but recoverable input)."""

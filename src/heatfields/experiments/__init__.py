@@ -1,0 +1,102 @@
+"""Reproductions of the thesis experiments, run by ``heatfields reproduce NAME``.
+
+Each module in this package defines ``EXPERIMENTS: dict[str, Callable[[RunContext], dict]]``
+mapping a name such as ``"fig3.3"`` to a function. The function receives a
+:class:`RunContext` (output folder, quick/full scale, seed, progress flag), writes its
+tables and figures through the context, and returns a JSON-serialisable summary, which the
+runner stores as ``summary.json``. Sweeps call :meth:`RunContext.cached` per unit of work so
+that an interrupted run resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import pkgutil
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from .._io import save_figure, save_npz, to_jsonable, write_json, write_text
+from ..errors import InputError
+
+__all__ = ["RunContext", "registry", "run_experiment"]
+
+
+@dataclass
+class RunContext:
+    """What an experiment needs from the runner.
+
+    Attributes:
+        out_dir: folder for this experiment's files (created).
+        quick: CI-sized run when True, the thesis scale when False.
+        seed: root seed; derive per-run generators with :meth:`rng`.
+        progress: show progress bars.
+    """
+
+    out_dir: Path
+    quick: bool = True
+    seed: int = 0
+    progress: bool = False
+    files: list[str] = field(default_factory=list)
+
+    def __post_init__(self):
+        self.out_dir = Path(self.out_dir)
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+
+    def rng(self, *keys: int) -> np.random.Generator:
+        """Independent generator for the sub-run identified by integer ``keys``."""
+        return np.random.default_rng(np.random.SeedSequence([self.seed, *[int(k) for k in keys]]))
+
+    def cached(self, key: str, fn: Callable[[], Any]) -> Any:
+        """Return the stored JSON result for ``key`` or compute it with ``fn`` and store it."""
+        path = self.out_dir / "runs" / f"{key}.json"
+        if path.exists():
+            try:
+                return json.loads(path.read_text())
+            except json.JSONDecodeError:
+                path.unlink()
+        value = to_jsonable(fn())
+        write_json(path, value)
+        return value
+
+    def save_json(self, name: str, data: Any) -> Path:
+        return self._record(write_json(self.out_dir / name, data))
+
+    def save_text(self, name: str, text: str) -> Path:
+        return self._record(write_text(self.out_dir / name, text))
+
+    def save_npz(self, name: str, **arrays) -> Path:
+        return self._record(save_npz(self.out_dir / name, **arrays))
+
+    def save_figure(self, name: str, fig) -> Path:
+        return self._record(save_figure(fig, self.out_dir / name))
+
+    def _record(self, p: Path) -> Path:
+        self.files.append(p.name)
+        return p
+
+
+def registry() -> dict[str, Callable[[RunContext], dict]]:
+    """All experiments found in this package, by name."""
+    out: dict[str, Callable] = {}
+    for info in pkgutil.iter_modules(__path__):
+        if info.name.startswith("_"):
+            continue
+        mod = importlib.import_module(f"{__name__}.{info.name}")
+        out.update(getattr(mod, "EXPERIMENTS", {}))
+    return out
+
+
+def run_experiment(name: str, out_dir: str | Path, quick: bool = True, seed: int = 0, progress: bool = False) -> dict:
+    """Run experiment ``name`` into ``out_dir/name`` and return its summary."""
+    reg = registry()
+    if name not in reg:
+        raise InputError(f"unknown experiment {name!r}; choose one of {sorted(reg)}")
+    ctx = RunContext(Path(out_dir) / name, quick=quick, seed=seed, progress=progress)
+    summary = reg[name](ctx)
+    summary = {"experiment": name, "quick": quick, "seed": seed, **(summary or {}), "files": sorted(set(ctx.files))}
+    write_json(ctx.out_dir / "summary.json", summary)
+    return summary

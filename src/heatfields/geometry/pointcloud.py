@@ -1,0 +1,398 @@
+"""Point clouds: spacing, consistently oriented normals, boundary, tangent frames, kd-tree.
+
+A :class:`PointCloud` is built once from raw (possibly partial, noisy) points and caches
+everything derived from them; every derived quantity is computed lazily on first use.
+"""
+
+from __future__ import annotations
+
+import warnings
+from functools import cached_property
+
+import numpy as np
+import scipy.sparse as sp
+
+from .._kdtree import KDTree
+from .._validation import as_finite_array, as_index_array, as_points, check_int
+from ..errors import GeometryError, HeatfieldsWarning, InputError
+
+__all__ = ["PointCloud", "pca_normals", "orient_normals", "boundary_mask", "tangent_frames_from_normals"]
+
+
+def pca_normals(points: np.ndarray, nbr_idx: np.ndarray) -> np.ndarray:
+    """Unoriented unit normals ``(N, 3)``: smallest-eigenvalue eigenvector of the covariance
+    of each point's neighbourhood ``points[nbr_idx[i]]`` (``nbr_idx`` of shape ``(N, k)``)."""
+    nb = points[nbr_idx]  # (N, k, 3)
+    centred = nb - nb.mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", centred, centred)
+    _, vecs = np.linalg.eigh(cov)  # ascending eigenvalues, batched
+    return np.ascontiguousarray(vecs[:, :, 0])
+
+
+def orient_normals(
+    points: np.ndarray,
+    normals: np.ndarray,
+    nbr_idx: np.ndarray,
+    viewpoint: np.ndarray | None = None,
+) -> np.ndarray:
+    """Consistently orient ``normals`` ``(N, 3)`` (returns a flipped copy).
+
+    * With ``viewpoint`` (a camera position ``(3,)`` [m], for single-view scans): every normal
+      is flipped to face the camera, ``n . (viewpoint - p) >= 0``.
+    * Without: signs are propagated along a minimum spanning tree of the k-NN graph with
+      weights ``1 - |n_i . n_j|`` (Hoppe et al. 1992), so neighbouring normals agree; then the
+      global sign of each connected piece is chosen so that normals point **outward**:
+      ``sum_i n_i . (p_i - c) > 0`` with ``c`` the piece's centroid. This is right for closed
+      and convex-ish open shapes (spheres, fruit, bunny scans); for an open scan whose
+      centroid lies on the wrong side (e.g. a shallow bowl seen from inside), pass the
+      camera ``viewpoint``.
+    """
+    n = np.array(normals, dtype=np.float64, copy=True)
+    if viewpoint is not None:
+        v = as_finite_array(viewpoint, "viewpoint", shape=(3,))
+        flip = np.einsum("ij,ij->i", n, v[None, :] - points) < 0
+        n[flip] *= -1
+        return n
+    N, k = nbr_idx.shape
+    rows = np.repeat(np.arange(N), k)
+    cols = nbr_idx.ravel()
+    keep = rows != cols
+    rows, cols = rows[keep], cols[keep]
+    w = 1.0 - np.abs(np.einsum("ij,ij->i", n[rows], n[cols])) + 1e-9
+    G = sp.coo_matrix((w, (rows, cols)), shape=(N, N)).tocsr()
+    G = G.maximum(G.T)
+    T = sp.csgraph.minimum_spanning_tree(G)
+    T = T.maximum(T.T).tocsr()
+    n_comp, labels = sp.csgraph.connected_components(T, directed=False)
+    sign = np.ones(N)
+    for c in range(n_comp):
+        members = np.flatnonzero(labels == c)
+        root = int(members[0])
+        order, pred = sp.csgraph.breadth_first_order(T, root, directed=False, return_predecessors=True)
+        # relative flip of each node w.r.t. its tree parent; accumulate along BFS order
+        rel = np.ones(N)
+        child = order[1:]
+        rel[child] = np.sign(np.einsum("ij,ij->i", n[child], n[pred[child]]))
+        rel[rel == 0] = 1.0
+        s = sign  # alias, filled in BFS order so parents are done before children
+        s[root] = 1.0
+        pred_list = pred.tolist()
+        rel_list = rel.tolist()
+        s_list = s.tolist()
+        for node in order[1:].tolist():
+            s_list[node] = s_list[pred_list[node]] * rel_list[node]
+        sign[:] = s_list
+        nc = n[members] * sign[members, None]
+        centroid = points[members].mean(axis=0)
+        if np.sum(np.einsum("ij,ij->i", nc, points[members] - centroid)) < 0:
+            sign[members] *= -1
+    return n * sign[:, None]
+
+
+def tangent_frames_from_normals(normals: np.ndarray) -> np.ndarray:
+    """Right-handed orthonormal frames ``(N, 3, 3)`` whose columns are (t1, t2, n).
+
+    ``t1`` is the projection of the world axis least aligned with ``n``; deterministic and
+    smooth except where that choice switches.
+    """
+    n = normals / np.linalg.norm(normals, axis=1, keepdims=True)
+    ax = np.zeros_like(n)
+    ax[np.arange(n.shape[0]), np.argmin(np.abs(n), axis=1)] = 1.0
+    t1 = ax - np.einsum("ij,ij->i", ax, n)[:, None] * n
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(n, t1)
+    return np.stack([t1, t2, n], axis=2)
+
+
+def boundary_mask(points: np.ndarray, frames: np.ndarray, nbr_idx: np.ndarray, max_gap: float = np.pi / 2) -> np.ndarray:
+    """Boundary points (Sec. 2.3.1): the largest angular gap between consecutive neighbours,
+    projected to the tangent plane, exceeds ``max_gap`` (default pi/2). Vectorised."""
+    d = points[nbr_idx[:, 1:]] - points[:, None, :]  # (N, k-1, 3), exclude self
+    x = np.einsum("nkj,nj->nk", d, frames[:, :, 0])
+    y = np.einsum("nkj,nj->nk", d, frames[:, :, 1])
+    ang = np.sort(np.arctan2(y, x), axis=1)
+    gaps = np.diff(ang, axis=1)
+    wrap = ang[:, 0] + 2 * np.pi - ang[:, -1]
+    largest = np.maximum(gaps.max(axis=1) if gaps.shape[1] else 0.0, wrap)
+    return largest > max_gap
+
+
+class PointCloud:
+    """A raw point cloud with lazily computed, cached geometry.
+
+    Args:
+        points: ``(N, 3)`` positions [m]. Must be finite; N > ``k``.
+        normals: optional ``(N, 3)`` normals to use as given (normalised, signs kept).
+        colors: optional ``(N, 3)`` colours, uint8 0-255 or float 0-1 (stored as float 0-1).
+        k: neighbourhood size for normals, boundary and gradients (default 16).
+        viewpoint: optional camera position ``(3,)`` [m]; normals then face it (single-view scans).
+        on_duplicates: "raise" (default) or "merge": coincident points (which make the
+            Laplacian degenerate) either raise :class:`GeometryError` or are merged, keeping
+            the first occurrence (``self.kept_index`` maps back to the input).
+        name: optional label.
+
+    Cached attributes: ``h`` (mean nearest-neighbour spacing [m]), ``normals``,
+    ``boundary`` (bool mask), ``frames`` (``(N, 3, 3)`` columns t1, t2, n), ``tree``.
+    """
+
+    def __init__(
+        self,
+        points,
+        normals=None,
+        colors=None,
+        *,
+        k: int = 16,
+        viewpoint=None,
+        on_duplicates: str = "raise",
+        name: str | None = None,
+    ):
+        pts = as_points(points, "points")
+        self.k = check_int(k, "k", minimum=4)
+        if pts.shape[0] <= self.k:
+            raise GeometryError(
+                f"a point cloud needs more than k={self.k} points for its neighbourhoods, got {pts.shape[0]}; "
+                "pass a smaller k or more points"
+            )
+        if on_duplicates not in ("raise", "merge"):
+            raise InputError(f"on_duplicates must be 'raise' or 'merge', got {on_duplicates!r}")
+        extent = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
+        if extent == 0:
+            raise GeometryError("all points coincide; a point cloud needs spatial extent")
+        # collinearity: second singular value of the centred cloud
+        sv = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
+        if sv[1] <= 1e-9 * sv[0]:
+            raise GeometryError(
+                "the points are collinear (they lie on one line): a surface Laplacian needs a 2-D spread; "
+                "use a 1-D method or add points off the line"
+            )
+        self.kept_index = np.arange(pts.shape[0])
+        tree = KDTree(pts)
+        d2, i2 = tree.query(pts, k=2)
+        tol = 1e-12 * extent
+        dup = d2[:, 1] <= tol
+        if np.any(dup):
+            if on_duplicates == "raise":
+                first = np.flatnonzero(dup)[:3]
+                raise GeometryError(
+                    f"{int(dup.sum())} points coincide with another point (e.g. indices {first.tolist()} and "
+                    f"{i2[first, 1].tolist()}); the Laplacian is degenerate on duplicates. Pass "
+                    "on_duplicates='merge' to merge them"
+                )
+            keep = self._first_occurrences(pts, tol)
+            self.kept_index = keep
+            pts = pts[keep]
+            if normals is not None:
+                normals = np.asarray(normals)[keep]
+            if colors is not None:
+                colors = np.asarray(colors)[keep]
+            if pts.shape[0] <= self.k:
+                raise GeometryError(f"after merging duplicates only {pts.shape[0]} points remain (k={self.k})")
+            tree = KDTree(pts)
+            d2, i2 = tree.query(pts, k=2)
+        pts.setflags(write=False)
+        self._points = pts
+        self._tree = tree
+        self._nn_dist = d2[:, 1]
+        self.name = name
+        self.viewpoint = None if viewpoint is None else as_finite_array(viewpoint, "viewpoint", shape=(3,))
+        self._given_normals = None
+        if normals is not None:
+            nrm = as_finite_array(normals, "normals", shape=(pts.shape[0], 3))
+            ln = np.linalg.norm(nrm, axis=1)
+            if np.any(ln < 1e-12):
+                raise InputError(f"{int(np.sum(ln < 1e-12))} given normals have zero length")
+            self._given_normals = nrm / ln[:, None]
+        self.colors = None
+        if colors is not None:
+            col = as_finite_array(colors, "colors")
+            if col.ndim != 2 or col.shape[0] != pts.shape[0] or col.shape[1] not in (3, 4):
+                raise InputError(f"colors must have shape ({pts.shape[0]}, 3), got {col.shape}")
+            col = col[:, :3]
+            if col.max(initial=0) > 1.0:
+                col = col / 255.0
+            self.colors = np.clip(col, 0.0, 1.0)
+
+    @staticmethod
+    def _first_occurrences(pts: np.ndarray, tol: float) -> np.ndarray:
+        q = np.round(pts / max(tol, 1e-300)).astype(np.int64) if tol > 0 else pts
+        _, first = np.unique(q, axis=0, return_index=True)
+        return np.sort(first)
+
+    # ------------------------------------------------------------------ basics
+    @property
+    def points(self) -> np.ndarray:
+        """``(N, 3)`` read-only positions [m]."""
+        return self._points
+
+    @property
+    def n_points(self) -> int:
+        return self._points.shape[0]
+
+    def __len__(self) -> int:
+        return self.n_points
+
+    def __repr__(self) -> str:
+        label = f" {self.name!r}" if self.name else ""
+        return f"PointCloud{label}(n_points={self.n_points}, h={self.h:.4g} m)"
+
+    @property
+    def tree(self) -> KDTree:
+        return self._tree
+
+    @cached_property
+    def h(self) -> float:
+        """Mean neighbour spacing [m]: mean distance from each point to its nearest neighbour."""
+        return float(np.mean(self._nn_dist))
+
+    @cached_property
+    def knn(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(dist, idx)`` of the ``k`` nearest points of each point (self first), ``(N, k)``."""
+        return self._tree.query(self._points, k=self.k)
+
+    @cached_property
+    def normals(self) -> np.ndarray:
+        """``(N, 3)`` unit normals, consistently oriented (see :func:`orient_normals`)."""
+        if self._given_normals is not None:
+            out = self._given_normals
+        else:
+            idx = self.knn[1]
+            out = orient_normals(self._points, pca_normals(self._points, idx), idx, self.viewpoint)
+        out = np.ascontiguousarray(out)
+        out.setflags(write=False)
+        return out
+
+    @cached_property
+    def frames(self) -> np.ndarray:
+        """``(N, 3, 3)`` tangent frames, columns (t1, t2, n), right-handed."""
+        f = tangent_frames_from_normals(self.normals)
+        f.setflags(write=False)
+        return f
+
+    @property
+    def tangent_basis(self) -> np.ndarray:
+        """``(N, 3, 2)`` orthonormal tangent-plane basis (t1, t2) at each point."""
+        return self.frames[:, :, :2]
+
+    @cached_property
+    def boundary(self) -> np.ndarray:
+        """``(N,)`` bool: open-boundary points (largest tangent angular gap > pi/2, Sec. 2.3.1)."""
+        b = boundary_mask(self._points, self.frames, self.knn[1])
+        b.setflags(write=False)
+        return b
+
+    @property
+    def bbox_diagonal(self) -> float:
+        return float(np.linalg.norm(self._points.max(axis=0) - self._points.min(axis=0)))
+
+    @property
+    def centroid(self) -> np.ndarray:
+        return self._points.mean(axis=0)
+
+    # ------------------------------------------------------------------ queries
+    def nearest(self, x) -> tuple[np.ndarray, np.ndarray]:
+        """Nearest cloud point of each query: ``(idx (Q,), dist (Q,) [m])``."""
+        q = as_points(x, "query points")
+        d, i = self._tree.query(q, k=1)
+        return i, d
+
+    def query(self, x, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """``k`` nearest cloud points of each query: ``(dist (Q, k), idx (Q, k))``."""
+        q = as_points(x, "query points")
+        k = check_int(k, "k", minimum=1, maximum=self.n_points)
+        d, i = self._tree.query(q, k=k)
+        if k == 1:
+            d, i = d[:, None], i[:, None]
+        return d, i
+
+    def closest_point(self, x) -> tuple[np.ndarray, np.ndarray]:
+        """Closest cloud point to each query: ``(points (Q, 3), dist (Q,))``."""
+        i, d = self.nearest(x)
+        return self._points[i], d
+
+    def index_of(self, x) -> np.ndarray:
+        """Indices of the cloud points nearest to positions ``x`` (``(Q, 3)`` or ``(3,)``)."""
+        return self.nearest(x)[0]
+
+    def check_indices(self, idx, name: str = "indices") -> np.ndarray:
+        return as_index_array(idx, self.n_points, name)
+
+    @cached_property
+    def components(self) -> tuple[int, np.ndarray]:
+        """``(n_components, labels (N,))`` of the symmetric k-NN graph."""
+        N = self.n_points
+        idx = self.knn[1]
+        rows = np.repeat(np.arange(N), idx.shape[1])
+        G = sp.coo_matrix((np.ones(rows.size), (rows, idx.ravel())), shape=(N, N)).tocsr()
+        return sp.csgraph.connected_components(G, directed=False)
+
+    # ------------------------------------------------------------------ derived clouds
+    def subset(self, idx, name: str | None = None) -> PointCloud:
+        """A new cloud with the points ``idx`` (normals and colours carried over)."""
+        i = self.check_indices(idx)
+        return PointCloud(
+            self._points[i],
+            normals=None if "normals" not in self.__dict__ and self._given_normals is None else self.normals[i],
+            colors=None if self.colors is None else self.colors[i],
+            k=self.k,
+            viewpoint=self.viewpoint,
+            name=name or self.name,
+        )
+
+    def transformed(self, R, t=None) -> PointCloud:
+        """Rigidly moved copy ``p' = R p + t`` (normals rotated if already known)."""
+        R = as_finite_array(R, "R", shape=(3, 3))
+        if not np.allclose(R.T @ R, np.eye(3), atol=1e-8) or np.linalg.det(R) < 0:
+            raise InputError("R must be a proper rotation matrix (orthonormal, det = +1)")
+        t = np.zeros(3) if t is None else as_finite_array(t, "t", shape=(3,))
+        nrm = None
+        if "normals" in self.__dict__ or self._given_normals is not None:
+            nrm = self.normals @ R.T
+        vp = None if self.viewpoint is None else R @ self.viewpoint + t
+        return PointCloud(self._points @ R.T + t, normals=nrm, colors=self.colors, k=self.k, viewpoint=vp, name=self.name)
+
+    # ------------------------------------------------------------------ operators
+    def laplacian(self, n_neighbors: int = 30, mollify_factor: float = 1e-5):
+        """Weak Laplacian ``C`` (PSD) and lumped mass ``M`` by ``robust_laplacian`` (Sec. 2.3.1).
+
+        Cached per parameter set. See :mod:`heatfields.operators.laplacian` for the sign.
+        """
+        key = (int(n_neighbors), float(mollify_factor))
+        cache = self.__dict__.setdefault("_lap_cache", {})
+        if key not in cache:
+            from ..operators.laplacian import Laplacian
+
+            import robust_laplacian
+
+            nn = check_int(n_neighbors, "n_neighbors", minimum=3)
+            if self.n_points <= nn:
+                raise GeometryError(
+                    f"the point-cloud Laplacian uses n_neighbors={nn} but the cloud has {self.n_points} points; "
+                    "pass a smaller n_neighbors"
+                )
+            n_comp, labels = self.components
+            if n_comp > 1:
+                sizes = np.bincount(labels)
+                warnings.warn(
+                    f"the point cloud has {n_comp} disconnected pieces (sizes {sorted(sizes.tolist(), reverse=True)[:5]}); "
+                    "diffusion will not cross between them",
+                    HeatfieldsWarning,
+                    stacklevel=2,
+                )
+            try:
+                C, M = robust_laplacian.point_cloud_laplacian(self._points, mollify_factor=mollify_factor, n_neighbors=nn)
+            except Exception as exc:  # robust_laplacian asserts on degenerate input
+                raise GeometryError(f"robust_laplacian failed on this cloud ({type(exc).__name__}: {exc})") from exc
+            C = sp.csr_matrix(C)
+            M = sp.csr_matrix(M)
+            if np.any(M.diagonal() <= 0):
+                bad = int(np.sum(M.diagonal() <= 0))
+                raise GeometryError(f"{bad} points received zero area in the Laplacian (isolated or degenerate points)")
+            cache[key] = Laplacian(C=C, M=M, kind="pointcloud", h=self.h)
+        return cache[key]
+
+    @cached_property
+    def gradient_operator(self):
+        """Sparse surface gradient, see :func:`heatfields.operators.gradient.surface_gradient_operator`."""
+        from ..operators.gradient import surface_gradient_operator
+
+        return surface_gradient_operator(self)
