@@ -16,6 +16,11 @@ from .errors import (  # noqa: E402
 )
 
 from .geometry.pointcloud import PointCloud  # noqa: E402
+from .geometry import shapes  # noqa: E402
+from .geometry.io import load, load_data, save, target_mask, target_weights  # noqa: E402
+from .geometry.mesh import Mesh  # noqa: E402
+from .geometry.shapes import ShapeCloud  # noqa: E402
+from .geometry.deform import random_deformation  # noqa: E402
 from .operators.laplacian import Laplacian, laplacian  # noqa: E402
 from .operators.gradient import SurfaceGradient, surface_gradient_operator  # noqa: E402
 from .diffusion.heat import HeatSolver, diffusion_time  # noqa: E402
@@ -25,6 +30,15 @@ from .diffusion.geodesic import GeodesicSolver, geodesic_distance, transport_tan
 __all__ = [
     "__version__",
     "PointCloud",
+    "Mesh",
+    "load",
+    "load_data",
+    "save",
+    "target_mask",
+    "target_weights",
+    "shapes",
+    "ShapeCloud",
+    "random_deformation",
     "Laplacian",
     "laplacian",
     "SurfaceGradient",

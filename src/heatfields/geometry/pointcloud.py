@@ -204,11 +204,13 @@ class PointCloud:
             self._given_normals = nrm / ln[:, None]
         self.colors = None
         if colors is not None:
+            is_int = np.asarray(colors).dtype.kind in "iub"
             col = as_finite_array(colors, "colors")
             if col.ndim != 2 or col.shape[0] != pts.shape[0] or col.shape[1] not in (3, 4):
                 raise InputError(f"colors must have shape ({pts.shape[0]}, 3), got {col.shape}")
             col = col[:, :3]
-            if col.max(initial=0) > 1.0:
+            # integer colours are 0-255; float colours are 0-1 unless they clearly are 0-255
+            if is_int or col.max(initial=0) > 1.0:
                 col = col / 255.0
             self.colors = np.clip(col, 0.0, 1.0)
 
@@ -234,6 +236,11 @@ class PointCloud:
     def __repr__(self) -> str:
         label = f" {self.name!r}" if self.name else ""
         return f"PointCloud{label}(n_points={self.n_points}, h={self.h:.4g} m)"
+
+    @property
+    def has_normals(self) -> bool:
+        """True when normals were given or have already been estimated (no work triggered)."""
+        return self._given_normals is not None or "normals" in self.__dict__
 
     @property
     def tree(self) -> KDTree:
@@ -331,7 +338,7 @@ class PointCloud:
         i = self.check_indices(idx)
         return PointCloud(
             self._points[i],
-            normals=None if "normals" not in self.__dict__ and self._given_normals is None else self.normals[i],
+            normals=self.normals[i] if self.has_normals else None,
             colors=None if self.colors is None else self.colors[i],
             k=self.k,
             viewpoint=self.viewpoint,
@@ -345,7 +352,7 @@ class PointCloud:
             raise InputError("R must be a proper rotation matrix (orthonormal, det = +1)")
         t = np.zeros(3) if t is None else as_finite_array(t, "t", shape=(3,))
         nrm = None
-        if "normals" in self.__dict__ or self._given_normals is not None:
+        if self.has_normals:
             nrm = self.normals @ R.T
         vp = None if self.viewpoint is None else R @ self.viewpoint + t
         return PointCloud(self._points @ R.T + t, normals=nrm, colors=self.colors, k=self.k, viewpoint=vp, name=self.name)
