@@ -21,6 +21,9 @@ from .geometry.io import load, load_data, save, target_mask, target_weights  # n
 from .geometry.mesh import Mesh  # noqa: E402
 from .geometry.shapes import ShapeCloud  # noqa: E402
 from .geometry.deform import random_deformation  # noqa: E402
+from .geometry.grid import Grid  # noqa: E402
+from .geometry.primitives import Box, Capsule, Line, Plane, Sphere  # noqa: E402
+from .wos import Scene, WalkOnSpheres, WoSResult  # noqa: E402
 from .operators.laplacian import Laplacian, laplacian  # noqa: E402
 from .operators.gradient import SurfaceGradient, surface_gradient_operator  # noqa: E402
 from .diffusion.heat import HeatSolver, diffusion_time  # noqa: E402
@@ -39,6 +42,15 @@ __all__ = [
     "shapes",
     "ShapeCloud",
     "random_deformation",
+    "Grid",
+    "Plane",
+    "Sphere",
+    "Line",
+    "Capsule",
+    "Box",
+    "Scene",
+    "WalkOnSpheres",
+    "WoSResult",
     "Laplacian",
     "laplacian",
     "SurfaceGradient",

@@ -90,7 +90,10 @@ def _cloud_records(name: str, P: np.ndarray, quick: bool) -> list[BenchRecord]:
     rng = np.random.default_rng(1)
     res = benchmark_wos(cloud, n_queries=32 if quick else 200, n_walks=256, rng=rng)
     add(f"wos_ms_per_query_256walks[{name}]", n, float(res["ms_per_query"]), "ms", baseline=res.get("baseline_ms_per_query"))
-    add(f"wos_fraction_terminated[{name}]", n, float(res["fraction_terminated"]), "fraction", higher_is_better=True)
+    # every walk must finish: in the epsilon-shell or by an exact escape to infinity (must be 1.0)
+    add(f"wos_fraction_finished[{name}]", n, float(res["fraction_finished"]), "fraction", higher_is_better=True)
+    add(f"wos_fraction_terminated_on_surface[{name}]", n, float(res["fraction_terminated"]), "fraction",
+        higher_is_better=True)
     add(f"wos_mean_steps_per_walk[{name}]", n, float(res["mean_steps"]), "steps")
     return recs
 
@@ -103,8 +106,11 @@ def run(quick: bool = False, data_dir: Path | None = None) -> list[BenchRecord]:
     if data_dir is not None and (Path(data_dir) / "bun270_X.ply").exists() and not quick:
         from ..geometry.io import load
 
+        from ..geometry.shapes import farthest_point_sampling
+
         bunny = load(Path(data_dir) / "bun270_X.ply")
-        P = bunny.points
-        sel = np.random.default_rng(0).choice(P.shape[0], size=min(12000, P.shape[0]), replace=False)
-        records += _cloud_records("bun270_X_12k", P[np.sort(sel)], quick)
+        # farthest-point sub-sampling keeps the sampling even (random choice leaves gaps that
+        # inflate the WoS covering radius)
+        sel = farthest_point_sampling(bunny.points, min(12000, bunny.n_points))
+        records += _cloud_records("bun270_X_12k", bunny.points[np.sort(sel)], quick)
     return records

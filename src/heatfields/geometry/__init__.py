@@ -59,3 +59,7 @@ __all__ = [
 ]
 
 # ---- other modules of this package (owned by other engineers) are imported below this line ----
+from .grid import Grid  # noqa: E402
+from .primitives import Box, Capsule, Line, Plane, Primitive, Sphere  # noqa: E402
+
+__all__ += ["Grid", "Primitive", "Plane", "Sphere", "Line", "Capsule", "Box"]

@@ -1,0 +1,211 @@
+"""A static k-d tree "forest" (one tree per point cloud, all in flat arrays) for nearest-sample
+queries inside the compiled walker.
+
+Layout: nodes in depth-first pre-order, so a node's left child is the next node and only the
+right child index is stored (``right = -1`` marks a leaf); each node keeps its tight bounding
+box as one row ``(lo_x, lo_y, lo_z, hi_x, hi_y, hi_z)``; points are stored in tree order so a
+leaf scans a contiguous block. Build (numpy, no compilation): median split
+(``argpartition``) of the widest box side down to ``leafsize`` points.
+
+Query (:func:`kd_nearest`): exact, depth-first, nearer child first, pruned by the squared
+distance to each child's box; an optional warm-start position (the previous nearest sample of
+the same walker, an upper bound) lets most queries of a walk prune early. Results equal
+:class:`heatfields._kdtree.KDTree` (ties aside; tested).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._numba import njit
+
+STACK = 128
+
+
+def _build_tree(pts: np.ndarray, leafsize: int):
+    """Node arrays of one tree over ``pts`` (N, 3) in DFS pre-order (numpy; no compilation):
+    ``(box (m, 6), right (m,), start (m,), end (m,), perm (N,))``."""
+    n = pts.shape[0]
+    perm = np.arange(n)
+    box, right, start, end = [], [], [], []
+    todo = [(0, n, -1)]  # (start, end, parent awaiting its right child)
+    while todo:
+        s, e, par = todo.pop()
+        node = len(box)
+        if par >= 0:
+            right[par] = node
+        p = pts[perm[s:e]]
+        lo = p.min(axis=0)
+        hi = p.max(axis=0)
+        box.append(np.concatenate([lo, hi]))
+        start.append(s)
+        end.append(e)
+        if e - s <= leafsize:
+            right.append(-1)
+            continue
+        right.append(0)  # internal; set when its right child is created
+        dim = int(np.argmax(hi - lo))
+        mid = (e - s) // 2
+        order = np.argpartition(p[:, dim], mid)
+        perm[s:e] = perm[s:e][order]
+        # the right half is pushed first so that the left half gets id node + 1
+        todo.append((s + mid, e, node))
+        todo.append((s, s + mid, -1))
+    return (np.asarray(box, dtype=np.float64).reshape(-1, 6), np.asarray(right, dtype=np.int64),
+            np.asarray(start, dtype=np.int64), np.asarray(end, dtype=np.int64), perm)
+
+
+@dataclass
+class KDForest:
+    """Flat arrays of one k-d tree per cloud. Tree ``b`` has its root at node ``roots[b]``;
+    ``start/end`` index the tree-ordered points ``pts``; ``sample[j]`` is the index of
+    ``pts[j]`` inside its own cloud."""
+
+    box: np.ndarray
+    right: np.ndarray
+    start: np.ndarray
+    end: np.ndarray
+    roots: np.ndarray
+    pts: np.ndarray
+    sample: np.ndarray
+
+    @classmethod
+    def build(cls, clouds: list[np.ndarray], leafsize: int = 16) -> "KDForest":
+        boxes, rights, starts, ends, roots, ptss, samples = [], [], [], [], [], [], []
+        node_off = 0
+        pt_off = 0
+        for P in clouds:
+            P = np.ascontiguousarray(P, dtype=np.float64)
+            n = P.shape[0]
+            box, rt, st, en, perm = _build_tree(P, max(int(leafsize), 1))
+            m = box.shape[0]
+            boxes.append(box)
+            rights.append(np.where(rt >= 0, rt + node_off, -1))
+            starts.append(st + pt_off)
+            ends.append(en + pt_off)
+            roots.append(node_off)
+            ptss.append(P[perm])
+            samples.append(perm)
+            node_off += m
+            pt_off += n
+        if not clouds:
+            zi = np.zeros(0, dtype=np.int64)
+            return cls(np.zeros((0, 6)), zi, zi.copy(), zi.copy(), zi.copy(), np.zeros((0, 3)), zi.copy())
+        return cls(
+            np.ascontiguousarray(np.concatenate(boxes)),
+            np.concatenate(rights).astype(np.int64),
+            np.concatenate(starts).astype(np.int64),
+            np.concatenate(ends).astype(np.int64),
+            np.asarray(roots, dtype=np.int64),
+            np.ascontiguousarray(np.concatenate(ptss)),
+            np.concatenate(samples).astype(np.int64),
+        )
+
+    def query(self, b: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Nearest sample of tree ``b`` for each row of ``x`` (M, 3): ``(dist (M,), index
+        within cloud b (M,))``. For tests and checks; the walker calls :func:`kd_nearest`."""
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        return _query_many(self.box, self.right, self.start, self.end, self.roots, self.pts, self.sample, b, x)
+
+
+@njit(inline="always")
+def _box_d2(box, n, x0, x1, x2):
+    d = 0.0
+    t = box[n, 0] - x0
+    if t > 0.0:
+        d += t * t
+    else:
+        t = x0 - box[n, 3]
+        if t > 0.0:
+            d += t * t
+    t = box[n, 1] - x1
+    if t > 0.0:
+        d += t * t
+    else:
+        t = x1 - box[n, 4]
+        if t > 0.0:
+            d += t * t
+    t = box[n, 2] - x2
+    if t > 0.0:
+        d += t * t
+    else:
+        t = x2 - box[n, 5]
+        if t > 0.0:
+            d += t * t
+    return d
+
+
+@njit(inline="always")
+def kd_nearest(box, right, start, end, root, pts, x0, x1, x2, warm, stack_n, stack_d):
+    """Exact nearest point of the tree at ``root`` to (x0, x1, x2).
+
+    Returns ``(squared distance, position j in pts)``. ``warm`` is a position in ``pts`` (of
+    this tree) giving an initial upper bound, or -1. ``stack_n`` (int64) and ``stack_d``
+    (float64) are caller-owned scratch arrays of length ``STACK`` (enough for any tree of
+    fewer than 2**60 points).
+    """
+    best = np.inf
+    bj = -1
+    if warm >= 0:
+        d0 = pts[warm, 0] - x0
+        d1 = pts[warm, 1] - x1
+        d2 = pts[warm, 2] - x2
+        best = d0 * d0 + d1 * d1 + d2 * d2
+        bj = warm
+    stack_n[0] = root
+    stack_d[0] = 0.0
+    sp = 1
+    while sp > 0:
+        sp -= 1
+        node = stack_n[sp]
+        if stack_d[sp] >= best:
+            continue
+        while True:
+            rc = right[node]
+            if rc < 0:
+                for j in range(start[node], end[node]):
+                    d0 = pts[j, 0] - x0
+                    d1 = pts[j, 1] - x1
+                    d2 = pts[j, 2] - x2
+                    dd = d0 * d0 + d1 * d1 + d2 * d2
+                    if dd < best:
+                        best = dd
+                        bj = j
+                break
+            lc = node + 1
+            dl = _box_d2(box, lc, x0, x1, x2)
+            dr = _box_d2(box, rc, x0, x1, x2)
+            if dl <= dr:  # descend into the nearer child, keep the farther one for later
+                if dr < best:
+                    stack_n[sp] = rc
+                    stack_d[sp] = dr
+                    sp += 1
+                if dl >= best:
+                    break
+                node = lc
+            else:
+                if dl < best:
+                    stack_n[sp] = lc
+                    stack_d[sp] = dl
+                    sp += 1
+                if dr >= best:
+                    break
+                node = rc
+    return best, bj
+
+
+@njit
+def _query_many(box, right, start, end, roots, pts, sample, b, x):
+    m = x.shape[0]
+    dist = np.empty(m)
+    idx = np.empty(m, dtype=np.int64)
+    root = roots[b]
+    sn = np.empty(STACK, dtype=np.int64)
+    sd = np.empty(STACK)
+    for i in range(m):
+        d2, j = kd_nearest(box, right, start, end, root, pts, x[i, 0], x[i, 1], x[i, 2], np.int64(-1), sn, sd)
+        dist[i] = np.sqrt(d2)
+        idx[i] = sample[j]
+    return dist, idx
