@@ -24,6 +24,7 @@ from .geometry.deform import random_deformation  # noqa: E402
 from .geometry.grid import Grid  # noqa: E402
 from .geometry.primitives import Box, Capsule, Line, Plane, Sphere  # noqa: E402
 from .wos import Scene, WalkOnSpheres, WoSResult  # noqa: E402
+from .fields import FieldScene, Keypoints, OrientationField, auto_keypoints, boundary_keypoints  # noqa: E402
 from .operators.laplacian import Laplacian, laplacian  # noqa: E402
 from .operators.gradient import SurfaceGradient, surface_gradient_operator  # noqa: E402
 from .diffusion.heat import HeatSolver, diffusion_time  # noqa: E402
@@ -51,6 +52,11 @@ __all__ = [
     "Scene",
     "WalkOnSpheres",
     "WoSResult",
+    "OrientationField",
+    "FieldScene",
+    "Keypoints",
+    "auto_keypoints",
+    "boundary_keypoints",
     "Laplacian",
     "laplacian",
     "SurfaceGradient",
