@@ -73,3 +73,13 @@ def test_divergence_is_negative_adjoint(sphere10k):
 def test_laplacian_rejects_unknown_type():
     with pytest.raises(InputError, match="PointCloud"):
         hf.laplacian(np.zeros((10, 3)))
+
+
+def test_laplacian_is_translation_invariant():
+    """Regression: robust_laplacian on raw coordinates changed C by up to 55% under a 0.3 m shift
+    of a 10 cm object; PointCloud.laplacian centres the points first."""
+    P = 0.05 * fibonacci_sphere(3000) * np.array([2.0, 1.0, 0.8])
+    L1 = hf.PointCloud(P).laplacian()
+    L2 = hf.PointCloud(P + [0.3, -0.2, 1.5]).laplacian()
+    assert abs(L1.C - L2.C).max() <= 1e-9 * abs(L1.C).max()
+    assert abs(L1.M - L2.M).max() <= 1e-9 * L1.M.max()

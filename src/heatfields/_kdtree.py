@@ -18,6 +18,9 @@ except Exception:  # pragma: no cover
     _BACKEND = "scipy.cKDTree"
 
 
+_SMALL_BATCH = 64  # queries below which scipy's cKDTree (no thread start-up) is faster
+
+
 def kdtree_backend() -> str:
     """Name of the active k-d tree backend."""
     return _BACKEND
@@ -47,7 +50,12 @@ class KDTree:
         if single:
             x = x[None, :]
         k = int(min(k, self.points.shape[0]))
-        if self.backend == "pykdtree":
+        if self.backend == "pykdtree" and x.shape[0] < _SMALL_BATCH:
+            # pykdtree pays an OpenMP start-up per call (measured 0.2-20 ms for one query
+            # under load vs 16 us for cKDTree); small batches go to a scipy tree built lazily
+            d, i = self._small_tree().query(x, k=k)
+            i = np.asarray(i, dtype=np.int64)
+        elif self.backend == "pykdtree":
             d, i = self._tree.query(x, k=k)
             d = np.asarray(d, dtype=np.float64)
             i = np.asarray(i, dtype=np.int64)
@@ -61,10 +69,13 @@ class KDTree:
             return d[0], i[0]
         return d, i
 
-    def query_ball(self, x: np.ndarray, r: float) -> list:
-        """Indices within radius ``r`` of each query (scipy backend, built lazily)."""
+    def _small_tree(self):
         if not hasattr(self, "_ckd"):
             from scipy.spatial import cKDTree
 
             self._ckd = self._tree if self.backend != "pykdtree" else cKDTree(self.points)
-        return self._ckd.query_ball_point(np.asarray(x, dtype=np.float64), r)
+        return self._ckd
+
+    def query_ball(self, x: np.ndarray, r: float) -> list:
+        """Indices within radius ``r`` of each query (scipy backend, built lazily)."""
+        return self._small_tree().query_ball_point(np.asarray(x, dtype=np.float64), r)

@@ -436,8 +436,9 @@ class Mesh:
             if not np.isfinite(key) or key < 0:
                 raise InputError(f"mollify_factor must be finite and >= 0, got {mollify_factor!r}")
             try:
+                V = np.asarray(self._vertices, dtype=np.float64)
                 C, M = robust_laplacian.mesh_laplacian(
-                    np.ascontiguousarray(self._vertices, dtype=np.float64),
+                    np.ascontiguousarray(V - V.mean(axis=0)),  # centred: see PointCloud.laplacian
                     np.ascontiguousarray(self._faces, dtype=np.int64),
                     mollify_factor=key,
                 )

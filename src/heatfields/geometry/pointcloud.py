@@ -386,7 +386,10 @@ class PointCloud:
                     stacklevel=2,
                 )
             try:
-                C, M = robust_laplacian.point_cloud_laplacian(self._points, mollify_factor=mollify_factor, n_neighbors=nn)
+                # robust_laplacian is not translation invariant (measured: a 0.3 m shift of a
+                # 10 cm object changed entries of C by up to 55%); centring restores invariance
+                centred = np.ascontiguousarray(self._points - self._points.mean(axis=0))
+                C, M = robust_laplacian.point_cloud_laplacian(centred, mollify_factor=mollify_factor, n_neighbors=nn)
             except Exception as exc:  # robust_laplacian asserts on degenerate input
                 raise GeometryError(f"robust_laplacian failed on this cloud ({type(exc).__name__}: {exc})") from exc
             C = sp.csr_matrix(C)

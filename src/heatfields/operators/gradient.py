@@ -73,21 +73,25 @@ def surface_gradient_operator(cloud, k: int | None = None) -> SurfaceGradient:
     a = np.stack([np.einsum("nkj,nj->nk", d, t1), np.einsum("nkj,nj->nk", d, t2)], axis=2)  # (N, k, 2)
     s2 = np.mean(dist, axis=1, keepdims=True) ** 2
     w = np.exp(-(dist**2) / s2)  # (N, k)
-    AtWA = np.einsum("nk,nka,nkb->nab", w, a, a)
+    # normal equations A^T W A = [[p, q], [q, r]] solved in closed form (2x2 per point)
+    wa0, wa1 = w * a[:, :, 0], w * a[:, :, 1]
+    p = np.einsum("nk,nk->n", wa0, a[:, :, 0])
+    q = np.einsum("nk,nk->n", wa0, a[:, :, 1])
+    r = np.einsum("nk,nk->n", wa1, a[:, :, 1])
     # regularise nearly degenerate neighbourhoods (points on a line) relative to their scale
-    tr = np.trace(AtWA, axis1=1, axis2=2)
-    AtWA = AtWA + (1e-10 * tr + 1e-300)[:, None, None] * np.eye(2)
-    B = np.linalg.solve(AtWA, np.einsum("nk,nka->nak", w, a))  # (N, 2, k)
-    coef = t1[:, :, None] * B[:, 0, None, :] + t2[:, :, None] * B[:, 1, None, :]  # (N, 3, k)
+    reg = 1e-10 * (p + r) + 1e-300
+    p, r = p + reg, r + reg
+    det = p * r - q * q
+    B0 = (r[:, None] * wa0 - q[:, None] * wa1) / det[:, None]  # (N, k)
+    B1 = (p[:, None] * wa1 - q[:, None] * wa0) / det[:, None]
+    coef = t1[:, :, None] * B0[:, None, :] + t2[:, :, None] * B1[:, None, :]  # (N, 3, k)
     kk = idx.shape[1]
-    rows_c, cols_c, vals_c = [], [], []
-    for c in range(3):
-        r = np.repeat(np.arange(N), kk) + c * N
-        rows_c += [r, np.arange(N) + c * N]
-        cols_c += [idx.ravel(), np.arange(N)]
-        vals_c += [coef[:, c, :].ravel(), -coef[:, c, :].sum(axis=1)]
-    G = sp.csr_matrix(
-        (np.concatenate(vals_c), (np.concatenate(rows_c), np.concatenate(cols_c))), shape=(3 * N, N)
-    )
+    # one CSR assembly: row (c, i) holds its k neighbour weights and the centre weight -sum
+    cols = np.concatenate([idx, np.arange(N)[:, None]], axis=1)  # (N, k+1)
+    vals = np.concatenate([coef, -coef.sum(axis=2, keepdims=True)], axis=2)  # (N, 3, k+1)
+    data = np.ascontiguousarray(np.moveaxis(vals, 1, 0)).reshape(-1)  # component-major rows
+    indices = np.tile(cols.reshape(-1), 3)
+    indptr = np.arange(0, 3 * N * (kk + 1) + 1, kk + 1)
+    G = sp.csr_matrix((data, indices, indptr), shape=(3 * N, N))
     G.sum_duplicates()
     return SurfaceGradient(G=G, n=N)
