@@ -261,3 +261,14 @@ def test_points_outside_are_clamped():
     g = Grid((5, 5), 1.0)
     u = np.arange(25.0).reshape(5, 5)
     np.testing.assert_allclose(g.interpolate(u, [[-3.0, -3.0], [99.0, 2.5]]), [u[0, 0], u[4, 2]])
+
+
+def test_value_and_gradient_in_one_pass_match_separate_calls():
+    rng = np.random.default_rng(10)
+    for shape in ((9, 7), (6, 5, 7)):
+        g = Grid(shape, 0.1)
+        u = rng.standard_normal(shape)
+        p = g.origin - 0.05 + rng.random((40, len(shape))) * (g.extent + 0.1)  # some outside
+        v, gr = g.interpolate_with_gradient(u, p)
+        np.testing.assert_allclose(v, g.interpolate(u, p), atol=1e-14)
+        np.testing.assert_allclose(gr, g.interpolate_gradient(u, p), atol=1e-14)

@@ -24,6 +24,11 @@ from .geometry.deform import random_deformation  # noqa: E402
 from .geometry.grid import Grid  # noqa: E402
 from .geometry.primitives import Box, Capsule, Line, Plane, Sphere  # noqa: E402
 from .wos import Scene, WalkOnSpheres, WoSResult  # noqa: E402
+from .diffusion.grid import ExplicitDiffusion, ScreenedPoisson, max_stable_dt  # noqa: E402
+from .ergodic.hedac import HEDAC, HEDACAgents  # noqa: E402
+from .ergodic.smc import SMC, SMCAgents  # noqa: E402
+from .ergodic.metrics import fourier_ergodic_metric, normalized_ergodicity  # noqa: E402
+from .robots import Robot, SerialChain, WholeBodyExplorer, franka_panda, manipulability, planar_arm  # noqa: E402
 from .fields import FieldScene, Keypoints, OrientationField, auto_keypoints, boundary_keypoints  # noqa: E402
 from .operators.laplacian import Laplacian, laplacian  # noqa: E402
 from .operators.gradient import SurfaceGradient, surface_gradient_operator  # noqa: E402
@@ -52,6 +57,21 @@ __all__ = [
     "Scene",
     "WalkOnSpheres",
     "WoSResult",
+    "ExplicitDiffusion",
+    "ScreenedPoisson",
+    "max_stable_dt",
+    "HEDAC",
+    "HEDACAgents",
+    "SMC",
+    "SMCAgents",
+    "normalized_ergodicity",
+    "fourier_ergodic_metric",
+    "Robot",
+    "SerialChain",
+    "WholeBodyExplorer",
+    "franka_panda",
+    "planar_arm",
+    "manipulability",
     "OrientationField",
     "FieldScene",
     "Keypoints",

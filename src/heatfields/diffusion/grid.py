@@ -181,16 +181,35 @@ def _steps2d(u, buf, src, c, keep, dt, n_steps):
         for i in range(nx):
             im = i - 1 if i > 0 else 0
             ip = i + 1 if i < nx - 1 else nx - 1
-            for j in range(ny):
+            # a missing neighbour is replaced by the cell itself: zero flux across that face
+            for j in range(1, ny - 1):  # branch-free interior of the row
+                uc = a[i, j]
+                lap = a[im, j] + a[ip, j] + a[i, j - 1] + a[i, j + 1] - 4.0 * uc
+                b[i, j] = keep * uc + c * lap + dt * src[i, j]
+            for j in (0, ny - 1):
                 jm = j - 1 if j > 0 else 0
                 jp = j + 1 if j < ny - 1 else ny - 1
                 uc = a[i, j]
-                # a missing neighbour is replaced by the cell itself: zero flux across that face
                 lap = a[im, j] + a[ip, j] + a[i, jm] + a[i, jp] - 4.0 * uc
                 b[i, j] = keep * uc + c * lap + dt * src[i, j]
         a, b = b, a
     if n_steps % 2 == 1:
         u[:, :] = buf
+
+
+@njit
+def _row3d(a, b, src, i, j, im, ip, jm, jp, c, keep, dt, nz):
+    # interior of the row without branches (vectorisable), then the two end cells
+    for k in range(1, nz - 1):
+        uc = a[i, j, k]
+        lap = a[im, j, k] + a[ip, j, k] + a[i, jm, k] + a[i, jp, k] + a[i, j, k - 1] + a[i, j, k + 1] - 6.0 * uc
+        b[i, j, k] = keep * uc + c * lap + dt * src[i, j, k]
+    for k in (0, nz - 1):
+        km = k - 1 if k > 0 else 0
+        kp = k + 1 if k < nz - 1 else nz - 1
+        uc = a[i, j, k]
+        lap = a[im, j, k] + a[ip, j, k] + a[i, jm, k] + a[i, jp, k] + a[i, j, km] + a[i, j, kp] - 6.0 * uc
+        b[i, j, k] = keep * uc + c * lap + dt * src[i, j, k]
 
 
 @njit
@@ -205,12 +224,7 @@ def _steps3d(u, buf, src, c, keep, dt, n_steps):
             for j in range(ny):
                 jm = j - 1 if j > 0 else 0
                 jp = j + 1 if j < ny - 1 else ny - 1
-                for k in range(nz):
-                    km = k - 1 if k > 0 else 0
-                    kp = k + 1 if k < nz - 1 else nz - 1
-                    uc = a[i, j, k]
-                    lap = a[im, j, k] + a[ip, j, k] + a[i, jm, k] + a[i, jp, k] + a[i, j, km] + a[i, j, kp] - 6.0 * uc
-                    b[i, j, k] = keep * uc + c * lap + dt * src[i, j, k]
+                _row3d(a, b, src, i, j, im, ip, jm, jp, c, keep, dt, nz)
         a, b = b, a
     if n_steps % 2 == 1:
         u[:, :, :] = buf

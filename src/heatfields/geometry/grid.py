@@ -260,9 +260,20 @@ class Grid:
             out = _interp_grad3(u, s, self._dx)
         return out.reshape(*batch, self.dim)
 
-    def interpolate_with_gradient(self, u, points) -> tuple[np.ndarray, np.ndarray]:
-        """``(value (...,), gradient (..., d))`` at ``points`` in one pass."""
-        return self.interpolate(u, points), self.interpolate_gradient(u, points)
+    def interpolate_with_gradient(self, u, points, *, check: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """``(value (...,), gradient (..., d))`` at ``points`` in one pass (same values as
+        :meth:`interpolate` and :meth:`interpolate_gradient`)."""
+        u = self.check_field(u) if check else self._fast_field(u)
+        p, batch = self._as_query(points)
+        s = (p - self._origin) / self._dx - 0.5
+        val = np.empty(p.shape[0])
+        grad = np.empty((p.shape[0], self.dim))
+        if self.dim == 2:
+            val[:] = _interp2(u, s)
+            grad[:] = _interp_grad2(u, s, self._dx)
+        else:
+            _interp_vg3(u, s, self._dx, val, grad)
+        return val.reshape(batch), grad.reshape(*batch, self.dim)
 
     # ------------------------------------------------------------------ operators
     def laplacian(self) -> "Laplacian":
@@ -482,3 +493,35 @@ def _interp_grad3(u, s, dx):
                         acc += wa * wb * wc * _grad_axis3(u, ii, jj, kk, ax, dx)
             out[p, ax] = acc
     return out
+
+
+@njit
+def _interp_vg3(u, s, dx, val, out):
+    m = s.shape[0]
+    nx, ny, nz = u.shape
+    for p in range(m):
+        i0, i1, tx = _corner(s[p, 0], nx)
+        j0, j1, ty = _corner(s[p, 1], ny)
+        k0, k1, tz = _corner(s[p, 2], nz)
+        v = 0.0
+        g0 = 0.0
+        g1 = 0.0
+        g2 = 0.0
+        for a in range(2):
+            ii = i0 if a == 0 else i1
+            wa = (1 - tx) if a == 0 else tx
+            for b in range(2):
+                jj = j0 if b == 0 else j1
+                wb = (1 - ty) if b == 0 else ty
+                for c in range(2):
+                    kk = k0 if c == 0 else k1
+                    wc = (1 - tz) if c == 0 else tz
+                    w = wa * wb * wc
+                    v += w * u[ii, jj, kk]
+                    g0 += w * _grad_axis3(u, ii, jj, kk, 0, dx)
+                    g1 += w * _grad_axis3(u, ii, jj, kk, 1, dx)
+                    g2 += w * _grad_axis3(u, ii, jj, kk, 2, dx)
+        val[p] = v
+        out[p, 0] = g0
+        out[p, 1] = g1
+        out[p, 2] = g2

@@ -1,0 +1,157 @@
+"""``heatfields explore-arm TARGET.npy``: whole-body ergodic exploration of your own target grid.
+
+A 2D target (``(nx, ny)`` array) is explored by a planar arm, a 3D target (``(nx, ny, nz)``) by
+the Franka Panda with agents on links 5-7. The target is any non-negative array; cell ``[i, j(, k)]``
+is centred at ``origin + (index + 0.5) * dx``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("explore-arm", help="whole-body ergodic exploration of a target grid (.npy) with a planar arm or a Franka")
+    p.add_argument("target", type=Path, help=".npy file with a non-negative 2D (planar arm) or 3D (Franka) target")
+    p.add_argument("--dx", type=float, required=True, help="cell size [m]")
+    p.add_argument("--origin", type=float, nargs="+", default=None, help="lower corner of the grid [m] (default 0s)")
+    p.add_argument("--steps", type=int, default=1000, help="control steps (default 1000)")
+    p.add_argument("--active", nargs="+", default=None, help="active links (default: last link planar, link5-7 Franka)")
+    p.add_argument("--lengths", type=float, nargs="+", default=None, help="planar arm link lengths [m] (default: 3 links filling the grid)")
+    p.add_argument("--base", type=float, nargs=2, default=None, help="planar arm base position [m] (default: grid centre)")
+    p.add_argument("--q0", type=float, nargs="+", default=None, help="initial joint angles [rad] (default: random / Franka ready pose)")
+    p.add_argument("--n-k", type=int, default=None, help="explicit diffusion steps per control step (default 1 planar, 3 Franka)")
+    p.add_argument("--stationary", action="store_true", help="use the stationary screened-Poisson field (Eq. 2.28)")
+    p.add_argument("--alpha", type=float, default=None, help="diffusion coefficient in cell^2 (default 16 planar, 4 Franka)")
+    p.add_argument("--gain", type=float, default=0.2, help="coverage gain inside exp(-p_s) (default 0.2)")
+    p.add_argument("--speed", type=float, default=0.5, help="fraction of the joint velocity limits (default 0.5)")
+    p.add_argument("--dt", type=float, default=None, help="control period [s] (default 0.05 planar, 0.02 Franka)")
+    p.add_argument("--seed", type=int, default=0, help="seed for the initial configuration and agent sampling")
+    p.add_argument("--out", type=Path, default=Path("heatfields-out/explore-arm"), help="output folder")
+    p.set_defaults(func=_run)
+
+
+def _run(args) -> int:
+    import numpy as np
+
+    from .._io import save_figure, save_npz, write_json, write_text
+    from ..errors import FileFormatError, InputError
+    from ..ergodic.hedac import HEDAC
+    from ..experiments.wholebody import sample_franka_configurations
+    from ..geometry.grid import Grid
+    from ..robots.robot import FRANKA_FLANGE, franka_panda, planar_arm
+    from ..robots.wholebody import WholeBodyExplorer
+
+    if not args.target.is_file():
+        raise FileFormatError(f"target file {args.target} not found; give a .npy array saved with numpy.save")
+    try:
+        target = np.load(args.target, allow_pickle=False)
+    except (ValueError, OSError) as exc:
+        raise FileFormatError(f"could not read {args.target} as a .npy array: {exc}") from None
+    if target.ndim not in (2, 3):
+        raise InputError(f"the target must be a 2D or 3D array, got shape {target.shape}")
+    grid = Grid(target.shape, args.dx, origin=args.origin)
+    rng = np.random.default_rng(args.seed)
+    planar = target.ndim == 2
+    alpha = (16.0 if planar else 4.0) if args.alpha is None else args.alpha
+    n_k = (1 if planar else 3) if args.n_k is None else args.n_k
+    h = HEDAC(grid, target, stationary=args.stationary, alpha=alpha * grid.dx**2, n_k=n_k, coverage_gain=args.gain)
+    if planar:
+        base = grid.origin + grid.extent / 2 if args.base is None else np.asarray(args.base)
+        lengths = args.lengths
+        if lengths is None:
+            R = 0.95 * float(np.min(np.minimum(base - grid.origin, grid.upper - base)))
+            lengths = [R * 5 / 12, R * 4 / 12, R * 3 / 12]
+        robot = planar_arm(lengths, base=base)
+        q0 = rng.uniform(-np.pi, np.pi, robot.chain.n_joints) if args.q0 is None else np.asarray(args.q0)
+        active = args.active or [robot.chain.link_names[-1]]
+        ex = WholeBodyExplorer(robot, h, q0, active_links=active, coverage_links=active, dt=args.dt or 0.05, speed=args.speed, rng=rng)
+    else:
+        robot = franka_panda()
+        if args.q0 is not None:
+            q0 = np.asarray(args.q0)
+        else:
+            try:
+                q0 = sample_franka_configurations(robot, grid, 1, rng)[0]
+            except Exception:  # pragma: no cover - grid out of reach
+                q0 = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])
+        active = args.active or ["link7", "link6", "link5"]
+        ex = WholeBodyExplorer(robot, h, q0, active_links=active, coverage_links=["link5", "link6", "link7"],
+                               agent_spacing=max(2 * grid.dx, 0.01), dt=args.dt or 0.02, speed=args.speed, reach="allow", rng=rng)
+    qs = [ex.q.copy()]
+    steps, metric = [], []
+    every = max(args.steps // 40, 1)
+    t0 = time.perf_counter()
+    for t in range(1, args.steps + 1):
+        ex.step()
+        qs.append(ex.q.copy())
+        if t % every == 0 or t == args.steps:
+            steps.append(t)
+            metric.append(ex.ergodicity())
+    wall = time.perf_counter() - t0
+    qs = np.asarray(qs)
+    out = args.out
+    summary = {
+        "target": str(args.target), "grid_shape": list(grid.shape), "dx": grid.dx, "origin": grid.origin.tolist(),
+        "robot": robot.name, "active_links": ex.active_links, "steps": args.steps,
+        "ergodicity_start": metric[0] if metric else None, "ergodicity_final": metric[-1] if metric else None,
+        "control_rate_hz": args.steps / wall, "n_agents": int(sum(len(v) for v in ex.agents.values())),
+    }
+    write_json(out / "summary.json", summary)
+    save_npz(out / "run.npz", q=qs, coverage=h.coverage.raw, target=h.target, steps=np.asarray(steps), ergodicity=np.asarray(metric))
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axs = plt.subplots(1, 2, figsize=(10, 4.5))
+    F = robot.chain.fk(qs)
+    if planar:
+        ext = [grid.origin[0], grid.upper[0], grid.origin[1], grid.upper[1]]
+        axs[0].imshow(h.target.T, origin="lower", extent=ext, cmap="Greys")
+        axs[0].imshow(h.coverage.raw.T, origin="lower", extent=ext, alpha=0.5)
+        for k in range(0, len(F), max(len(F) // 20, 1)):
+            axs[0].plot(F[k, :, 0, 3], F[k, :, 1, 3], "r-", lw=0.8, alpha=0.5)
+    else:
+        axs[0].imshow(h.coverage.raw.max(axis=2).T, origin="lower",
+                      extent=[grid.origin[0], grid.upper[0], grid.origin[1], grid.upper[1]])
+        fl = F[:, 7, :3, 3] + FRANKA_FLANGE * F[:, 7, :3, 2]
+        axs[0].plot(fl[:, 0], fl[:, 1], "r-", lw=0.6)
+    axs[0].set_title("coverage (top view)")
+    axs[1].plot(steps, metric)
+    axs[1].set_xlabel("step")
+    axs[1].set_ylabel("normalised ergodicity (Eq. 3.14)")
+    save_figure(fig, out / "exploration.png")
+
+    import plotly.graph_objects as go
+
+    figh = go.Figure()
+    c = h.coverage.raw / max(h.coverage.raw.max(), 1e-300)
+    centers = grid.centers()
+    if planar:
+        centers = np.concatenate([centers, np.zeros(centers.shape[:-1] + (1,))], axis=-1)
+    sel = c > 0.05
+    pts = centers[sel]
+    figh.add_trace(go.Scatter3d(x=pts[:, 0], y=pts[:, 1], z=pts[:, 2], mode="markers",
+                                marker=dict(size=2, color=c[sel], colorscale="Viridis", opacity=0.4), name="coverage"))
+    tsel = h.target > 0.5 * h.target.max()
+    tp = centers[tsel][:: max(int(tsel.sum()) // 5000, 1)]
+    figh.add_trace(go.Scatter3d(x=tp[:, 0], y=tp[:, 1], z=tp[:, 2], mode="markers", marker=dict(size=1.5, color="black", opacity=0.15), name="target"))
+    for idx in np.linspace(0, len(F) - 1, 4).astype(int):
+        xs, ys, zs = [], [], []
+        for name, geom in robot.links.items():
+            T = F[idx, robot.chain.link_index(name)]
+            for cap in geom.capsules:
+                a, b = T[:3, :3] @ cap.p0 + T[:3, 3], T[:3, :3] @ cap.p1 + T[:3, 3]
+                xs += [a[0], b[0], None]
+                ys += [a[1], b[1], None]
+                zs += [a[2], b[2], None]
+        figh.add_trace(go.Scatter3d(x=xs, y=ys, z=zs, mode="lines", line=dict(width=8), name=f"robot at step {idx}"))
+    figh.update_layout(title=f"explore-arm: {args.target.name}", scene=dict(aspectmode="data"))
+    write_text(out / "view.html", figh.to_html(include_plotlyjs=True, full_html=True))
+    print(f"explore-arm: {robot.name}, {args.steps} steps at {summary['control_rate_hz']:.0f} Hz, "
+          f"ergodicity {summary['ergodicity_start']:.4g} -> {summary['ergodicity_final']:.4g}; wrote {out}")
+    return 0

@@ -1,0 +1,24 @@
+"""Ergodic control: metrics (Eq. 3.14, Fourier), grid coverage, HEDAC (2D/3D) and SMC.
+
+Coverage convention: metrics compare *normalised* coverage with the target (both as
+probability masses, see :mod:`heatfields.ergodic.metrics`); the HEDAC source uses the
+time-averaged coverage density (:mod:`heatfields.ergodic.hedac`).
+"""
+
+from .coverage import GridCoverage
+from .hedac import HEDAC, HEDACAgents, check_target
+from .metrics import fourier_ergodic_metric, normalized_ergodicity, probability_masses, sobolev_weights
+from .smc import SMC, SMCAgents
+
+__all__ = [
+    "normalized_ergodicity",
+    "probability_masses",
+    "fourier_ergodic_metric",
+    "sobolev_weights",
+    "GridCoverage",
+    "HEDAC",
+    "HEDACAgents",
+    "check_target",
+    "SMC",
+    "SMCAgents",
+]

@@ -1,0 +1,169 @@
+"""Robots = a :class:`~heatfields.robots.chain.SerialChain` plus link shapes.
+
+Bundled models:
+
+- :func:`planar_arm`: an n-link planar arm (standard DH, ``alpha = d = 0``) moving in the
+  ``z = 0`` plane, links as bare segments (or thin capsules).
+- :func:`franka_panda`: the 7-DoF Franka Emika Panda with its published modified DH parameters,
+  joint position and velocity limits (Franka "control parameters" documentation). Link shapes
+  are capsule approximations of ours, sized after public collision models (they are not
+  the manufacturer's meshes). ``link7`` is the flange body without a hand.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._validation import as_finite_array, as_rng, check_nonnegative
+from ..errors import InputError
+from .chain import SerialChain
+from .shapes import Capsule, LinkGeometry
+
+__all__ = ["Robot", "planar_arm", "franka_panda", "FRANKA_MDH", "FRANKA_LOWER", "FRANKA_UPPER", "FRANKA_VELOCITY"]
+
+
+class Robot:
+    """A serial robot with link geometry.
+
+    Args:
+        chain: the kinematic chain.
+        links: mapping link name (one of ``chain.link_names``) -> :class:`LinkGeometry`.
+        name: a label.
+        planar: the robot moves in the ``z = 0`` plane; its task rows are ``(vx, vy, wz)``.
+    """
+
+    def __init__(self, chain: SerialChain, links: dict, name: str = "robot", planar: bool = False):
+        if not isinstance(chain, SerialChain):
+            raise InputError(f"chain must be a SerialChain, got {type(chain).__name__}")
+        self.chain = chain
+        self.links: dict[str, LinkGeometry] = {}
+        for key, geom in links.items():
+            idx = chain.link_index(key)
+            if not isinstance(geom, LinkGeometry):
+                raise InputError(f"links[{key!r}] must be a LinkGeometry, got {type(geom).__name__}")
+            self.links[chain.link_names[idx]] = geom
+        self.name = name
+        self.planar = bool(planar)
+
+    def __repr__(self) -> str:
+        return f"Robot({self.name!r}, {self.chain.n_joints} joints, shaped links {list(self.links)})"
+
+    @property
+    def task_rows(self) -> tuple[int, ...]:
+        """Twist rows used for control: ``(0, 1, 5)`` for planar robots, else all six."""
+        return (0, 1, 5) if self.planar else (0, 1, 2, 3, 4, 5)
+
+    def link_name(self, link) -> str:
+        return self.chain.link_names[self.chain.link_index(link)]
+
+    def geometry(self, link) -> LinkGeometry:
+        """Shape of ``link`` (name or index); errors list the links that have a shape."""
+        name = self.link_name(link)
+        if name not in self.links:
+            raise InputError(f"link {name!r} has no shape; links with a shape are {list(self.links)}")
+        return self.links[name]
+
+    def sample_agents(self, links, spacing: float, rng=None) -> dict[str, np.ndarray]:
+        """Virtual agents per link: ``{name: (P, 3) link-frame points}`` (Eq. 3.4)."""
+        rng = as_rng(rng)
+        return {self.link_name(l): self.geometry(l).sample_agents(spacing, rng) for l in links}
+
+    def reach(self) -> float:
+        """Radius [m] of a ball around the base origin containing every link shape at any q.
+
+        A bound from the DH parameters: the origin of frame ``i`` is within
+        ``B_i = sum_{j<=i} sqrt(a_j^2 + d_j^2)``; a link point ``p`` is within
+        ``min(B_i + |p|, B_{i-1} + max_theta |T_{i-1,i}(theta) p|)`` (exact for planar arms).
+        """
+        ch = self.chain
+        B = np.concatenate([[0.0], np.cumsum(np.hypot(ch.a, ch.d))])
+        best = 0.0
+        for name, geom in self.links.items():
+            i = ch.link_index(name)
+            for c in geom.capsules:
+                for p in (c.p0, c.p1):
+                    bound = B[i] + np.linalg.norm(p)
+                    if i >= 1:
+                        a, d, al = ch.a[i - 1], ch.d[i - 1], ch.alpha[i - 1]
+                        if ch.convention == "standard":
+                            ca, sa = np.cos(al), np.sin(al)
+                            rp = np.array([p[0], ca * p[1] - sa * p[2], sa * p[1] + ca * p[2]])
+                            local = np.linalg.norm(rp + np.array([a, 0.0, d]))
+                        else:
+                            w = p + np.array([0.0, 0.0, d])
+                            local = np.sqrt((abs(a) + np.hypot(w[0], w[1])) ** 2 + w[2] ** 2)
+                        bound = min(bound, B[i - 1] + local)
+                    best = max(best, bound + c.radius)
+        return float(best)
+
+    def base_position(self) -> np.ndarray:
+        return np.array(self.chain.base[:3, 3])
+
+
+def planar_arm(lengths, *, base=(0.0, 0.0), radius: float = 0.0, lower=None, upper=None, velocity_limit=None) -> Robot:
+    """An n-link planar arm in the ``z = 0`` plane (standard DH, ``a_i = lengths[i]``).
+
+    Args:
+        lengths: ``(n,)`` link lengths [m], > 0.
+        base: ``(2,)`` base position [m].
+        radius: link radius [m]; 0 gives bare segments (agents evenly spaced on them).
+        lower, upper: joint limits [rad] (default unlimited). velocity_limit: [rad/s] (default 1).
+
+    Link ``i`` (``"link{i}"``) is the segment from joint ``i`` to joint ``i + 1`` (the tip).
+    """
+    L = as_finite_array(lengths, "lengths", shape=(None,))
+    if L.size < 1 or np.any(L <= 0):
+        raise InputError(f"lengths must be positive, got {L.tolist()}")
+    b = as_finite_array(base, "base", shape=(2,))
+    r = check_nonnegative(radius, "radius")
+    n = L.size
+    T = np.eye(4)
+    T[:2, 3] = b
+    chain = SerialChain(L, np.zeros(n), np.zeros(n), convention="standard", lower=lower, upper=upper,
+                        velocity_limit=velocity_limit, base=T)
+    links = {f"link{i + 1}": LinkGeometry([Capsule([-L[i], 0.0, 0.0], [0.0, 0.0, 0.0], r)]) for i in range(n)}
+    return Robot(chain, links, name=f"planar{n}", planar=True)
+
+
+#: Franka Panda modified DH table: rows (a_{i-1} [m], d_i [m], alpha_{i-1} [rad]).
+FRANKA_MDH = np.array([
+    [0.0, 0.333, 0.0],
+    [0.0, 0.0, -np.pi / 2],
+    [0.0, 0.316, np.pi / 2],
+    [0.0825, 0.0, np.pi / 2],
+    [-0.0825, 0.384, -np.pi / 2],
+    [0.0, 0.0, np.pi / 2],
+    [0.088, 0.0, np.pi / 2],
+])
+#: Joint position limits [rad] and velocity limits [rad/s] of the Panda.
+FRANKA_LOWER = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
+FRANKA_UPPER = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
+FRANKA_VELOCITY = np.array([2.1750, 2.1750, 2.1750, 2.1750, 2.6100, 2.6100, 2.6100])
+#: Flange offset along z7 [m].
+FRANKA_FLANGE = 0.107
+
+
+def franka_panda(base=None) -> Robot:
+    """The Franka Emika Panda (7 revolute joints, modified DH) with capsule link shapes.
+
+    Links are ``"link0"`` (base) .. ``"link7"`` (flange body), matching ``panda_link0..7``.
+    ``base`` is an optional ``(4, 4)`` ``T_world_base``. The flange frame is
+    ``T_link7 @ Tz(0.107)``; at ``q = 0`` it sits at ``(0.088, 0, 0.926)`` m.
+    """
+    chain = SerialChain(FRANKA_MDH[:, 0], FRANKA_MDH[:, 1], FRANKA_MDH[:, 2], convention="modified",
+                        lower=FRANKA_LOWER, upper=FRANKA_UPPER, velocity_limit=FRANKA_VELOCITY, base=base)
+    C = Capsule
+    links = {
+        "link0": LinkGeometry([C([-0.05, 0.0, 0.05], [0.0, 0.0, 0.14], 0.07)]),
+        "link1": LinkGeometry([C([0.0, 0.0, -0.19], [0.0, 0.0, -0.03], 0.06)]),
+        "link2": LinkGeometry([C([0.0, 0.0, 0.0], [0.0, -0.15, 0.0], 0.06)]),
+        "link3": LinkGeometry([C([0.0, 0.0, -0.16], [0.0, 0.0, -0.02], 0.055), C([0.02, 0.0, 0.0], [0.0825, 0.0, 0.0], 0.055)]),
+        "link4": LinkGeometry([C([0.0, 0.0, 0.0], [-0.0825, 0.1, 0.0], 0.055)]),
+        # forearm: joint-5 housing near the elbow and the slimmer shaft up to the wrist
+        "link5": LinkGeometry([C([0.0, 0.0, -0.30], [0.0, 0.0, -0.20], 0.06), C([0.0, 0.06, -0.16], [0.0, 0.075, -0.03], 0.04)]),
+        # wrist: joint-6 housing and the offset towards joint 7 (a = 0.088)
+        "link6": LinkGeometry([C([0.0, 0.0, -0.04], [0.0, 0.0, 0.01], 0.055), C([0.03, 0.0, 0.0], [0.088, 0.0, 0.0], 0.045)]),
+        # flange body up to the mounting face at z7 = 0.107
+        "link7": LinkGeometry([C([0.0, 0.0, -0.01], [0.0, 0.0, 0.085], 0.045)]),
+    }
+    return Robot(chain, links, name="franka_panda", planar=False)

@@ -1,0 +1,204 @@
+"""Link shapes approximated by capsules, and Poisson-disk sampling of virtual agents on them.
+
+A :class:`Capsule` is the set of points within ``radius`` of the segment ``p0 p1`` (given in a
+link's frame [m]); ``radius = 0`` is a bare segment (the links of a planar arm). A
+:class:`LinkGeometry` is a union of capsules with a volume (the sum of the capsule volumes,
+overlaps counted twice; the capsules of the bundled robots barely overlap), a centre of mass
+(the volume-weighted centroid, uniform density) and virtual agents sampled on its surface.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .._validation import as_finite_array, as_rng, check_nonnegative, check_positive
+from ..errors import GeometryError, InputError
+
+__all__ = ["Capsule", "LinkGeometry", "poisson_disk_sample"]
+
+
+@dataclass(frozen=True)
+class Capsule:
+    """Capsule of ``radius`` [m] around the segment ``p0 -> p1`` (link-frame coordinates [m])."""
+
+    p0: np.ndarray
+    p1: np.ndarray
+    radius: float
+
+    def __post_init__(self):
+        p0 = as_finite_array(self.p0, "p0", shape=(3,)).copy()
+        p1 = as_finite_array(self.p1, "p1", shape=(3,)).copy()
+        r = check_nonnegative(self.radius, "radius")
+        if r == 0 and np.allclose(p0, p1):
+            raise GeometryError("a capsule with radius 0 needs p0 != p1 (a point has no surface)")
+        p0.setflags(write=False)
+        p1.setflags(write=False)
+        object.__setattr__(self, "p0", p0)
+        object.__setattr__(self, "p1", p1)
+        object.__setattr__(self, "radius", r)
+
+    @property
+    def length(self) -> float:
+        return float(np.linalg.norm(self.p1 - self.p0))
+
+    @property
+    def axis(self) -> np.ndarray:
+        L = self.length
+        return (self.p1 - self.p0) / L if L > 0 else np.array([0.0, 0.0, 1.0])
+
+    @property
+    def area(self) -> float:
+        """Surface area [m^2] (the length [m] for a bare segment)."""
+        if self.radius == 0:
+            return self.length
+        return 2 * np.pi * self.radius * self.length + 4 * np.pi * self.radius**2
+
+    @property
+    def volume(self) -> float:
+        """Volume [m^3] ``pi r^2 L + 4/3 pi r^3`` (0 for a segment)."""
+        return np.pi * self.radius**2 * self.length + 4.0 / 3.0 * np.pi * self.radius**3
+
+    @property
+    def centroid(self) -> np.ndarray:
+        return 0.5 * (self.p0 + self.p1)
+
+    def distance(self, points) -> np.ndarray:
+        """Signed distance ``(N,)`` [m] of ``points`` ``(N, 3)`` to the surface (negative inside)."""
+        p = np.atleast_2d(np.asarray(points, dtype=np.float64))
+        v = self.p1 - self.p0
+        L2 = float(v @ v)
+        t = np.zeros(len(p)) if L2 == 0 else np.clip((p - self.p0) @ v / L2, 0.0, 1.0)
+        closest = self.p0 + t[:, None] * v
+        return np.linalg.norm(p - closest, axis=1) - self.radius
+
+    def sample_surface(self, n: int, rng=None) -> np.ndarray:
+        """``(n, 3)`` points uniform (by area) on the surface (on the segment if ``radius = 0``)."""
+        rng = as_rng(rng)
+        n = int(n)
+        if self.radius == 0:
+            t = rng.random(n)
+            return self.p0 + t[:, None] * (self.p1 - self.p0)
+        r, L = self.radius, self.length
+        e3 = self.axis
+        tmp = np.array([1.0, 0.0, 0.0]) if abs(e3[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        e1 = np.cross(e3, tmp)
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(e3, e1)
+        p_cyl = 2 * np.pi * r * L / self.area
+        on_cyl = rng.random(n) < p_cyl
+        out = np.empty((n, 3))
+        m = int(on_cyl.sum())
+        phi = rng.random(m) * 2 * np.pi
+        t = rng.random(m) * L
+        out[on_cyl] = self.p0 + t[:, None] * e3 + r * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
+        k = n - m
+        u = rng.standard_normal((k, 3))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        up = (u @ e3) >= 0  # the two hemispherical caps together form one sphere's area
+        out[~on_cyl] = np.where(up[:, None], self.p1 + r * u, self.p0 + r * u)
+        return out
+
+
+def poisson_disk_sample(capsules, spacing: float, rng=None, oversample: int = 30, max_candidates: int = 400_000) -> np.ndarray:
+    """Points on the surface of a union of capsules with pairwise distance >= ``spacing`` [m].
+
+    Sample elimination: ``oversample`` candidates per ``spacing^2`` of area (per ``spacing`` of
+    length for segments) are drawn uniformly, candidates strictly inside another capsule of the
+    union are dropped, and a greedy pass in random order keeps a candidate only if no kept
+    point lies within ``spacing``. Deterministic for a given ``rng``.
+
+    Returns:
+        ``(P, 3)`` points in the capsules' frame [m].
+    """
+    rng = as_rng(rng)
+    spacing = check_positive(spacing, "spacing")
+    caps = list(capsules)
+    if not caps:
+        raise InputError("poisson_disk_sample needs at least one capsule")
+    segments_only = all(c.radius == 0 for c in caps)
+    cands = []
+    for c in caps:
+        unit = spacing if c.radius == 0 else spacing**2
+        n = int(min(max(oversample * c.area / unit, 8), max_candidates))
+        cands.append(c.sample_surface(n, rng))
+    P = np.concatenate(cands)
+    if len(caps) > 1 and not segments_only:
+        inside = np.zeros(len(P), dtype=bool)
+        for i, c in enumerate(caps):
+            if c.radius == 0:
+                continue
+            inside |= c.distance(P) < -1e-9
+        P = P[~inside]
+    order = rng.permutation(len(P))
+    P = P[order]
+    tree = cKDTree(P)
+    removed = np.zeros(len(P), dtype=bool)
+    keep = []
+    neighbours = tree.query_ball_point(P, r=spacing * (1 - 1e-12))
+    for i in range(len(P)):
+        if removed[i]:
+            continue
+        keep.append(i)
+        removed[neighbours[i]] = True
+    return P[np.asarray(keep, dtype=np.int64)]
+
+
+@dataclass
+class LinkGeometry:
+    """Shape of one link: a union of :class:`Capsule` in the link frame.
+
+    Attributes:
+        capsules: the capsules.
+        com: ``(3,)`` centre of mass in the link frame [m]; default the volume-weighted
+            capsule centroid (the length-weighted midpoint for bare segments).
+    """
+
+    capsules: list
+    com: np.ndarray | None = None
+    _volume: float | None = field(default=None, repr=False)
+
+    def __post_init__(self):
+        self.capsules = list(self.capsules)
+        if not self.capsules or not all(isinstance(c, Capsule) for c in self.capsules):
+            raise InputError("LinkGeometry needs a non-empty list of Capsule")
+        if self.com is None:
+            vols = np.array([c.volume for c in self.capsules])
+            wts = vols if vols.sum() > 0 else np.array([c.length for c in self.capsules])
+            self.com = (wts[:, None] * np.array([c.centroid for c in self.capsules])).sum(0) / wts.sum()
+        else:
+            self.com = as_finite_array(self.com, "com", shape=(3,))
+
+    @property
+    def volume(self) -> float:
+        """Sum of capsule volumes [m^3] (the ``v_j`` of Eq. 3.9); for bare segments, the length [m]."""
+        if self._volume is not None:
+            return self._volume
+        v = float(sum(c.volume for c in self.capsules))
+        return v if v > 0 else float(sum(c.length for c in self.capsules))
+
+    @property
+    def area(self) -> float:
+        return float(sum(c.area for c in self.capsules))
+
+    def sample_agents(self, spacing: float, rng=None) -> np.ndarray:
+        """Virtual agents ``(P, 3)`` on the link surface, at least ``spacing`` [m] apart.
+
+        Bare segments get evenly spaced points (both ends included); capsules get Poisson-disk
+        samples (:func:`poisson_disk_sample`).
+        """
+        spacing = check_positive(spacing, "spacing")
+        if all(c.radius == 0 for c in self.capsules):
+            pts = []
+            for c in self.capsules:
+                m = max(int(np.floor(c.length / spacing + 1e-9)), 1)
+                t = np.linspace(0.0, 1.0, m + 1)
+                pts.append(c.p0 + t[:, None] * (c.p1 - c.p0))
+            return np.concatenate(pts)
+        return poisson_disk_sample(self.capsules, spacing, rng)
+
+    def distance(self, points) -> np.ndarray:
+        """Signed distance ``(N,)`` [m] of link-frame points to the union surface."""
+        return np.min(np.stack([c.distance(points) for c in self.capsules]), axis=0)
