@@ -29,6 +29,9 @@ from .ergodic.hedac import HEDAC, HEDACAgents  # noqa: E402
 from .ergodic.smc import SMC, SMCAgents  # noqa: E402
 from .ergodic.metrics import fourier_ergodic_metric, normalized_ergodicity  # noqa: E402
 from .robots import Robot, SerialChain, WholeBodyExplorer, franka_panda, manipulability, planar_arm  # noqa: E402
+from . import imitation, lie  # noqa: E402
+from .imitation import AdaptiveErgodicImitation, DemonstrationSet, MMDErgodicController, RetrievalPolicy  # noqa: E402
+from .lie import SE3HeatKernel, SO3HeatKernel, markley_mean  # noqa: E402
 from .fields import FieldScene, Keypoints, OrientationField, auto_keypoints, boundary_keypoints  # noqa: E402
 from .operators.laplacian import Laplacian, laplacian  # noqa: E402
 from .operators.gradient import SurfaceGradient, surface_gradient_operator  # noqa: E402
@@ -72,6 +75,15 @@ __all__ = [
     "franka_panda",
     "planar_arm",
     "manipulability",
+    "lie",
+    "imitation",
+    "SE3HeatKernel",
+    "SO3HeatKernel",
+    "markley_mean",
+    "AdaptiveErgodicImitation",
+    "DemonstrationSet",
+    "MMDErgodicController",
+    "RetrievalPolicy",
     "OrientationField",
     "FieldScene",
     "Keypoints",

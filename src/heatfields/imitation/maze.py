@@ -1,0 +1,270 @@
+"""2-D maze with walls and apertures (thesis Sec. 5.4.2, Fig. 5.8-5.9).
+
+The workspace is ``[0, width] x [0, height]`` [m] with vertical walls; each wall has one
+aperture (gap). Demonstrations are collected in the nominal layout (start left of the first
+wall, through every gap in turn, goal right of the last wall); at test time the gap centres
+are shifted. Poses are SE(3) with the position in the plane ``z = 0`` and the identity
+rotation; controllers use the planar twist mask (vx, vy).
+
+Collision handling: a step ``p -> p + delta`` is resolved one axis at a time (x, then y)
+against the walls inflated by the agent radius; a blocked axis stops at the wall face, so
+the agent slides along walls instead of passing through them. The agent never enters a
+wall or leaves the workspace.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any, Sequence
+
+import numpy as np
+
+from .._validation import as_finite_array, as_rng, check_int, check_nonnegative, check_positive
+from ..errors import InputError
+from ..lie import make_pose
+from .dataset import DemonstrationSet
+
+__all__ = ["MazeLayout", "Maze", "maze_demonstrations", "sample_layouts", "EpisodeResult", "run_maze_episode",
+           "PLANAR_MASK", "PLANAR_AXES"]
+
+#: Twist mask of planar tasks: (vx, vy) active.
+PLANAR_MASK = (True, True, False, False, False, False)
+#: Translation axes of planar tasks.
+PLANAR_AXES = (True, True, False)
+
+_EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class MazeLayout:
+    """Geometry of the maze [m].
+
+    Attributes:
+        width, height: workspace size.
+        walls_x: x of each wall's centre line.
+        wall_thickness: wall thickness.
+        gap_centers: y of each aperture's centre (one per wall).
+        gap_width: aperture height.
+        start, goal: agent start and goal positions (x, y).
+        goal_radius: success when the agent is within this distance of the goal.
+        agent_radius: walls are inflated by this radius.
+    """
+
+    width: float = 1.0
+    height: float = 1.0
+    walls_x: tuple = (0.35, 0.65)
+    wall_thickness: float = 0.05
+    gap_centers: tuple = (0.4, 0.6)
+    gap_width: float = 0.06
+    start: tuple = (0.08, 0.4)
+    goal: tuple = (0.92, 0.6)
+    goal_radius: float = 0.05
+    agent_radius: float = 0.01
+
+    def __post_init__(self):
+        check_positive(self.width, "width")
+        check_positive(self.height, "height")
+        check_positive(self.wall_thickness, "wall_thickness")
+        check_positive(self.gap_width, "gap_width")
+        check_positive(self.goal_radius, "goal_radius")
+        check_nonnegative(self.agent_radius, "agent_radius")
+        if len(self.walls_x) != len(self.gap_centers) or len(self.walls_x) == 0:
+            raise InputError(f"need one gap centre per wall, got {len(self.walls_x)} walls and {len(self.gap_centers)} gaps")
+        if self.gap_width <= 2 * self.agent_radius:
+            raise InputError(f"gap_width {self.gap_width} must exceed the agent diameter {2 * self.agent_radius}")
+
+    def shifted(self, offsets: Sequence[float]) -> "MazeLayout":
+        """Layout with gap centres moved by ``offsets`` [m] (clipped to keep the gap inside)."""
+        off = as_finite_array(offsets, "offsets").reshape(-1)
+        if off.shape[0] != len(self.gap_centers):
+            raise InputError(f"offsets must have one entry per gap ({len(self.gap_centers)}), got {off.shape[0]}")
+        lo, hi = 0.5 * self.gap_width, self.height - 0.5 * self.gap_width
+        return replace(self, gap_centers=tuple(float(np.clip(g + o, lo, hi)) for g, o in zip(self.gap_centers, off)))
+
+    def displacement(self, nominal: "MazeLayout") -> float:
+        """Gap displacement (Sec. 5.4.2): ``max_i |g_i - g_i^nominal| / g_i^nominal`` (fraction)."""
+        return float(max(abs(a - b) / b for a, b in zip(self.gap_centers, nominal.gap_centers)))
+
+    def rectangles(self) -> np.ndarray:
+        """Wall rectangles ``(n, 4)`` as ``[xmin, xmax, ymin, ymax]`` (not inflated)."""
+        rects = []
+        h = 0.5 * self.wall_thickness
+        for x, g in zip(self.walls_x, self.gap_centers):
+            lo, hi = g - 0.5 * self.gap_width, g + 0.5 * self.gap_width
+            if lo > 0:
+                rects.append([x - h, x + h, 0.0, lo])
+            if hi < self.height:
+                rects.append([x - h, x + h, hi, self.height])
+        return np.array(rects, dtype=np.float64).reshape(-1, 4)
+
+
+class Maze:
+    """Collision-handling 2-D maze built from a :class:`MazeLayout`."""
+
+    def __init__(self, layout: MazeLayout | None = None):
+        self.layout = layout or MazeLayout()
+        L = self.layout
+        r = L.agent_radius
+        self.rects = L.rectangles()
+        self._inflated = self.rects + np.array([-r, r, -r, r])
+        self.bounds = np.array([r, L.width - r, r, L.height - r])
+        if self.collides(L.start) or self.collides(L.goal):
+            raise InputError("start or goal lies inside a wall of the maze layout")
+
+    def collides(self, p: Any) -> bool:
+        """True when point ``p`` (x, y) is inside an inflated wall or outside the workspace."""
+        x, y = float(p[0]), float(p[1])
+        b = self.bounds
+        if x < b[0] - _EPS or x > b[1] + _EPS or y < b[2] - _EPS or y > b[3] + _EPS:
+            return True
+        R = self._inflated
+        return bool(np.any((x > R[:, 0]) & (x < R[:, 1]) & (y > R[:, 2]) & (y < R[:, 3])))
+
+    def move(self, p: Any, delta: Any) -> np.ndarray:
+        """Resolve the step ``p -> p + delta`` (x then y, sliding along walls); returns the new (x, y)."""
+        x, y = float(p[0]), float(p[1])
+        dx, dy = float(delta[0]), float(delta[1])
+        R = self._inflated
+        b = self.bounds
+        # x sweep at fixed y
+        xn = x + dx
+        rows = (y > R[:, 2]) & (y < R[:, 3])
+        for xmin, xmax in R[rows, :2]:
+            if dx > 0 and x <= xmin + _EPS and xn > xmin:
+                xn = xmin - _EPS
+            elif dx < 0 and x >= xmax - _EPS and xn < xmax:
+                xn = xmax + _EPS
+        xn = min(max(xn, b[0]), b[1])
+        # y sweep at fixed (new) x
+        yn = y + dy
+        cols = (xn > R[:, 0]) & (xn < R[:, 1])
+        for ymin, ymax in R[cols, 2:]:
+            if dy > 0 and y <= ymin + _EPS and yn > ymin:
+                yn = ymin - _EPS
+            elif dy < 0 and y >= ymax - _EPS and yn < ymax:
+                yn = ymax + _EPS
+        yn = min(max(yn, b[2]), b[3])
+        return np.array([xn, yn])
+
+    def reached_goal(self, p: Any) -> bool:
+        g = self.layout.goal
+        return bool(np.hypot(p[0] - g[0], p[1] - g[1]) <= self.layout.goal_radius)
+
+    def step_pose(self, X: np.ndarray, twist: np.ndarray, dt: float) -> np.ndarray:
+        """Execute a planar body twist for ``dt``: new pose after collision handling."""
+        delta = X[:3, :3] @ (np.asarray(twist[:3], dtype=np.float64) * dt)
+        out = X.copy()
+        out[:2, 3] = self.move(X[:2, 3], delta[:2])
+        out[2, 3] = 0.0
+        return out
+
+
+def _resample(path: np.ndarray, ds: float) -> np.ndarray:
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    n = max(int(np.ceil(s[-1] / ds)), 1)
+    t = np.linspace(0.0, s[-1], n + 1)
+    return np.stack([np.interp(t, s, path[:, i]) for i in range(path.shape[1])], axis=1)
+
+
+def _round_corners(way: np.ndarray, radius: float, n_arc: int = 8) -> np.ndarray:
+    """Replace interior corners of a polyline by quadratic Bezier arcs of size ``radius``."""
+    out = [way[0]]
+    for i in range(1, len(way) - 1):
+        a, b, c = way[i - 1], way[i], way[i + 1]
+        ra = min(radius, 0.5 * np.linalg.norm(b - a))
+        rc = min(radius, 0.5 * np.linalg.norm(c - b))
+        p0 = b + (a - b) / max(np.linalg.norm(a - b), 1e-12) * ra
+        p2 = b + (c - b) / max(np.linalg.norm(c - b), 1e-12) * rc
+        t = np.linspace(0, 1, n_arc)[:, None]
+        out.extend((1 - t) ** 2 * p0 + 2 * (1 - t) * t * b + t**2 * p2)
+    out.append(way[-1])
+    return np.array(out)
+
+
+def maze_demonstrations(layout: MazeLayout | None = None, n_demos: int = 5, *, step: float = 0.01,
+                        jitter: float | None = None, rng: Any = None) -> DemonstrationSet:
+    """Collision-free demonstrations in ``layout`` (the nominal maze), as a :class:`DemonstrationSet`.
+
+    Each demonstration runs from (a jittered) start horizontally through the first gap, turns
+    between the walls to the height of the next gap, and so on to the goal, with rounded
+    corners, sampled every ``step`` [m]. ``jitter`` (default a quarter of the free gap) moves
+    the waypoints vertically so the demonstrations differ but still pass every gap.
+    """
+    L = layout or MazeLayout()
+    n_demos = check_int(n_demos, "n_demos", minimum=1)
+    step = check_positive(step, "step")
+    gen = as_rng(rng)
+    free = 0.5 * L.gap_width - L.agent_radius
+    jit = 0.25 * free if jitter is None else check_nonnegative(jitter, "jitter")
+    maze = Maze(L)
+    demos = []
+    attempts = 0
+    while len(demos) < n_demos:
+        attempts += 1
+        if attempts > 50 * n_demos:
+            raise InputError("could not generate collision-free demonstrations; widen the gaps or reduce jitter")
+        ys = [g + gen.uniform(-jit, jit) for g in L.gap_centers]
+        way = [np.array(L.start)]
+        x_prev = L.start[0]
+        walls = list(L.walls_x)
+        for i, (xw, y) in enumerate(zip(walls, ys)):
+            if i == 0:
+                way.append(np.array([0.5 * (x_prev + xw), ys[0]]))
+            nxt = 0.5 * (xw + walls[i + 1]) if i + 1 < len(walls) else 0.5 * (xw + L.goal[0])
+            way.append(np.array([nxt, y]))
+            if i + 1 < len(walls):
+                way.append(np.array([nxt, ys[i + 1]]))
+        way.append(np.array(L.goal))
+        way = np.array(way)
+        way[0, 1] = L.start[1]
+        path = _resample(_round_corners(way, 0.04), step)
+        if any(maze.collides(p) for p in path) or any(
+            np.linalg.norm(maze.move(a, b - a) - b) > 1e-6 for a, b in zip(path[:-1], path[1:])
+        ):
+            continue
+        P = np.zeros((len(path), 3))
+        P[:, :2] = path
+        demos.append(make_pose(p=P))
+    return DemonstrationSet(demos)
+
+
+def sample_layouts(nominal: MazeLayout, n: int, sigma: float = 0.05, rng: Any = None) -> list[MazeLayout]:
+    """``n`` test layouts with every gap centre shifted by an independent ``N(0, sigma^2)`` offset [m]."""
+    n = check_int(n, "n", minimum=1)
+    sigma = check_nonnegative(sigma, "sigma")
+    gen = as_rng(rng)
+    return [nominal.shifted(gen.normal(0.0, sigma, size=len(nominal.gap_centers))) for _ in range(n)]
+
+
+@dataclass
+class EpisodeResult:
+    """One maze episode: ``success``, ``steps`` taken (the completion time when successful),
+    the ``path`` ``(steps + 1, 2)`` and per-step ``theta`` (empty for baselines)."""
+
+    success: bool
+    steps: int
+    path: np.ndarray
+    theta: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+
+def run_maze_episode(policy: Any, maze: Maze, *, max_steps: int = 1000, dt: float = 0.1, rng: Any = None,
+                     record_theta: bool = True) -> EpisodeResult:
+    """Run ``policy`` (``reset()``, ``act(X, rng) -> twist``) in ``maze`` from the start until the goal
+    is reached or ``max_steps`` control steps have passed."""
+    max_steps = check_int(max_steps, "max_steps", minimum=1)
+    dt = check_positive(dt, "dt")
+    gen = as_rng(rng)
+    policy.reset()
+    X = make_pose(p=[maze.layout.start[0], maze.layout.start[1], 0.0])
+    path = [X[:2, 3].copy()]
+    thetas = []
+    for t in range(max_steps):
+        u = policy.act(X, gen)
+        X = maze.step_pose(X, u, dt)
+        path.append(X[:2, 3].copy())
+        if record_theta and hasattr(policy, "modulator"):
+            thetas.append(policy.modulator.theta)
+        if maze.reached_goal(X[:2, 3]):
+            return EpisodeResult(True, t + 1, np.array(path), np.array(thetas))
+    return EpisodeResult(False, max_steps, np.array(path), np.array(thetas))
