@@ -30,6 +30,8 @@ from .ergodic.smc import SMC, SMCAgents  # noqa: E402
 from .ergodic.metrics import fourier_ergodic_metric, normalized_ergodicity  # noqa: E402
 from .robots import Robot, SerialChain, WholeBodyExplorer, franka_panda, manipulability, planar_arm  # noqa: E402
 from . import imitation, lie  # noqa: E402
+from .ergodic.surface import SurfaceErgodicController  # noqa: E402
+from .estimation import ExplorationConfig, HeatKernelGP, expected_information_density, explore  # noqa: E402
 from .imitation import AdaptiveErgodicImitation, DemonstrationSet, MMDErgodicController, RetrievalPolicy  # noqa: E402
 from .lie import SE3HeatKernel, SO3HeatKernel, markley_mean  # noqa: E402
 from .fields import FieldScene, Keypoints, OrientationField, auto_keypoints, boundary_keypoints  # noqa: E402
@@ -75,6 +77,11 @@ __all__ = [
     "franka_panda",
     "planar_arm",
     "manipulability",
+    "SurfaceErgodicController",
+    "HeatKernelGP",
+    "expected_information_density",
+    "explore",
+    "ExplorationConfig",
     "lie",
     "imitation",
     "SE3HeatKernel",

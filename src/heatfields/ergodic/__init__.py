@@ -22,3 +22,6 @@ __all__ = [
     "SMC",
     "SMCAgents",
 ]
+from .surface import *  # noqa: E402,F401,F403  tactile ergodic control on point clouds (Ch. 4)
+from .surface_baselines import *  # noqa: E402,F401,F403
+__all__ += surface.__all__ + surface_baselines.__all__  # noqa: F405

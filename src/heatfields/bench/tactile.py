@@ -1,0 +1,161 @@
+"""Tactile ergodic control (Ch. 4): PC-HEDAC steps/s vs a naive full-cloud spectral step, and GP batch updates.
+
+Records (all baselines measured in this process):
+
+* ``pc_hedac_steps_per_s[<cloud>]``: control steps per second of the incremental PC-HEDAC step
+  (one compiled loop over 500-step runs, median of repeats) against the *naive* step, the same
+  compiled dynamics with the full ``Phi (exp(-lam tau) * Phi^T M s)`` every step
+  (``higher_is_better``: ratio = ours / naive).
+* ``pc_hedac_python_step_per_s[<cloud>]``: the same, one ``step()`` Python call per step.
+* ``pc_hedac_numpy_reference_steps_per_s[<cloud>]``: the pure-numpy reference step (k-d tree,
+  ``lstsq``, full diffusion), for comparison with interpreted implementations.
+* ``pc_hedac_metric_500[<cloud>]``: normalised ergodicity (Eq. 3.14) after 500 steps, ours vs
+  naive from the same start (same dynamics: equal up to round-off; ratio = naive / ours).
+* ``gp_batch_update_50_onto_500[<form>]``: seconds to add 50 samples to a heat-kernel GP that
+  holds 500, posterior mean and variance refreshed on all ~6k points, against a dense refit
+  from scratch (Cholesky of the 550 x 550 Gram matrix and the posterior on all points).
+
+Clouds: ``plate_shapes.ply`` (7,876 points, 200 eigenpairs) and ``bun270_X.ply`` voxel-
+sub-sampled to about 8k points (largest connected piece), both from ``data_dir``; a procedural
+hemisphere when the scans are absent.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from . import BenchRecord
+
+SUITE = "tactile"
+
+
+def _clouds(data_dir: Path | None, quick: bool):
+    from ..geometry import load, shapes, target_weights
+    from ..geometry.noise import voxel_downsample
+
+    out = []
+    if data_dir is not None and (Path(data_dir) / "plate_shapes.ply").exists():
+        pc = load(Path(data_dir) / "plate_shapes.ply")
+        out.append(("plate_shapes", pc, target_weights(pc)))
+    if data_dir is not None and (Path(data_dir) / "bun270_X.ply").exists():
+        full = load(Path(data_dir) / "bun270_X.ply")
+        voxel = 0.0016 if not quick else 0.0025
+        pc = voxel_downsample(full, voxel)
+        n_comp, labels = pc.components
+        if n_comp > 1:
+            keep = np.flatnonzero(labels == np.argmax(np.bincount(labels)))
+            pc = pc.subset(keep, name="bun270_X")
+        q = target_weights(pc)
+        if np.any(q > 0.5):
+            q = (q > 0.5).astype(float)
+        out.append(("bun270_X_sub", pc, q))
+    if not out:
+        pc = shapes.hemisphere(3000 if quick else 6000)
+        P = np.asarray(pc.points)
+        out.append(("hemisphere", pc, (P[:, 0] > 0.02).astype(float) + 0.05))
+    return out
+
+
+def _median_rate(ctrl, n_steps: int, repeats: int) -> float:
+    rates = []
+    for _ in range(repeats):
+        ctrl.reset()
+        r = ctrl.run(n_steps)
+        rates.append(n_steps / r.wall_time)
+    return float(np.median(rates))
+
+
+def _hedac_records(name, pc, q, n_eigs, quick) -> list[BenchRecord]:
+    from ..diffusion.spectral import SpectralBasis
+    from ..ergodic.surface import SurfaceErgodicController
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        basis = SpectralBasis(pc.laplacian(), n_eigs)
+    N = pc.n_points
+    ours = SurfaceErgodicController(pc, q, basis=basis)
+    naive = SurfaceErgodicController(pc, q, basis=basis, method="naive", footprint_radius=ours.footprint_radius)
+    ref = SurfaceErgodicController(pc, q, basis=basis, method="numpy", footprint_radius=ours.footprint_radius)
+    for c in (ours, naive):  # compile / warm up
+        c.run(5)
+    n500 = 500
+    reps = 3 if quick else 7
+    rate_ours = _median_rate(ours, n500, reps)
+    rate_naive = _median_rate(naive, n500, 1 if quick else 3)
+    ref.reset()
+    n_ref = 20 if quick else 100
+    rate_ref = n_ref / ref.run(n_ref).wall_time
+    # per-call Python stepping
+    ours.reset()
+    n_py = 500 if quick else 2000
+    t0 = time.perf_counter()
+    for _ in range(n_py):
+        ours.step()
+    rate_py = n_py / (time.perf_counter() - t0)
+    ours.reset()
+    ours.run(n500)
+    naive.reset()
+    naive.run(n500)
+    m_ours, m_naive = ours.metric(), naive.metric()
+    tag = f"[{name}, {n_eigs} eigs, K={ours.agent.K}, K_f={ours.footprint_neighbors}]"
+    return [
+        BenchRecord(SUITE, f"pc_hedac_steps_per_s{tag}", N, rate_ours, "steps/s", baseline=rate_naive,
+                    higher_is_better=True),
+        BenchRecord(SUITE, f"pc_hedac_python_step_per_s{tag}", N, rate_py, "steps/s", baseline=rate_naive,
+                    higher_is_better=True),
+        BenchRecord(SUITE, f"pc_hedac_numpy_reference_steps_per_s{tag}", N, rate_ref, "steps/s"),
+        BenchRecord(SUITE, f"pc_hedac_metric_500{tag}", N, m_ours, "eps (Eq. 3.14)", baseline=m_naive,
+                    higher_is_better=False),
+    ]
+
+
+def _gp_records(quick: bool) -> list[BenchRecord]:
+    from ..diffusion.spectral import SpectralBasis
+    from ..estimation.gp import HeatKernelGP
+    from ..geometry import shapes
+
+    n_pts = 3000 if quick else 6000
+    pc = shapes.hemisphere(n_pts)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        basis = SpectralBasis(pc.laplacian(), 100 if quick else 200)
+    rng = np.random.default_rng(0)
+    truth = np.sin(40 * np.asarray(pc.points)[:, 0]) * 5 + 35
+    idx0 = rng.integers(0, n_pts, 500)
+    idx1 = rng.integers(0, n_pts, 50)
+    y0 = truth[idx0] + rng.normal(0, 0.5, 500)
+    y1 = truth[idx1] + rng.normal(0, 0.5, 50)
+    out = []
+    reps = 3 if quick else 5
+    for form in ("table", "lowrank"):
+        gp = HeatKernelGP(basis, form=form, noise_variance=0.25, table_max_points=10**9)
+        times = []
+        for _ in range(reps):
+            gp.reset()
+            gp.add(idx0, y0)
+            t0 = time.perf_counter()
+            gp.add(idx1, y1)
+            gp.predict()
+            times.append(time.perf_counter() - t0)
+        t_inc = float(np.median(times))
+        dense = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            gp.dense_posterior()
+            dense.append(time.perf_counter() - t0)
+        out.append(BenchRecord(SUITE, f"gp_batch_update_50_onto_500[{form}, {basis.k} eigs]", n_pts, t_inc, "s",
+                               baseline=float(np.median(dense))))
+    return out
+
+
+def run(quick: bool = False, data_dir: Path | None = None) -> list[BenchRecord]:
+    records: list[BenchRecord] = []
+    n_eigs = 200
+    for name, pc, q in _clouds(data_dir, quick):
+        records += _hedac_records(name, pc, q, n_eigs if not quick else 100, quick)
+    records += _gp_records(quick)
+    return records

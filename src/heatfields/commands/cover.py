@@ -1,0 +1,128 @@
+"""``heatfields cover --cloud FILE [--steps N] [--out DIR]``: tactile ergodic coverage (PC-HEDAC, Ch. 4).
+
+Reads a point cloud (PLY with colours, OBJ, PCD, XYZ, NPY; see ``heatfields.geometry.load``),
+takes the coverage target from its red channel (red = 255 marks the target, as in the scans
+of ``shared/data``) or from ``--target FILE.npy`` (one value per point), runs the surface
+ergodic controller and writes into ``--out``:
+
+* ``view.html``: interactive 3-D view of the cloud coloured by coverage, with the trajectory
+  (one self-contained file: plotly.js inlined, no external URL);
+* ``metric.png``: the normalised ergodic metric (Eq. 3.14) over time;
+* ``trajectory.npz``: positions, normals, coverage, target, metric;
+* ``summary.json``: sizes, parameters, timings, the final metric.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["register", "run_cover"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("cover", help="tactile ergodic coverage (PC-HEDAC) of a point-cloud file -> HTML, PNG, JSON",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("--cloud", type=Path, required=True, help="point-cloud file (red channel = target)")
+    p.add_argument("--target", type=Path, default=None, help="optional .npy target, one value >= 0 per point")
+    p.add_argument("--steps", type=int, default=2000, help="control steps (default 2000)")
+    p.add_argument("--out", type=Path, default=Path("heatfields-out/cover"), help="output folder")
+    p.add_argument("--eigs", type=int, default=200, help="eigenpairs of the spectral basis (default 200)")
+    p.add_argument("--beta", type=float, default=None, help="diffusion time / h^2 (default: automatic)")
+    p.add_argument("--start", type=int, default=None, help="start point index (default: nearest the centroid)")
+    p.add_argument("--metric-every", type=int, default=10, help="steps between metric samples (default 10)")
+    p.set_defaults(func=_run)
+
+
+def _run(args) -> int:
+    s = run_cover(args.cloud, steps=args.steps, out_dir=args.out, target=args.target, n_eigs=args.eigs,
+                  beta=args.beta, start=args.start, metric_every=args.metric_every)
+    print(f"covered {s['n_points']} points for {s['steps']} steps ({s['steps_per_s']:.0f} steps/s): "
+          f"metric {s['metric_initial']:.4g} -> {s['metric_final']:.4g}; wrote {args.out}")
+    return 0
+
+
+def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", target=None, n_eigs: int = 200,
+              beta: float | None = None, start=None, metric_every: int = 10) -> dict:
+    """Run the ``cover`` command's work and return its summary (see the module docstring)."""
+    import warnings
+
+    from .._io import save_figure, save_npz, write_json
+    from .._validation import check_int
+    from ..diffusion.spectral import SpectralBasis
+    from ..ergodic.surface import SurfaceErgodicController, validate_target
+    from ..errors import FileFormatError, HeatfieldsWarning, InputError
+    from ..geometry import load, target_weights
+    from ..viz.figures import _plt
+    from ..viz.html import SceneView, write_viewer
+
+    out = Path(out_dir)
+    steps = check_int(steps, "steps", minimum=1)
+    metric_every = check_int(metric_every, "metric_every", minimum=1)
+    t0 = time.perf_counter()
+    cloud = load(cloud_path)
+    if cloud.__class__.__name__ == "Mesh":
+        cloud = load(cloud_path, as_cloud=True)
+    N = cloud.n_points
+    if target is not None:
+        try:
+            q = np.load(Path(target))
+        except (OSError, ValueError) as exc:
+            raise FileFormatError(f"cannot read the target {target}: {exc}") from None
+        q = validate_target(np.asarray(q, dtype=np.float64).ravel(), N, name=f"target {Path(target).name}")
+        source = str(target)
+    else:
+        if cloud.colors is None:
+            raise InputError(f"{cloud_path} has no colours, so no red target channel; pass --target FILE.npy")
+        q = validate_target(target_weights(cloud), N, name="red-channel target")
+        source = "red channel"
+    k = min(check_int(n_eigs, "eigs", minimum=2), N - 2)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", HeatfieldsWarning)
+        t1 = time.perf_counter()
+        basis = SpectralBasis(cloud.laplacian(), k)
+        t_basis = time.perf_counter() - t1
+    notes = [str(w.message) for w in caught]
+    ctrl = SurfaceErgodicController(cloud, q, basis=basis, beta=beta, start=start)
+    m0 = ctrl.metric()
+    run = ctrl.run(steps, metric_every=metric_every)
+    t_run = run.wall_time
+    out.mkdir(parents=True, exist_ok=True)
+    times = np.r_[0.0, run.metric_steps * ctrl.dt]
+    metric = np.r_[m0, run.metric]
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(times, metric, color="#1f77b4")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("normalised ergodicity (Eq. 3.14)")
+    ax.set_title(f"PC-HEDAC on {Path(cloud_path).name} ({N} points)")
+    ax.grid(alpha=0.3)
+    save_figure(fig, out / "metric.png")
+    cov = ctrl.coverage
+    view = SceneView(
+        name=f"{Path(cloud_path).name}: coverage (colour) and trajectory",
+        points=np.asarray(cloud.points), color=np.log1p(cov),
+        trajectories=[("agent", run.positions)],
+        info={"points": N, "steps": steps, "target": source, "metric start": round(m0, 5),
+              "metric end": round(float(metric[-1]), 5), "colour": "log(1 + coverage)"},
+        max_points=max(N, 1),
+    )
+    write_viewer(out / "view.html", [view], title="heatfields cover")
+    save_npz(out / "trajectory.npz", positions=run.positions, normals=run.normals, coverage=cov, target=q,
+             metric_time=times, metric=metric)
+    summary = {
+        "cloud": str(cloud_path), "n_points": N, "h": cloud.h, "target_source": source,
+        "target_points": int(np.count_nonzero(q > 0)), "steps": steps, "dt": ctrl.dt,
+        "n_eigs": basis.k, "beta": ctrl.beta, "tau": ctrl.tau, "footprint_radius": ctrl.footprint_radius,
+        "footprint_neighbors": ctrl.footprint_neighbors, "n_neighbors": ctrl.agent.K,
+        "max_speed": ctrl.agent.max_speed, "metric_initial": m0, "metric_final": float(metric[-1]),
+        "metric_min": float(metric.min()), "guard_activations": run.guard_count,
+        "basis_time_s": t_basis, "run_time_s": t_run, "steps_per_s": steps / max(t_run, 1e-12),
+        "total_time_s": time.perf_counter() - t0, "warnings": notes,
+        "files": ["view.html", "metric.png", "trajectory.npz", "summary.json"],
+    }
+    write_json(out / "summary.json", summary)
+    return summary
