@@ -8,6 +8,7 @@ ergodic controller and writes into ``--out``:
 * ``view.html``: interactive 3-D view of the cloud coloured by coverage, with the trajectory
   (one self-contained file: plotly.js inlined, no external URL);
 * ``metric.png``: the normalised ergodic metric (Eq. 3.14) over time;
+* ``coverage.png``: the cloud coloured by coverage, with the target points and the path;
 * ``trajectory.npz``: positions, normals, coverage, target, metric;
 * ``summary.json``: sizes, parameters, timings, the final metric.
 """
@@ -104,13 +105,19 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
     cov = ctrl.coverage
     view = SceneView(
         name=f"{Path(cloud_path).name}: coverage (colour) and trajectory",
-        points=np.asarray(cloud.points), color=np.log1p(cov),
+        points=np.asarray(cloud.points), color=np.log1p(cov), color_label="log(1 + coverage)",
         trajectories=[("agent", run.positions)],
         info={"points": N, "steps": steps, "target": source, "metric start": round(m0, 5),
               "metric end": round(float(metric[-1]), 5), "colour": "log(1 + coverage)"},
         max_points=max(N, 1),
     )
     write_viewer(out / "view.html", [view], title="heatfields cover")
+    from ..viz.figures import field_figure
+
+    fig = field_figure(cloud.points, color=np.log1p(cov), keypoints=cloud.points[q > 0][:: max(1, int(np.sum(q > 0)) // 300)],
+                       trajectories=[("agent", run.positions)], keypoint_label="target",
+                       title=f"{Path(cloud_path).name}: coverage log(1 + c) (colour), target (blue), path")
+    save_figure(fig, out / "coverage.png")
     save_npz(out / "trajectory.npz", positions=run.positions, normals=run.normals, coverage=cov, target=q,
              metric_time=times, metric=metric)
     summary = {
@@ -122,7 +129,7 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
         "metric_min": float(metric.min()), "guard_activations": run.guard_count,
         "basis_time_s": t_basis, "run_time_s": t_run, "steps_per_s": steps / max(t_run, 1e-12),
         "total_time_s": time.perf_counter() - t0, "warnings": notes,
-        "files": ["view.html", "metric.png", "trajectory.npz", "summary.json"],
+        "files": ["view.html", "metric.png", "coverage.png", "trajectory.npz", "summary.json"],
     }
     write_json(out / "summary.json", summary)
     return summary

@@ -38,7 +38,8 @@ def _equal_3d(ax, P):
 
 
 def field_figure(points, frames=None, origins=None, *, color=None, keypoints=None, trajectories=(), title: str = "",
-                 axis_length: float | None = None, axes=(0,), view=(20, -60), max_frames: int = 400):
+                 axis_length: float | None = None, axes=(0,), view=(20, -60), max_frames: int = 400,
+                 keypoint_label: str = "keypoints"):
     """3-D view of a cloud ``(N, 3)`` with local axes (``axes``: 0 = x red, 1 = y green,
     2 = z blue) of ``frames`` ``(F, 3, 3)`` drawn at ``origins`` ``(F, 3)`` (default: frames
     are per cloud point, ``max_frames`` of them evenly subsampled) and trajectories
@@ -66,7 +67,7 @@ def field_figure(points, frames=None, origins=None, *, color=None, keypoints=Non
     if keypoints is not None and len(keypoints):
         K = np.atleast_2d(np.asarray(keypoints))
         ax.scatter(K[:, 0], K[:, 1], K[:, 2], s=40 if K.shape[0] < 20 else 6, c="#1f3fff", depthshade=False,
-                   label="keypoints")
+                   label=keypoint_label)
     for i, (name, T) in enumerate(trajectories):
         T = np.asarray(T)
         ax.plot(T[:, 0], T[:, 1], T[:, 2], lw=1.5, color=("k", "#ff7f0e", "#9467bd", "#8c564b")[i % 4], label=name)

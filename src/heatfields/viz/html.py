@@ -49,6 +49,7 @@ class SceneView:
         name: title of the view.
         points: ``(N, 3)`` cloud [m].
         color: optional ``(N,)`` scalar shown as the point colour (e.g. progress).
+        color_label: title of the colour bar (default "progress").
         keypoints: optional ``(K, 3)`` positions.
         frame_origins, frames: optional ``(F, 3)`` and ``(F, 3, 3)``: axes drawn as segments.
         axis_length: length of the drawn axes [m] (default 4% of the bounding-box diagonal).
@@ -59,6 +60,7 @@ class SceneView:
     name: str
     points: np.ndarray
     color: np.ndarray | None = None
+    color_label: str = "progress"
     keypoints: np.ndarray | None = None
     frame_origins: np.ndarray | None = None
     frames: np.ndarray | None = None
@@ -80,7 +82,7 @@ class SceneView:
         if self.color is not None:
             c = np.asarray(self.color, dtype=np.float64)[sel]
             marker = dict(size=2, color=_r(c, 4), colorscale="Viridis", opacity=0.8, showscale=True,
-                          colorbar=dict(title=dict(text="progress"), len=0.5))
+                          colorbar=dict(title=dict(text=self.color_label), len=0.5))
         traces.append(dict(type="scatter3d", x=_r(P[sel, 0]), y=_r(P[sel, 1]), z=_r(P[sel, 2]), mode="markers",
                            marker=marker, name="point cloud"))
         if self.keypoints is not None and len(self.keypoints):
