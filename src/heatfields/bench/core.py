@@ -69,8 +69,8 @@ def _cloud_records(name: str, P: np.ndarray, quick: bool) -> list[BenchRecord]:
     f = SPDFactor(A)
     flu = SPDFactor(A, backend="superlu")
     b = L.mass * np.random.default_rng(0).standard_normal(n)
-    t_s = timeit(lambda: f.solve(b), repeat=20 if quick else 50)
-    t_s_lu = timeit(lambda: flu.solve(b), repeat=20 if quick else 50)
+    t_s = timeit(lambda: f.solve(b), repeat=50 if quick else 300)  # sub-ms: many repeats for a stable median
+    t_s_lu = timeit(lambda: flu.solve(b), repeat=50 if quick else 300)
     add(f"diffusion_solve[{name}]", n, 1e3 * t_s, "ms", baseline=1e3 * t_s_lu)
 
     for k in (100,) if quick else (100, 300):
