@@ -189,12 +189,7 @@ class HEDACAgents:
             raise InputError(f"hedac must be a HEDAC field, got {type(hedac).__name__}")
         self.hedac = hedac
         g = hedac.grid
-        x = as_finite_array(positions, "positions")
-        if x.ndim == 1:
-            x = x[None, :]
-        if x.ndim != 2 or x.shape[1] != g.dim:
-            raise InputError(f"positions must have shape (N, {g.dim}), got {x.shape}")
-        self.positions = np.ascontiguousarray(g.clamp(x))
+        self.positions = g.agent_positions(positions)
         self.speed = check_positive(g.dx if speed is None else speed, "speed")
         self.n_steps = 0
 

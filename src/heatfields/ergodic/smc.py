@@ -168,12 +168,7 @@ class SMCAgents:
             raise InputError(f"smc must be an SMC, got {type(smc).__name__}")
         self.smc = smc
         g = smc.grid
-        x = as_finite_array(positions, "positions")
-        if x.ndim == 1:
-            x = x[None, :]
-        if x.ndim != 2 or x.shape[1] != g.dim:
-            raise InputError(f"positions must have shape (N, {g.dim}), got {x.shape}")
-        self.positions = np.ascontiguousarray(g.clamp(x))
+        self.positions = g.agent_positions(positions)
         self.speed = check_positive(g.dx if speed is None else speed, "speed")
         self.coverage = GridCoverage(g, sigma=footprint_sigma)
 

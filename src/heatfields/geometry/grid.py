@@ -196,6 +196,16 @@ class Grid:
         p, batch = self._as_query(points)
         return np.clip(p, self._origin, self.upper).reshape(*batch, self.dim)
 
+    def agent_positions(self, positions, name: str = "positions") -> np.ndarray:
+        """Validated agent positions: ``(d,)`` or ``(N, d)`` [m] -> C-contiguous ``(N, d)``
+        clamped onto the domain (agents never start outside it)."""
+        x = as_finite_array(positions, name)
+        if x.ndim == 1:
+            x = x[None, :]
+        if x.ndim != 2 or x.shape[1] != self.dim:
+            raise InputError(f"{name} must have shape (N, {self.dim}), got {x.shape}")
+        return np.ascontiguousarray(self.clamp(x))
+
     # ------------------------------------------------------------------ fields
     def check_field(self, u, name: str = "u") -> np.ndarray:
         """Return ``u`` as a finite float64 array of shape ``grid.shape`` (a flat vector is reshaped)."""
