@@ -13,7 +13,6 @@ smoothing, in units of the sampling, whatever the cloud's size or density.
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 
 from .._validation import as_finite_array, check_int, check_positive
 from ..errors import InputError

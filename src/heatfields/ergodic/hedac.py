@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import as_finite_array, as_rng, check_int, check_positive
+from .._validation import as_rng, check_int, check_positive
 from ..diffusion.grid import ExplicitDiffusion, ScreenedPoisson
 from ..errors import InputError
 from ..geometry.grid import Grid

@@ -19,12 +19,17 @@ are clamped to it (constant extension); use :meth:`Grid.contains` to test member
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import scipy.sparse as sp
 
 from .._numba import njit
 from .._validation import as_finite_array, check_positive
 from ..errors import InputError
+
+if TYPE_CHECKING:  # imported lazily at run time: operators sits above geometry
+    from ..operators.laplacian import Laplacian
 
 __all__ = ["Grid"]
 
