@@ -155,6 +155,18 @@ def external_urls(text: str) -> list[str]:
     return re.findall(r"https?://[^\s\"'<>)]+", text)
 
 
+def _show(value) -> str:
+    """Human-readable value: numpy scalars and arrays as plain numbers (no ``np.float64(...)``)."""
+    from .._io import to_jsonable
+
+    v = to_jsonable(value)
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, list) and all(isinstance(x, float) for x in v):
+        return "[" + ", ".join(f"{x:.4g}" for x in v) + "]"
+    return str(v)
+
+
 def viewer_html(views: list[SceneView], title: str = "heatfields", header: str = "") -> str:
     """The HTML text of a page showing ``views`` (see :func:`write_viewer`)."""
     from plotly.offline import get_plotlyjs
@@ -167,7 +179,7 @@ def viewer_html(views: list[SceneView], title: str = "heatfields", header: str =
         lay = json.dumps(layout, allow_nan=False).replace("</", "<\\/")
         div = (f'<div id="view{i}" class="plotly-graph-div" style="height:640px;width:100%;"></div>'
                f'<script type="text/javascript">Plotly.newPlot("view{i}", {payload}, {lay}, {json.dumps(config)});</script>')
-        info = "".join(f"<li><b>{html.escape(str(k))}</b>: {html.escape(str(val))}</li>" for k, val in v.info.items())
+        info = "".join(f"<li><b>{html.escape(str(k))}</b>: {html.escape(_show(val))}</li>" for k, val in v.info.items())
         parts.append(f'<section><h2>{html.escape(v.name)}</h2>{div}<ul class="info">{info}</ul></section>')
     data = json.dumps(to_jsonable({"title": title, "views": [v.data() for v in views]}))
     data = data.replace("</", "<\\/")
