@@ -98,9 +98,37 @@ def _cloud_records(name: str, P: np.ndarray, quick: bool) -> list[BenchRecord]:
     return recs
 
 
+def geodesic_accuracy(n: int = 10000, sources=(0, 500, 7777), seed: int = 1) -> list[BenchRecord]:
+    """Mean relative error of heat-method geodesics against great circles on unit spheres
+    (Fibonacci and uniformly random sampling), and the same for potpourri3d as a reference."""
+    import potpourri3d as pp3d
+
+    from ..diffusion.geodesic import GeodesicSolver
+    from ..geometry.pointcloud import PointCloud
+
+    i = np.arange(n) + 0.5
+    phi, th = np.arccos(1 - 2 * i / n), np.pi * (1 + 5**0.5) * i
+    fib = np.c_[np.cos(th) * np.sin(phi), np.sin(th) * np.sin(phi), np.cos(phi)]
+    rnd = np.random.default_rng(seed).standard_normal((n, 3))
+    rnd /= np.linalg.norm(rnd, axis=1, keepdims=True)
+    out = []
+    for name, P in (("fibonacci", fib), ("uniform_random", rnd)):
+        solver = GeodesicSolver(PointCloud(P))
+        ref = pp3d.PointCloudHeatSolver(P)
+        errs, errs_ref = [], []
+        for s in sources:
+            true = np.arccos(np.clip(P @ P[s], -1, 1))
+            m = true > 0.05
+            errs.append(np.mean(np.abs(solver.distance([s])[m] - true[m]) / true[m]))
+            errs_ref.append(np.mean(np.abs(ref.compute_distance(s)[m] - true[m]) / true[m]))
+        out.append(BenchRecord(SUITE, f"geodesic_mean_rel_error[sphere_{name}_{n // 1000}k]", n, float(np.mean(errs)),
+                               "fraction", baseline=float(np.mean(errs_ref))))
+    return out
+
+
 def run(quick: bool = False, data_dir: Path | None = None) -> list[BenchRecord]:
     sizes = (3000, 12000) if quick else (3000, 6000, 12000)
-    records: list[BenchRecord] = []
+    records: list[BenchRecord] = [] if quick else geodesic_accuracy()
     for n in sizes:
         records += _cloud_records(f"bumpy_ellipsoid_{n // 1000}k", bench_cloud_points(n), quick)
     if data_dir is not None and (Path(data_dir) / "bun270_X.ply").exists() and not quick:
