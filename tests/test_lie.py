@@ -441,3 +441,18 @@ def test_se3_kernel_value_and_gradients_finite_differences():
     # unnormalised kernel carries the Eq. 2.18 prefactor
     raw = SE3HeatKernel(0.05, normalized=False)
     assert raw(T1[0], T1[0]) == pytest.approx((4 * np.pi * 0.05) ** -1.5 * raw.so3.k0_raw, rel=1e-12)
+
+
+def test_markley_mean_unchecked_path_matches_validated():
+    """The hot-loop path (check=False) gives the same mean and concentration on valid input."""
+    from scipy.spatial.transform import Rotation
+
+    from heatfields.lie.quaternion import markley_mean
+
+    rng = np.random.default_rng(3)
+    q = Rotation.random(5 * 40, random_state=4).as_quat().reshape(5, 40, 4)
+    w = (rng.random((5, 40)) > 0.3).astype(float)
+    w[:, 0] = 1.0
+    a, b = markley_mean(q, w), markley_mean(q, w, check=False)
+    np.testing.assert_allclose(a.quaternion, b.quaternion, atol=1e-12)
+    np.testing.assert_allclose(a.concentration, b.concentration, atol=1e-12)

@@ -394,13 +394,15 @@ class FieldScene:
             b = self.scene.boundaries[bi]
             if kind[0] == "field":
                 f = kind[1]
-                j = sidx[m]
-                quats[m] = b.data[j]
-                foot[m] = f.cloud.points[j]
-                nrm[m] = f.cloud.normals[j]
+                # gather over all walks, then keep this boundary's (faster than boolean writes)
+                j = np.where(m, sidx, 0)
+                m3 = m[..., None]
+                quats = np.where(m3, b.data[j], quats)
+                foot = np.where(m3, f.cloud.points[j], foot)
+                nrm = np.where(m3, f.cloud.normals[j], nrm)
                 if f.keypoints is not None:
-                    prog[m] = f.progress[j]
-                    has_prog[m] = True
+                    prog = np.where(m, f.progress[j], prog)
+                    has_prog |= m
             else:
                 prim = kind[1]
                 p = pos[m]
@@ -410,7 +412,9 @@ class FieldScene:
                 nrm[m] = prim.normal(p)
         n_term = term.sum(axis=1)
         frac /= np.maximum(n_term, 1)[:, None]
-        mm = markley_mean(quats, term.astype(np.float64))
+        # boundary data are unit quaternions and the weights 0/1 with >= 1 terminated walk per
+        # query (topped up above), so the validated path's checks cannot fail here
+        mm = markley_mean(quats, term.astype(np.float64), check=False)
         frames = Rotation.from_quat(mm.quaternion).as_matrix()
         n_cap = int((status == CAPPED).sum())
         if n_cap:

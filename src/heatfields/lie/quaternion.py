@@ -137,7 +137,7 @@ class QuaternionMean(NamedTuple):
     concentration: np.ndarray
 
 
-def markley_mean(q: Any, weights: Any | None = None) -> QuaternionMean:
+def markley_mean(q: Any, weights: Any | None = None, *, check: bool = True) -> QuaternionMean:
     """Weighted quaternion average of Markley et al. (Eq. 6.4-6.6), batched over sets.
 
     Solves ``q_bar = argmax_{|q| = 1} q^T S q`` with ``S = sum_i w_i q_i q_i^T``: ``q_bar`` is the
@@ -149,10 +149,14 @@ def markley_mean(q: Any, weights: Any | None = None) -> QuaternionMean:
             ``(Q, W, 4)`` for Q query points with W samples each). Normalised first.
         weights: ``(*, W)`` non-negative weights (default uniform); each set needs a
             positive total weight.
+        check: validate and normalise the inputs (default). ``False`` is for hot loops that
+            pass float64 unit quaternions and valid weights (e.g. Walk-on-Spheres averaging).
 
     Returns:
         :class:`QuaternionMean` with ``quaternion`` ``(*, 4)`` and ``concentration`` ``(*,)``.
     """
+    if not check:
+        return _markley(np.asarray(q), np.asarray(weights) if weights is not None else np.ones(np.shape(q)[:-1]))
     Q = as_quaternions(q, "q")
     if Q.ndim < 2 or Q.shape[-2] == 0:
         raise InputError(f"q must have shape (*, W, 4) with W >= 1 quaternions per set, got {Q.shape}")
@@ -171,6 +175,12 @@ def markley_mean(q: Any, weights: Any | None = None) -> QuaternionMean:
         raise InputError(
             f"{int(np.count_nonzero(total <= 0))} set(s) have zero total weight; each set needs a positive weight"
         )
+    return _markley(Q, w, total)
+
+
+def _markley(Q: np.ndarray, w: np.ndarray, total: np.ndarray | None = None) -> QuaternionMean:
+    if total is None:
+        total = w.sum(axis=-1)
     # S = sum_i w_i q_i q_i^T as one batched matmul (4x faster than a three-operand einsum)
     S = np.matmul(np.swapaxes(Q * w[..., None], -1, -2), Q)
     evals, evecs = np.linalg.eigh(S)
