@@ -271,8 +271,9 @@ class Grid:
         s = (p - self._origin) / self._dx - 0.5
         if self.dim == 2:
             out = _interp_grad2(u, s, self._dx)
-        else:
-            out = _interp_grad3(u, s, self._dx)
+        else:  # the one-pass kernel; its value output is a scratch buffer here
+            out = np.empty((p.shape[0], 3))
+            _interp_vg3(u, s, self._dx, np.empty(p.shape[0]), out)
         return out.reshape(*batch, self.dim)
 
     def interpolate_with_gradient(self, u, points, *, check: bool = True) -> tuple[np.ndarray, np.ndarray]:
@@ -482,31 +483,6 @@ def _interp_grad2(u, s, dx):
                 + w10 * _grad_axis2(u, i1, j0, ax, dx)
                 + w11 * _grad_axis2(u, i1, j1, ax, dx)
             )
-    return out
-
-
-@njit
-def _interp_grad3(u, s, dx):
-    m = s.shape[0]
-    out = np.empty((m, 3))
-    nx, ny, nz = u.shape
-    for p in range(m):
-        i0, i1, tx = _corner(s[p, 0], nx)
-        j0, j1, ty = _corner(s[p, 1], ny)
-        k0, k1, tz = _corner(s[p, 2], nz)
-        for ax in range(3):
-            acc = 0.0
-            for a in range(2):
-                ii = i0 if a == 0 else i1
-                wa = (1 - tx) if a == 0 else tx
-                for b in range(2):
-                    jj = j0 if b == 0 else j1
-                    wb = (1 - ty) if b == 0 else ty
-                    for c in range(2):
-                        kk = k0 if c == 0 else k1
-                        wc = (1 - tz) if c == 0 else tz
-                        acc += wa * wb * wc * _grad_axis3(u, ii, jj, kk, ax, dx)
-            out[p, ax] = acc
     return out
 
 
