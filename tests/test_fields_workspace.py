@@ -42,7 +42,8 @@ def test_workspace_frames_orthonormal_right_handed(field):
 
 
 def test_workspace_frames_match_surface_near_it(field):
-    i, X = offsets(field, 0.5 * field.cloud.h)  # inside the epsilon-shell: walks stop at once
+    # inside the fitted shell (0.1 h, wos.surface_fit): walks stop at once on the sample below
+    i, X = offsets(field, 0.05 * field.cloud.h)
     F = field.frames(X, n_walks=64, rng=2)
     ang = rotation_angle(F, field.surface_frames[i])
     assert np.degrees(ang).max() < 1e-6
@@ -75,10 +76,13 @@ def test_workspace_rotation_equivariance():
     f0 = OrientationField(hf.PointCloud(c.points), keypoints=kp, beta=300)
     f1 = OrientationField(hf.PointCloud(c.points @ R.T), keypoints=(R @ kp[0], R @ kp[1]), beta=300)
     X = c.points[::100] + 0.015 * c.normals[::100]
-    F0 = f0.frames(X, n_walks=512, rng=0)
-    F1 = f1.frames(X @ R.T, n_walks=512, rng=1)
-    ang = np.degrees(rotation_angle(F1, R @ F0))
-    assert np.median(ang) < 3.0 and ang.max() < 12.0, (np.median(ang), ang.max())
+    q0 = f0.query(X, n_walks=512, rng=0)
+    q1 = f1.query(X @ R.T, n_walks=512, rng=1)
+    ang = rotation_angle(q1.frames, R @ q0.frames)
+    # independent walks: the difference is Monte Carlo noise of both estimates (walks end on
+    # the fitted surfaces, 0.1 h away, so 4.6 h above the surface they do not stop at once)
+    se = np.hypot(q0.angular_stderr, q1.angular_stderr)
+    assert np.median(ang / se) < 2.0 and np.all(ang < 4.0 * se), (ang / se)
 
 
 def test_scene_with_plane_line_and_enclosing_sphere(field):

@@ -131,13 +131,44 @@ def grid_bound(G, go, gs, gn, y0, y1, y2):
 
 
 @njit(inline="always")
+def fit_step(y0, y1, y2, j, d, d2, r, f_pts, f_fit, patch, fine):
+    """Local-surface-fit rule near a cloud (:mod:`heatfields.wos.surface_fit`): ``(step radius,
+    termination distance, terminated)`` for a walker whose nearest sample ``j`` (forest order)
+    is at distance ``d`` (< epsilon); ``r`` is the sample rule's radius ``d - delta``. Rows of
+    ``f_fit`` are (nx, ny, nz, c0, c1, c2, reach)."""
+    v0 = y0 - f_pts[j, 0]
+    v1 = y1 - f_pts[j, 1]
+    v2 = y2 - f_pts[j, 2]
+    s = v0 * f_fit[j, 0] + v1 * f_fit[j, 1] + v2 * f_fit[j, 2]
+    a = abs(s)
+    l2 = d2 - s * s
+    if l2 < 0.0:
+        l2 = 0.0
+    lat = np.sqrt(l2)
+    rf = a - (f_fit[j, 3] + f_fit[j, 4] * lat + f_fit[j, 5] * l2)
+    if rf < fine:
+        if l2 > patch * patch:
+            return r, d, True  # the foot is beyond the patch (rim, hole): the sample shell
+        return r, a, True
+    cap = f_fit[j, 6] - d
+    if rf > cap:
+        rf = cap
+    if rf > r:
+        r = rf
+    if r < fine:
+        return r, a, True  # no safe room to move (degenerate fit neighbourhood)
+    return r, a, False
+
+
+@njit(inline="always")
 def query_scene(y0, y1, y2, warm, stack_n, stack_d,
                 f_box, f_right, f_start, f_end, f_roots, f_pts, f_sample, c_eps, c_delta,
-                p_code, p_params, p_eps):
+                p_code, p_params, p_eps, f_fit, c_patch, c_fine):
     """Exact closest-point queries of every boundary at (y0, y1, y2).
 
     Returns ``(safe radius, terminating boundary or -1, its nearest sample or -1)``; ``warm``
-    (per cloud, positions in ``f_pts``) is read as the warm start and updated.
+    (per cloud, positions in ``f_pts``) is read as the warm start and updated. Clouds with
+    ``c_patch > 0`` use their local surface fits ``f_fit`` near the samples (:func:`fit_step`).
     """
     rmin = np.inf
     best = np.inf
@@ -148,11 +179,15 @@ def query_scene(y0, y1, y2, warm, stack_n, stack_d,
         d2, j = kd_nearest(f_box, f_right, f_start, f_end, f_roots[b], f_pts, y0, y1, y2, warm[b], stack_n, stack_d)
         warm[b] = j
         d = np.sqrt(d2)
-        if d < c_eps[b] and d < best:
-            best = d
+        r = d - c_delta[b]
+        dt = d
+        near = d < c_eps[b]
+        if near and c_patch[b] > 0.0:
+            r, dt, near = fit_step(y0, y1, y2, j, d, d2, r, f_pts, f_fit, c_patch[b], c_fine[b])
+        if near and dt < best:
+            best = dt
             tb = b
             tidx = f_sample[j]
-        r = d - c_delta[b]
         if r < rmin:
             rmin = r
     for k in range(p_code.shape[0]):
@@ -169,8 +204,8 @@ def query_scene(y0, y1, y2, warm, stack_n, stack_d,
 @njit
 def _walk_block(blk, x0, n_walks, seed, gid0, nc1,
                 f_box, f_right, f_start, f_end, f_roots, f_pts, f_sample, c_eps, c_delta,
-                p_code, p_params, p_eps, use_grid, G, go, gs, gn, t_far, bounded, center, radius, max_steps,
-                status, steps, term_b, term_idx, term_pos):
+                p_code, p_params, p_eps, f_fit, c_patch, c_fine, use_grid, G, go, gs, gn, t_far, bounded, center,
+                radius, max_steps, status, steps, term_b, term_idx, term_pos):
     """Walkers ``blk * BLOCK ... (blk + 1) * BLOCK - 1``: one full walk each (exterior jump,
     grid bound or exact queries, termination, sphere step). Everything on the per-step path is
     inlined: calls with many array arguments cost tens of nanoseconds each."""
@@ -243,7 +278,7 @@ def _walk_block(blk, x0, n_walks, seed, gid0, nc1,
                 else:
                     rmin, tb, tidx = query_scene(y0, y1, y2, warm, stack_n, stack_d, f_box, f_right, f_start,
                                                  f_end, f_roots, f_pts, f_sample, c_eps, c_delta, p_code, p_params,
-                                                 p_eps)
+                                                 p_eps, f_fit, c_patch, c_fine)
                 if s == 0:
                     cq = q
                     c_r = rmin
@@ -281,7 +316,7 @@ def _walk_block(blk, x0, n_walks, seed, gid0, nc1,
 def walk_kernel(
     x0, n_walks, seed, gid0,
     f_box, f_right, f_start, f_end, f_roots, f_pts, f_sample, c_eps, c_delta,
-    p_code, p_params, p_eps,
+    p_code, p_params, p_eps, f_fit, c_patch, c_fine,
     use_grid, G, go, gs, gn, t_far,
     bounded, center, radius, max_steps,
     status, steps, term_b, term_idx, term_pos,
@@ -306,5 +341,5 @@ def walk_kernel(
     for blk in prange(n_blocks):
         _walk_block(np.int64(blk), x0, n_walks, seed, gid0, nc1,
                     f_box, f_right, f_start, f_end, f_roots, f_pts, f_sample, c_eps, c_delta,
-                    p_code, p_params, p_eps, use_grid, G, go, gs, gn, t_far, bounded, center, radius, max_steps,
-                    status, steps, term_b, term_idx, term_pos)
+                    p_code, p_params, p_eps, f_fit, c_patch, c_fine, use_grid, G, go, gs, gn, t_far, bounded, center,
+                    radius, max_steps, status, steps, term_b, term_idx, term_pos)

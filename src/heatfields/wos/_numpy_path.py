@@ -35,8 +35,29 @@ def grid_bound_np(G, go, gs, gn, Y):
     return best
 
 
-def walk_numpy(x0, n_walks, seed, gid0, dist_fns, eps, delta, bounded, center, radius, max_steps, grid, t_far):
-    """Run the walks; ``dist_fns[b](X (M, 3)) -> (dist (M,), sample index (M,) or None)``.
+def fit_step_np(Xn, d, j, r, fit):
+    """Vectorised twin of :func:`heatfields.wos._kernels.fit_step` for walkers ``Xn`` (M, 3)
+    near a cloud: ``fit = (points (N, 3), rows (N, 7), patch, fine)``; returns ``(step radius,
+    termination distance, terminated)``."""
+    P, F, patch, fine = fit
+    v = Xn - P[j]
+    Fj = F[j]
+    s = v[:, 0] * Fj[:, 0] + v[:, 1] * Fj[:, 1] + v[:, 2] * Fj[:, 2]
+    a = np.abs(s)
+    l2 = np.maximum(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1] + v[:, 2] * v[:, 2] - s * s, 0.0)
+    beyond = l2 > patch * patch
+    lat = np.sqrt(l2)
+    rf0 = a - (Fj[:, 3] + Fj[:, 4] * lat + Fj[:, 5] * l2)
+    rf = np.minimum(rf0, Fj[:, 6] - d)
+    rr = np.maximum(r, rf)
+    stop = (rf0 < fine) | (rr < fine)
+    return rr, np.where(beyond & (rf0 < fine), d, a), stop
+
+
+def walk_numpy(x0, n_walks, seed, gid0, dist_fns, eps, delta, bounded, center, radius, max_steps, grid, t_far,
+               fits=None):
+    """Run the walks; ``dist_fns[b](X (M, 3)) -> (dist (M,), sample index (M,) or None)``;
+    ``fits[b]`` is None or a cloud's surface fit (:func:`fit_step_np`).
 
     ``eps``/``delta`` (B,) are the shell widths and covering radii (0 for exact distances);
     ``grid = (use, G, origin, spacing, n)`` the far-field bound grid, used when its bound is at
@@ -108,11 +129,21 @@ def walk_numpy(x0, n_walks, seed, gid0, dist_fns, eps, delta, bounded, center, r
                 jn = np.full(near.size, -1, dtype=np.int64)
                 for b in range(n_b):
                     d, j = dist_fns[b](Xn)
-                    hit = (d < eps[b]) & (d < bn)
-                    bn[hit] = d[hit]
+                    r_b = d - delta[b]
+                    dt = d
+                    close = d < eps[b]
+                    if fits is not None and fits[b] is not None and np.any(close):
+                        c_i = np.flatnonzero(close)
+                        r_c, dt_c, st_c = fit_step_np(Xn[c_i], d[c_i], j[c_i], r_b[c_i], fits[b])
+                        r_b[c_i] = r_c
+                        dt = d.copy()
+                        dt[c_i] = dt_c
+                        close[c_i] = st_c
+                    hit = close & (dt < bn)
+                    bn[hit] = dt[hit]
                     tn[hit] = b
                     jn[hit] = j[hit] if j is not None else -1
-                    np.minimum(rn, d - delta[b], out=rn)
+                    np.minimum(rn, r_b, out=rn)
                 rmin[near] = rn
                 best[near] = bn
                 tb[near] = tn

@@ -164,6 +164,10 @@ class WalkOnSpheres:
             estimator is unchanged.
         far_factor: see ``grid`` (>= 1; 1 skips the most queries, measured fastest).
         grid_max: nodes per axis at most (memory and setup time grow as its cube).
+        surface_fit: point clouds: near the samples, measure the distance to local surface
+            fits and end walks in a thin shell on them (:mod:`heatfields.wos.surface_fit`),
+            which removes most of the ``O(epsilon)`` shell bias; False keeps the sample shell.
+        fit_epsilon: shell width [m] on the fitted surfaces (default ``0.1 h`` per cloud).
 
     Setup (k-d trees, covering radii, the ball, the grid) happens here; :meth:`estimate` is
     the cheap, batched query. Attributes: ``epsilon`` and ``covering_radius`` ``(B,)`` [m]
@@ -174,7 +178,8 @@ class WalkOnSpheres:
 
     def __init__(self, scene: Scene, epsilon: float | None = None, *, max_steps: int = 100_000,
                  backend: str = "auto", value_at_infinity=None, center=None, radius: float | None = None,
-                 leafsize: int = 32, grid="auto", far_factor: float = 1.0, grid_max: int = 48):
+                 leafsize: int = 32, grid="auto", far_factor: float = 1.0, grid_max: int = 48,
+                 surface_fit: bool = True, fit_epsilon: float | None = None):
         if not isinstance(scene, Scene):
             raise InputError(f"scene must be a heatfields.wos.Scene, got {type(scene).__name__}")
         if len(scene) == 0:
@@ -287,6 +292,7 @@ class WalkOnSpheres:
             self.covering_estimate.append(est)
         self.epsilon = np.asarray(eps)
         self.covering_radius = np.asarray(delta)
+        self.surface_fits = self._surface_fits(bool(surface_fit), fit_epsilon)
         if self.bounded:
             known_ids = {id(b) for b in known}
             need = max((b.bounding_radius_about(c) + e for b, e in zip(self.boundaries, eps) if id(b) in known_ids),
@@ -323,6 +329,25 @@ class WalkOnSpheres:
         return (f"WalkOnSpheres({len(self.boundaries)} boundaries, {self.kind}, backend={self.backend}, "
                 f"epsilon={np.round(self.epsilon, 6).tolist()}, {ball})")
 
+    def _surface_fits(self, on: bool, fit_epsilon):
+        """Per boundary: a :class:`~heatfields.wos.surface_fit.SurfaceFit` (clouds with a
+        covering radius > 0, when ``on``) or None."""
+        from .surface_fit import fit_local_surfaces
+
+        fe = None if fit_epsilon is None else check_positive(fit_epsilon, "fit_epsilon")
+        out = []
+        for b, dl in zip(self.boundaries, self.covering_radius):
+            if not on or b.kind != "cloud" or dl <= 0:
+                out.append(None)
+                continue
+            out.append(fit_local_surfaces(b.shape, patch=float(dl), epsilon_fit=fe if fe is not None else 0.1 * b.shape.h))
+        return out
+
+    def _fit_rows(self, i: int) -> np.ndarray:
+        """``(N, 7)`` rows (normal, c0, c1, c2, reach) of boundary ``i``'s surface fit."""
+        f = self.surface_fits[i]
+        return np.ascontiguousarray(np.column_stack([f.normals, f.c0, f.c1, f.c2, f.reach]))
+
     def _kernel_plan(self):
         if self._kernel is None:
             from ._kdforest import KDForest
@@ -334,7 +359,19 @@ class WalkOnSpheres:
             p_params = np.zeros((len(prims), 16))
             for r, i in enumerate(prims):
                 p_params[r] = self.boundaries[i].shape._numba_params()
+            f_fit = np.zeros((forest.pts.shape[0], 7))
+            c_patch = np.zeros(len(clouds))
+            c_fine = np.zeros(len(clouds))
+            off = 0
+            for r, i in enumerate(clouds):
+                n_i = self.boundaries[i].shape.n_points
+                if self.surface_fits[i] is not None:
+                    f_fit[off:off + n_i] = self._fit_rows(i)[forest.sample[off:off + n_i]]
+                    c_patch[r] = self.surface_fits[i].patch
+                    c_fine[r] = self.surface_fits[i].epsilon_fit
+                off += n_i
             self._kernel = {
+                "f_fit": np.ascontiguousarray(f_fit), "c_patch": c_patch, "c_fine": c_fine,
                 "order": np.array(clouds + prims, dtype=np.int64),
                 "forest": forest,
                 "c_eps": self.epsilon[clouds].copy() if clouds else np.zeros(0),
@@ -443,7 +480,7 @@ class WalkOnSpheres:
             walk_kernel(np.ascontiguousarray(x0), n_walks, np.uint64(seed), np.int64(gid0),
                         fo.box, fo.right, fo.start, fo.end, fo.roots, fo.pts, fo.sample,
                         plan["c_eps"], plan["c_delta"], plan["p_code"], plan["p_params"], plan["p_eps"],
-                        ug, G, go, gs, gn, self.t_far,
+                        plan["f_fit"], plan["c_patch"], plan["c_fine"], ug, G, go, gs, gn, self.t_far,
                         bool(self.bounded), self.center, float(self.radius), self.max_steps,
                         status, steps, tb, tidx, tpos)
             order = plan["order"]
@@ -453,7 +490,11 @@ class WalkOnSpheres:
 
         return walk_numpy(x0, n_walks, seed, gid0, self._dist_fns(), self.epsilon, self.covering_radius,
                           bool(self.bounded), self.center, float(self.radius), self.max_steps,
-                          self._grid_args(), self.t_far)
+                          self._grid_args(), self.t_far, fits=self._numpy_fits())
+
+    def _numpy_fits(self):
+        return [None if f is None else (np.asarray(b.shape.points), self._fit_rows(i), f.patch, f.epsilon_fit)
+                for i, (b, f) in enumerate(zip(self.boundaries, self.surface_fits))]
 
     # ------------------------------------------------------------------ boundary values
     def _eval_callable(self, b, f, pts):
@@ -481,7 +522,9 @@ class WalkOnSpheres:
             if mode == "array":
                 v = b.data[sidx]
             else:
-                v = self._eval_callable(b, b.data, b.shape.points[sidx])
+                fit = self.surface_fits[self.boundaries.index(b)]
+                at = b.shape.points[sidx] if fit is None else fit.project(np.asarray(b.shape.points), sidx, pos)
+                v = self._eval_callable(b, b.data, at)
             return v[:, None], one
         if b.kind == "primitive":
             if mode == "constant":
