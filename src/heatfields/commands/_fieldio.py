@@ -21,8 +21,14 @@ def add_field_arguments(p: argparse.ArgumentParser, *, default_keypoints: str = 
     p.add_argument("--viewpoint", default=None,
                    help="camera position 'x,y,z' [m] for a single-view scan (normals then face it)")
     p.add_argument("--merge-duplicates", action="store_true", help="merge coincident points instead of refusing them")
-    p.add_argument("--keep-piece", action="store_true",
-                   help="if the cloud has disconnected pieces, build the field on the keypoints' piece only")
+    p.add_argument("--fragments", choices=("keep", "refuse"), default="keep",
+                   help="a cloud in disconnected pieces: 'keep' (default) builds the field on the piece holding the "
+                        "keypoints (the largest for automatic keypoints) and reports the pieces dropped; 'refuse' "
+                        "exits 2 naming them")
+    p.add_argument("--refuse-fragments", dest="fragments", action="store_const", const="refuse",
+                   help="same as --fragments refuse")
+    p.add_argument("--keep-piece", dest="fragments", action="store_const", const="keep",
+                   help=argparse.SUPPRESS)  # the former opt-in, now the default
     p.add_argument("--out", type=Path, default=None, help="output folder (default heatfields-out/<command>/<file stem>)")
     p.add_argument("--seed", type=int, default=0, help="random seed for the walks")
 
@@ -64,14 +70,99 @@ def load_cloud(args):
         kw["viewpoint"] = vp
     if args.merge_duplicates:
         kw["on_duplicates"] = "merge"
-    return load(args.cloud, as_cloud=True, **kw)
+    with _printed_warnings():
+        cloud = load(args.cloud, as_cloud=True, **kw)
+    report_normals(cloud)
+    return cloud
+
+
+class _printed_warnings:
+    """Catch HeatfieldsWarnings of a block and print each as one 'warning:' line on stderr."""
+
+    def __enter__(self):
+        import warnings
+
+        from ..errors import HeatfieldsWarning
+
+        self._cm = warnings.catch_warnings(record=True)
+        self.caught = self._cm.__enter__()
+        warnings.simplefilter("always", HeatfieldsWarning)
+        return self
+
+    def __exit__(self, *exc):
+        import sys
+        import warnings
+
+        from ..errors import HeatfieldsWarning
+
+        self._cm.__exit__(*exc)
+        for w in self.caught:
+            if issubclass(w.category, HeatfieldsWarning):
+                print(f"warning: {w.message}", file=sys.stderr)
+            else:
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        return False
+
+
+def report_normals(cloud) -> dict:
+    """Print (stderr) which rule oriented the cloud's normals, and its warning if the camera
+    side was a guess; returns the report."""
+    import sys
+
+    with _printed_warnings():
+        _ = cloud.normals
+    rep = cloud.normals_report
+    print(f"{cloud.name or 'cloud'}: normals [{rep['rule']}] {rep['detail']}", file=sys.stderr)
+    return rep
+
+
+def file_rows_to_cloud(cloud, rows, flag: str = "--keypoints"):
+    """Map row indices of the input file to rows of ``cloud`` (after dropped non-finite rows and
+    merged duplicates, ``cloud.kept_index``)."""
+    kept = np.asarray(cloud.kept_index)
+    out = []
+    for r in rows:
+        r = int(r)
+        j = int(np.searchsorted(kept, r))
+        if j < kept.size and kept[j] == r:
+            out.append(j)
+        elif r < 0 or r > kept[-1]:
+            raise InputError(f"{flag}: row {r} is not a point of {cloud.name or 'the file'} (rows 0..{kept[-1]})")
+        else:
+            raise InputError(f"{flag}: row {r} of the file was dropped when loading (non-finite coordinates or a "
+                             "duplicate merged into an earlier row); pick another point")
+    return tuple(np.int64(i) for i in out)
 
 
 def build_field(args, cloud):
+    import sys
+
+    from ..errors import GeometryError
     from ..fields import OrientationField
 
-    return OrientationField(cloud, keypoints=parse_keypoints(args.keypoints), beta=args.beta,
-                            disconnected="keypoint_piece" if args.keep_piece else "raise")
+    kp = parse_keypoints(args.keypoints)
+    if isinstance(kp, tuple):
+        kp = file_rows_to_cloud(cloud, kp)
+    try:
+        field = OrientationField(cloud, keypoints=kp, beta=args.beta,
+                                 disconnected="keypoint_piece" if args.fragments == "keep" else "raise")
+    except GeometryError as exc:
+        if args.fragments == "refuse" and "disconnected pieces" in str(exc):
+            raise InputError(f"--fragments refuse: {exc}") from None
+        raise
+    field.source_index = np.asarray(cloud.kept_index)
+    if field.dropped_sizes:
+        d = field.dropped_sizes
+        print(f"{cloud.name or 'cloud'}: kept the piece of {field.n_points} points holding the keypoints; dropped "
+              f"{len(d)} disconnected piece(s) of {sum(d)} points (sizes {d[:10]}{' ...' if len(d) > 10 else ''}); "
+              "--fragments refuse to stop instead", file=sys.stderr)
+    return field
+
+
+def fragments_summary(field) -> dict:
+    d = list(field.dropped_sizes)
+    return {"policy": "keep", "kept_points": int(field.n_points), "dropped_pieces": len(d),
+            "dropped_points": int(sum(d)), "dropped_sizes": d[:100]}
 
 
 def out_dir(args, command: str) -> Path:
@@ -98,6 +189,8 @@ def field_summary(field) -> dict:
         "preprocessing_s": dict(field.timings),
         "preprocessing_total_s": field.preprocessing_time,
         "kept_points": int(field.kept_index.size),
+        "fragments": fragments_summary(field),
+        "normals": {k: v for k, v in (field.cloud.normals_report or {}).items() if k != "pieces"},
     }
 
 
@@ -109,9 +202,12 @@ def write_field_outputs(out: Path, field, title: str, trajectories=(), extra: di
 
     out.mkdir(parents=True, exist_ok=True)
     kp_pos = field.cloud.points[field.keypoints.indices]
+    # kept_index: rows of the input file (through dropped pieces, non-finite rows, merged duplicates)
+    src = getattr(field, "source_index", None)
+    kept = field.kept_index if src is None else np.asarray(src)[field.kept_index]
     arrays = dict(points=field.cloud.points, frames=field.surface_frames, progress=field.progress,
                   keypoint_indices=field.keypoints.indices, keypoint_values=field.keypoints.values,
-                  singular=field.singular, kept_index=field.kept_index)
+                  singular=field.singular, kept_index=kept, keypoint_rows=kept[field.keypoints.indices])
     if field.u is not None:
         arrays["u"] = field.u
     for name, tr in trajectories:

@@ -35,19 +35,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--beta", type=float, default=None, help="diffusion time / h^2 (default: automatic)")
     p.add_argument("--start", type=int, default=None, help="start point index (default: nearest the centroid)")
     p.add_argument("--metric-every", type=int, default=10, help="steps between metric samples (default 10)")
+    p.add_argument("--viewpoint", default=None,
+                   help="camera position 'x,y,z' [m] for a single-view scan (normals then face it; default: the "
+                        "file's viewpoint, else the automatic rule, printed)")
     p.set_defaults(func=_run)
 
 
 def _run(args) -> int:
+    from ._fieldio import parse_vector
+
     s = run_cover(args.cloud, steps=args.steps, out_dir=args.out, target=args.target, n_eigs=args.eigs,
-                  beta=args.beta, start=args.start, metric_every=args.metric_every)
+                  beta=args.beta, start=args.start, metric_every=args.metric_every,
+                  viewpoint=parse_vector(args.viewpoint, "--viewpoint"))
     print(f"covered {s['n_points']} points for {s['steps']} steps ({s['steps_per_s']:.0f} steps/s): "
           f"metric {s['metric_initial']:.4g} -> {s['metric_final']:.4g}; wrote {args.out}")
     return 0
 
 
 def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", target=None, n_eigs: int = 200,
-              beta: float | None = None, start=None, metric_every: int = 10) -> dict:
+              beta: float | None = None, start=None, metric_every: int = 10, viewpoint=None) -> dict:
     """Run the ``cover`` command's work and return its summary (see the module docstring)."""
     import warnings
 
@@ -64,9 +70,10 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
     steps = check_int(steps, "steps", minimum=1)
     metric_every = check_int(metric_every, "metric_every", minimum=1)
     t0 = time.perf_counter()
-    cloud = load(cloud_path)
-    if cloud.__class__.__name__ == "Mesh":
-        cloud = load(cloud_path, as_cloud=True)
+    from ._fieldio import report_normals
+
+    cloud = load(cloud_path, as_cloud=True, **({} if viewpoint is None else {"viewpoint": viewpoint}))
+    normals = report_normals(cloud)
     N = cloud.n_points
     if target is not None:
         try:
@@ -129,6 +136,7 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
         "metric_min": float(metric.min()), "guard_activations": run.guard_count,
         "basis_time_s": t_basis, "run_time_s": t_run, "steps_per_s": steps / max(t_run, 1e-12),
         "total_time_s": time.perf_counter() - t0, "warnings": notes,
+        "normals": {k: v for k, v in normals.items() if k != "pieces"},
         "files": ["view.html", "metric.png", "coverage.png", "trajectory.npz", "summary.json"],
     }
     write_json(out / "summary.json", summary)

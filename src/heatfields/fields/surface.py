@@ -142,8 +142,9 @@ class OrientationField:
             ``max(5 h, 5% of the bounding-box diagonal)``).
         disconnected: what to do when the cloud has several disconnected pieces: "raise"
             (default, :class:`GeometryError` naming the piece sizes and the keypoints' piece) or
-            "keypoint_piece" (build the field on the piece(s) holding the keypoints only;
-            :attr:`kept_index` maps back to the input points).
+            "keypoint_piece" (build the field on the piece(s) holding the keypoints only -- the
+            largest piece for ``"auto"`` and ``"boundary"`` keypoints; :attr:`kept_index` maps
+            back to the input points, :attr:`dropped_sizes` lists the pieces left out).
         min_elongation: elongation check of ``keypoints="auto"`` (see
             :func:`~heatfields.fields.auto_keypoints`).
         solver: an existing :class:`~heatfields.HeatSolver` on this geometry's Laplacian with the
@@ -186,6 +187,7 @@ class OrientationField:
         if disconnected not in ("raise", "keypoint_piece"):
             raise InputError(f"disconnected must be 'raise' or 'keypoint_piece', got {disconnected!r}")
         self.kept_index = np.arange(cloud.n_points)
+        self.dropped_sizes: list[int] = []  # sizes of the pieces left out (disconnected="keypoint_piece")
         tol = snap_tolerance if snap_tolerance is not None else max(5 * cloud.h, 0.05 * cloud.bbox_diagonal)
         tol = check_positive(tol, "snap_tolerance")
 
@@ -205,12 +207,11 @@ class OrientationField:
             if isinstance(kp_spec, Keypoints):
                 check_pieces(labels, kp_spec)
                 pieces = np.unique(labels[kp_spec.indices])
-            elif kp_spec == "boundary":
+            elif kp_spec == "boundary" and disconnected == "raise":
                 b = timer("boundary", lambda: boundary_keypoints(cloud))
                 pieces = np.unique(labels[b])
-            else:  # auto: the piece of the surface point nearest the centre
-                _, c = cloud.tree.query(cloud.centroid[None, :], k=1)
-                pieces = np.unique(labels[np.atleast_1d(c)])
+            else:  # automatic keypoints: the largest piece (stray fragments have open boundaries too)
+                pieces = np.array([int(np.argmax(sizes))])
             missing = np.setdiff1d(np.arange(n_comp), pieces)
             if missing.size:
                 if disconnected == "raise":
@@ -218,10 +219,11 @@ class OrientationField:
                         f"the cloud has {n_comp} disconnected pieces (sizes {sizes.tolist()[:8]}); the keypoints are on "
                         f"piece(s) {pieces.tolist()} ({sizes[pieces].tolist()} points) and no field can reach piece(s) "
                         f"{missing.tolist()[:8]} ({sizes[missing].tolist()[:8]} points). Pass "
-                        "disconnected='keypoint_piece' (--keep-piece on the command line) to keep only the keypoints' "
+                        "disconnected='keypoint_piece' (--fragments keep on the command line) to keep only the keypoints' "
                         "piece, or repair the scan"
                     )
                 keep = np.flatnonzero(np.isin(labels, pieces))
+                self.dropped_sizes = sorted(sizes[missing].tolist(), reverse=True)
                 remap = -np.ones(cloud.n_points, dtype=np.int64)
                 remap[keep] = np.arange(keep.size)
                 if isinstance(kp_spec, Keypoints):
@@ -420,6 +422,7 @@ class OrientationField:
         self.geometry = source
         self.cloud = cloud
         self.kept_index = np.arange(cloud.n_points)
+        self.dropped_sizes = []
         self.beta = float("nan") if beta is None else check_positive(beta, "beta")
         self.tau = float("nan") if beta is None else beta * cloud.h**2
         self.n_steps = 1

@@ -10,16 +10,24 @@ Supported (the extension selects the format; pass ``format=`` to override):
 ========  ==============================================================================
 ``.ply``  ascii, binary little / big endian; any scalar property types; ``x y z``,
           ``nx ny nz``, ``red green blue`` (uint8 or float); faces as
-          ``list <n> <i> vertex_indices`` (polygons fan-triangulated); other elements skipped.
+          ``list <n> <i> vertex_indices`` (polygons fan-triangulated); a ``camera`` element
+          (range-scan tools: ``view_px view_py view_pz`` ...) gives the sensor position;
+          other elements skipped.
 ``.obj``  ``v x y z [r g b]``, ``vn``, ``f`` with ``a``, ``a/b``, ``a//c``, ``a/b/c`` forms,
           1-based and negative (relative) indices, polygons fan-triangulated.
 ``.pcd``  ``DATA ascii`` and ``binary`` (``binary_compressed`` is refused); fields ``x y z``,
-          optional ``normal_x normal_y normal_z``, ``rgb`` / ``rgba`` (packed float or uint).
+          optional ``normal_x normal_y normal_z``, ``rgb`` / ``rgba`` (packed float or uint);
+          ``VIEWPOINT`` gives the sensor position (its default identity pose, which PCL
+          and Open3D write for every cloud, is taken as unknown).
 ``.xyz``  whitespace (or comma) columns ``x y z [nx ny nz] [r g b]``; ``#`` comments.
           (``.txt`` too.)
 ``.npy``  an ``(N, 3)`` array, or ``(N, 6)`` with normals (or colours, when not unit).
 ``.npz``  arrays ``points`` (or ``vertices``), optional ``normals``, ``colors``, ``faces``.
 ========  ==============================================================================
+
+A loaded :class:`~heatfields.PointCloud` carries the file's sensor position as ``viewpoint``
+(``viewpoint_source = "file"``), so its normals face the camera; ``save`` writes a cloud's
+viewpoint back (PLY ``camera`` element, PCD ``VIEWPOINT``).
 
 Every failure to read (missing, unreadable, unknown extension, truncated, malformed) raises
 :class:`~heatfields.errors.FileFormatError` naming the file and what is wrong. Rows whose
@@ -77,6 +85,9 @@ class GeometryData:
         fields: other per-point arrays by name (e.g. PLY ``intensity``, PCD ``curvature``).
         format: "ply", "obj", "pcd", "xyz", "npy" or "npz".
         path: the file.
+        viewpoint: ``(3,)`` sensor position [m] stored in the file (PCD ``VIEWPOINT``
+            translation, PLY ``camera`` element ``view_px view_py view_pz``), or None.
+        viewpoint_note: why a stored viewpoint was not used (e.g. PCL's default pose), or "".
     """
 
     points: np.ndarray
@@ -86,6 +97,8 @@ class GeometryData:
     fields: dict = field(default_factory=dict)
     format: str = ""
     path: str = ""
+    viewpoint: np.ndarray | None = None
+    viewpoint_note: str = ""
 
     @property
     def n_points(self) -> int:
@@ -391,7 +404,20 @@ def _read_ply(path: Path) -> GeometryData:
         fl = f[key]
         faces = _fan(np.asarray(fl, dtype=np.int64)) if isinstance(fl, np.ndarray) else _triangulate(fl, path)
         _check_faces(faces, pts.shape[0], path)
-    return GeometryData(pts, normals, colors, faces, fields, "ply", str(path))
+    d = GeometryData(pts, normals, colors, faces, fields, "ply", str(path))
+    d.viewpoint = _ply_viewpoint(data.get("camera"), path)
+    return d
+
+
+def _ply_viewpoint(cam, path) -> np.ndarray | None:
+    """Sensor position of a PLY ``camera`` element (range-scan format: ``view_px view_py
+    view_pz``, then axes and intrinsics, which are not needed here); the first record."""
+    if not cam or not all(k in cam for k in ("view_px", "view_py", "view_pz")):
+        return None
+    v = np.array([np.asarray(cam[k], dtype=np.float64).reshape(-1)[0] for k in ("view_px", "view_py", "view_pz")])
+    if not np.all(np.isfinite(v)):
+        raise _fail(path, f"PLY camera element has a non-finite view point {v.tolist()}")
+    return v
 
 
 def _write_ply(path: Path, d: GeometryData, *, binary: bool = True, big_endian: bool = False,
@@ -422,6 +448,8 @@ def _write_ply(path: Path, d: GeometryData, *, binary: bool = True, big_endian: 
     F = d.faces
     if F is not None:
         lines += [f"element face {F.shape[0]}", "property list uchar int vertex_indices"]
+    if d.viewpoint is not None:
+        lines += ["element camera 1"] + [f"property double view_p{c}" for c in "xyz"]
     lines.append("end_header")
     header = ("\n".join(lines) + "\n").encode("ascii")
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
@@ -437,6 +465,8 @@ def _write_ply(path: Path, d: GeometryData, *, binary: bool = True, big_endian: 
                 fr["n"] = 3
                 fr["v"] = F
                 fh.write(fr.tobytes())
+            if d.viewpoint is not None:
+                fh.write(np.asarray(d.viewpoint, dtype=e + "f8").tobytes())
         else:
             fmts = []
             for _, c, _ in props:
@@ -448,6 +478,8 @@ def _write_ply(path: Path, d: GeometryData, *, binary: bool = True, big_endian: 
             fh.write("".join(row % tuple(r) + "\n" for r in table).encode("ascii"))
             if F is not None:
                 fh.write("".join(f"3 {a} {b} {c}\n" for a, b, c in F.tolist()).encode("ascii"))
+            if d.viewpoint is not None:
+                fh.write((" ".join("%.17g" % v for v in np.asarray(d.viewpoint, dtype=float)) + "\n").encode("ascii"))
 
 
 # ====================================================================== OBJ
@@ -686,7 +718,29 @@ def _read_pcd(path: Path) -> GeometryData:
             used.add(key)
             break
     fields = {k: np.asarray(a) for k, a in cols.items() if k not in used and not k.startswith("_")}
-    return GeometryData(pts, normals, colors, None, fields, "pcd", str(path))
+    d = GeometryData(pts, normals, colors, None, fields, "pcd", str(path))
+    d.viewpoint, d.viewpoint_note = _pcd_viewpoint(hdr.get("VIEWPOINT"), raw, path)
+    return d
+
+
+def _pcd_viewpoint(tok, raw: bytes, path) -> tuple[np.ndarray | None, str]:
+    """Sensor position from a PCD ``VIEWPOINT tx ty tz qw qx qy qz`` line. PCL and Open3D write
+    the identity pose ``0 0 0 1 0 0 0`` for every cloud, whatever its frame, so that pose is
+    taken as unknown (a note says so); so is any pose in a file heatfields wrote without one."""
+    if tok is None:
+        return None, ""
+    try:
+        v = np.array([float(t) for t in tok[:7]])
+    except ValueError:
+        raise _fail(path, f"malformed PCD VIEWPOINT line {' '.join(tok)!r}") from None
+    if v.size != 7 or not np.all(np.isfinite(v)):
+        raise _fail(path, f"PCD VIEWPOINT needs 7 finite numbers (tx ty tz qw qx qy qz), got {' '.join(tok)!r}")
+    if b"# heatfields: viewpoint unknown" in raw[:4096]:
+        return None, ""
+    if np.array_equal(v, [0, 0, 0, 1, 0, 0, 0]):
+        return None, ("the PCD VIEWPOINT is the default identity pose, which PCL and Open3D write for every cloud, so it "
+                      "was not taken as the camera (pass --viewpoint 0,0,0 if the points are in the sensor frame)")
+    return v[:3].copy(), ""
 
 
 def _write_pcd(path: Path, d: GeometryData, *, binary: bool = True, dtype: str = "float32") -> None:
@@ -706,7 +760,7 @@ def _write_pcd(path: Path, d: GeometryData, *, binary: bool = True, dtype: str =
     N = d.points.shape[0]
     all_names = names + (["rgb"] if rgb is not None else [])
     head = [
-        "# .PCD v0.7 - written by heatfields",
+        "# .PCD v0.7 - written by heatfields" + ("" if d.viewpoint is not None else "\n# heatfields: viewpoint unknown"),
         "VERSION 0.7",
         "FIELDS " + " ".join(all_names),
         "SIZE " + " ".join([str(size)] * len(names) + (["4"] if rgb is not None else [])),
@@ -714,7 +768,7 @@ def _write_pcd(path: Path, d: GeometryData, *, binary: bool = True, dtype: str =
         "COUNT " + " ".join(["1"] * len(all_names)),
         f"WIDTH {N}",
         "HEIGHT 1",
-        "VIEWPOINT 0 0 0 1 0 0 0",
+        _pcd_viewpoint_line(d.viewpoint),
         f"POINTS {N}",
         "DATA " + ("binary" if binary else "ascii"),
     ]
@@ -738,6 +792,12 @@ def _write_pcd(path: Path, d: GeometryData, *, binary: bool = True, dtype: str =
                     s += " %.9g" % float(rgb[i])
                 lines.append(s)
             fh.write(("\n".join(lines) + "\n").encode("ascii"))
+
+
+def _pcd_viewpoint_line(vp) -> str:
+    if vp is None:
+        return "VIEWPOINT 0 0 0 1 0 0 0"
+    return "VIEWPOINT " + " ".join("%.17g" % float(x) for x in vp) + " 1 0 0 0"
 
 
 # ====================================================================== XYZ
@@ -944,6 +1004,7 @@ def load(path, *, as_cloud: bool = False, format: str | None = None, columns: st
     """
     d = load_data(path, format=format, columns=columns)
     kwargs.setdefault("name", Path(os.fspath(path)).stem)
+    _viewpoint_kwargs(d, kwargs, mesh=d.faces is not None and not as_cloud)
     colors = d.colors_float()
     finite = np.all(np.isfinite(d.points), axis=1)
     if d.faces is not None:
@@ -971,7 +1032,24 @@ def load(path, *, as_cloud: bool = False, format: str | None = None, columns: st
         normals = None
     if normals is not None and np.any(np.linalg.norm(normals, axis=1) < 1e-12):
         normals = None  # zero normals mean "unknown" in many writers; estimate instead
-    return PointCloud(pts, normals=normals, colors=colors, **kwargs)
+    cloud = PointCloud(pts, normals=normals, colors=colors, **kwargs)
+    if not finite.all():  # kept_index maps to the file's rows
+        cloud.kept_index = np.flatnonzero(finite)[cloud.kept_index]
+    return cloud
+
+
+def _viewpoint_kwargs(d: GeometryData, kwargs: dict, mesh: bool) -> None:
+    """The file's viewpoint goes to the PointCloud (source "file") unless the caller gave one."""
+    if mesh:
+        return
+    kwargs.setdefault("warn_ambiguous", True)
+    if kwargs.get("viewpoint") is not None:
+        kwargs.setdefault("viewpoint_source", "user")
+    elif d.viewpoint is not None:
+        kwargs["viewpoint"] = d.viewpoint
+        kwargs["viewpoint_source"] = "file"
+    elif d.viewpoint_note:
+        warnings.warn(f"{d.path}: {d.viewpoint_note}", HeatfieldsWarning, stacklevel=3)
 
 
 def _as_data(geom, write_normals) -> GeometryData:
@@ -989,7 +1067,9 @@ def _as_data(geom, write_normals) -> GeometryData:
         nrm = None
         if write_normals is True or (write_normals is None and known):
             nrm = np.asarray(geom.normals)
-        return GeometryData(np.asarray(geom.points), nrm, None if geom.colors is None else np.asarray(geom.colors))
+        vp = None if geom.viewpoint is None else np.asarray(geom.viewpoint, dtype=np.float64)
+        return GeometryData(np.asarray(geom.points), nrm, None if geom.colors is None else np.asarray(geom.colors),
+                            viewpoint=vp)
     try:
         arr = np.asarray(geom, dtype=np.float64)
     except (TypeError, ValueError):

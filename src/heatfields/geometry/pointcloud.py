@@ -16,7 +16,8 @@ from .._kdtree import KDTree
 from .._validation import as_finite_array, as_index_array, as_points, check_int
 from ..errors import GeometryError, HeatfieldsWarning, InputError
 
-__all__ = ["PointCloud", "pca_normals", "orient_normals", "boundary_mask", "tangent_frames_from_normals"]
+__all__ = ["PointCloud", "pca_normals", "orient_normals", "oriented_normals_with_rule", "boundary_mask",
+           "tangent_frames_from_normals"]
 
 
 def pca_normals(points: np.ndarray, nbr_idx: np.ndarray) -> np.ndarray:
@@ -53,6 +54,19 @@ def orient_normals(
         flip = np.einsum("ij,ij->i", n, v[None, :] - points) < 0
         n[flip] *= -1
         return n
+    sign, labels, n_comp = _mst_signs(n, nbr_idx)
+    for c in range(n_comp):
+        members = np.flatnonzero(labels == c)
+        nc = n[members] * sign[members, None]
+        centroid = points[members].mean(axis=0)
+        if np.sum(np.einsum("ij,ij->i", nc, points[members] - centroid)) < 0:
+            sign[members] *= -1
+    return n * sign[:, None]
+
+
+def _mst_signs(n: np.ndarray, nbr_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Relative signs ``(N,)`` that make ``n`` consistent along a minimum spanning tree of the
+    k-NN graph (weights ``1 - |n_i . n_j|``), the tree's piece labels ``(N,)`` and count."""
     N, k = nbr_idx.shape
     rows = np.repeat(np.arange(N), k)
     cols = nbr_idx.ravel()
@@ -82,11 +96,70 @@ def orient_normals(
         for node in order[1:].tolist():
             s_list[node] = s_list[pred_list[node]] * rel_list[node]
         sign[:] = s_list
-        nc = n[members] * sign[members, None]
-        centroid = points[members].mean(axis=0)
-        if np.sum(np.einsum("ij,ij->i", nc, points[members] - centroid)) < 0:
-            sign[members] *= -1
-    return n * sign[:, None]
+    return sign, labels, n_comp
+
+
+def oriented_normals_with_rule(points, normals, nbr_idx, viewpoint=None, viewpoint_source: str = "user",
+                               min_piece: int = 50) -> tuple[np.ndarray, dict]:
+    """Orient ``normals`` like :func:`orient_normals`, choosing the camera side by the rules of
+    :mod:`heatfields.geometry.viewpoint`; returns ``(normals, report)``.
+
+    ``report``: ``rule`` ("file", "user", "auto"), ``detail`` (one line saying what was done),
+    ``ambiguous`` (an open scan whose side is a guess), ``viewpoint`` (the camera position used,
+    or None), ``agreement`` (with a viewpoint: the fraction of normals on which facing it agrees
+    with a consistent orientation of the surface; low values mean a merged multi-view cloud or
+    a wrong viewpoint). Pieces under ``min_piece`` points point outward.
+    """
+    from .viewpoint import camera_side
+
+    n0 = np.asarray(normals, dtype=np.float64)
+    sign, labels, n_comp = _mst_signs(n0, nbr_idx)
+    mst = n0 * sign[:, None]
+    if viewpoint is not None:
+        v = as_finite_array(viewpoint, "viewpoint", shape=(3,))
+        out = orient_normals(points, n0, nbr_idx, v)
+        agree = 0
+        for c in range(n_comp):
+            m = labels == c
+            same = int(np.sum(np.einsum("ij,ij->i", out[m], mst[m]) > 0))
+            agree += max(same, int(m.sum()) - same)
+        frac = agree / max(n0.shape[0], 1)
+        detail = (f"normals face the camera at {np.round(v, 4).tolist()} ({viewpoint_source} viewpoint; "
+                  f"{100 * frac:.1f}% agree with a consistent orientation)")
+        return out, {"rule": viewpoint_source, "detail": detail, "ambiguous": False, "viewpoint": v.tolist(),
+                     "agreement": frac}
+    sizes = np.bincount(labels, minlength=n_comp)
+    # the boundary test does not depend on the normals' signs: pieces without open boundary
+    # (closed surfaces) point outward without the visibility programme
+    edge = boundary_mask(points, tangent_frames_from_normals(n0), nbr_idx)
+    rules, amb, cams = [], [], []
+    for c in np.argsort(-sizes):
+        members = np.flatnonzero(labels == c)
+        if members.size < min_piece:
+            centroid = points[members].mean(axis=0)
+            if np.sum(np.einsum("ij,ij->i", mst[members], points[members] - centroid)) < 0:
+                sign[members] *= -1
+            continue
+        if np.mean(edge[members]) < 0.002:
+            centroid = points[members].mean(axis=0)
+            if np.sum(np.einsum("ij,ij->i", mst[members], points[members] - centroid)) < 0:
+                sign[members] *= -1
+            rules.append("closed")
+            continue
+        d = camera_side(points[members], mst[members])
+        sign[members] *= d.sign
+        rules.append(d.rule)
+        if d.ambiguous:
+            amb.append(int(members.size))
+        if d.camera is not None and not cams:
+            cams.append(d.camera)
+    names = sorted(set(rules), key=rules.index) or ["outward"]
+    detail = "normals by the automatic rule: " + ", ".join(names)
+    if amb:
+        detail += (f" ({len(amb)} open single-view piece(s) of {amb[:3]} points: the camera side cannot be told from "
+                   "the points, the convex side was assumed)")
+    return n0 * sign[:, None], {"rule": "auto", "detail": detail, "ambiguous": bool(amb), "viewpoint": None,
+                                "agreement": None, "pieces": names}
 
 
 def tangent_frames_from_normals(normals: np.ndarray) -> np.ndarray:
@@ -117,6 +190,26 @@ def boundary_mask(points: np.ndarray, frames: np.ndarray, nbr_idx: np.ndarray, m
     return largest > max_gap
 
 
+def _warn_normals(report: dict, name, ambiguous: bool) -> None:
+    label = f"{name}: " if name else ""
+    if ambiguous and report.get("ambiguous"):
+        warnings.warn(
+            f"{label}{report['detail']}. For a concave scan (plate, bowl, inside of a box) seen from its open side "
+            "this is the wrong side: pass the camera position (viewpoint=, --viewpoint x,y,z, or a PCD VIEWPOINT / PLY "
+            "camera element in the file)",
+            HeatfieldsWarning,
+            stacklevel=4,
+        )
+    agree = report.get("agreement")
+    if agree is not None and agree < 0.9:
+        warnings.warn(
+            f"{label}only {100 * agree:.0f}% of the normals facing the {report['rule']} viewpoint agree with a consistent "
+            "orientation of the surface: the cloud is not a single view from there (merged views or a wrong viewpoint?)",
+            HeatfieldsWarning,
+            stacklevel=4,
+        )
+
+
 class PointCloud:
     """A raw point cloud with lazily computed, cached geometry.
 
@@ -126,10 +219,17 @@ class PointCloud:
         colors: optional ``(N, 3)`` colours, uint8 0-255 or float 0-1 (stored as float 0-1).
         k: neighbourhood size for normals, boundary and gradients (default 16).
         viewpoint: optional camera position ``(3,)`` [m]; normals then face it (single-view scans).
+            Without one, the camera side is chosen by the rules of
+            :mod:`heatfields.geometry.viewpoint` (a warning says when it is a guess);
+            :attr:`normals_report` says which rule was used.
         on_duplicates: "raise" (default) or "merge": coincident points (which make the
             Laplacian degenerate) either raise :class:`GeometryError` or are merged, keeping
             the first occurrence (``self.kept_index`` maps back to the input).
         name: optional label.
+        viewpoint_source: where ``viewpoint`` came from, "user" (default) or "file" (reported).
+        warn_ambiguous: warn (:class:`~heatfields.errors.HeatfieldsWarning`) when the camera
+            side of an open scan had to be guessed (default False; ``load`` turns it on for
+            files, i.e. real scans); :attr:`normals_report` records it either way.
 
     Cached attributes: ``h`` (mean nearest-neighbour spacing [m]), ``normals``,
     ``boundary`` (bool mask), ``frames`` (``(N, 3, 3)`` columns t1, t2, n), ``tree``.
@@ -145,6 +245,8 @@ class PointCloud:
         viewpoint=None,
         on_duplicates: str = "raise",
         name: str | None = None,
+        viewpoint_source: str = "user",
+        warn_ambiguous: bool = False,
     ):
         pts = as_points(points, "points")
         self.k = check_int(k, "k", minimum=4)
@@ -195,6 +297,11 @@ class PointCloud:
         self._nn_dist = d2[:, 1]
         self.name = name
         self.viewpoint = None if viewpoint is None else as_finite_array(viewpoint, "viewpoint", shape=(3,))
+        if viewpoint_source not in ("user", "file"):
+            raise InputError(f"viewpoint_source must be 'user' or 'file', got {viewpoint_source!r}")
+        self.viewpoint_source = viewpoint_source
+        self.warn_ambiguous = bool(warn_ambiguous)
+        self.normals_report: dict | None = None
         self._given_normals = None
         if normals is not None:
             nrm = as_finite_array(normals, "normals", shape=(pts.shape[0], 3))
@@ -261,12 +368,24 @@ class PointCloud:
         """``(N, 3)`` unit normals, consistently oriented (see :func:`orient_normals`)."""
         if self._given_normals is not None:
             out = self._given_normals
+            self.normals_report = getattr(self, "_given_report", None) or {
+                "rule": "given", "detail": "normals as given (from the file or the caller)", "ambiguous": False,
+                "viewpoint": None, "agreement": None}
         else:
             idx = self.knn[1]
-            out = orient_normals(self._points, pca_normals(self._points, idx), idx, self.viewpoint)
+            out, self.normals_report = oriented_normals_with_rule(
+                self._points, pca_normals(self._points, idx), idx, self.viewpoint, self.viewpoint_source)
+            _warn_normals(self.normals_report, self.name, self.warn_ambiguous)
         out = np.ascontiguousarray(out)
         out.setflags(write=False)
         return out
+
+    @property
+    def normals_rule(self) -> str:
+        """How the normals were oriented: "given", "file", "user" or "auto" (computes the
+        normals if needed); :attr:`normals_report` has the details."""
+        _ = self.normals
+        return self.normals_report["rule"]
 
     @cached_property
     def frames(self) -> np.ndarray:
@@ -336,14 +455,18 @@ class PointCloud:
     def subset(self, idx, name: str | None = None) -> PointCloud:
         """A new cloud with the points ``idx`` (normals and colours carried over)."""
         i = self.check_indices(idx)
-        return PointCloud(
+        out = PointCloud(
             self._points[i],
             normals=self.normals[i] if self.has_normals else None,
             colors=None if self.colors is None else self.colors[i],
             k=self.k,
             viewpoint=self.viewpoint,
             name=name or self.name,
+            viewpoint_source=self.viewpoint_source,
+            warn_ambiguous=self.warn_ambiguous,
         )
+        out._given_report = self.normals_report if self.has_normals else None
+        return out
 
     def transformed(self, R, t=None) -> PointCloud:
         """Rigidly moved copy ``p' = R p + t`` (normals rotated if already known)."""
@@ -355,7 +478,10 @@ class PointCloud:
         if self.has_normals:
             nrm = self.normals @ R.T
         vp = None if self.viewpoint is None else R @ self.viewpoint + t
-        return PointCloud(self._points @ R.T + t, normals=nrm, colors=self.colors, k=self.k, viewpoint=vp, name=self.name)
+        out = PointCloud(self._points @ R.T + t, normals=nrm, colors=self.colors, k=self.k, viewpoint=vp, name=self.name,
+                         viewpoint_source=self.viewpoint_source)
+        out._given_report = self.normals_report if self.has_normals else None
+        return out
 
     # ------------------------------------------------------------------ operators
     def laplacian(self, n_neighbors: int = 30, mollify_factor: float = 1e-5):

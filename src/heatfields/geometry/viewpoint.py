@@ -1,0 +1,133 @@
+r"""Which side of a scan the camera was on: the rules behind :attr:`PointCloud.normals`.
+
+A consistently oriented surface (signs propagated along a minimum spanning tree of the k-NN
+graph, Hoppe et al. 1992) still has one free sign per connected piece. The rules, in order:
+
+1. **file** / **user**: the sensor position is known (PCD ``VIEWPOINT``, a PLY ``camera``
+   element, or ``viewpoint=`` / ``--viewpoint``): every normal is flipped to face it,
+   ``n . (viewpoint - p) >= 0``.
+2. **auto: visibility**: a camera at ``C`` sees a point only from its front side,
+   ``s n_i . (C - p_i) > 0``, and its field of view is less than a half-space, so ``C``
+   lies outside the convex hull of the scan, in front of a plane ``w . x = min_i w . p_i``.
+   For each sign ``s`` a linear programme (scipy HiGHS) finds the camera that violates
+   these constraints least (total violation ``sum_i max(0, -s n_i . (C - p_i))`` over a
+   subsample, for several viewing directions ``w``, at least half a scan diameter in front of
+   the scan). When exactly one sign admits a camera (at most ``feasible`` = 1% of the points
+   back-facing from it), it is the answer: e.g. the inside of a deep bowl, whose normals span more than a hemisphere,
+   can only have been seen from the opening.
+3. **auto: closed**: neither sign admits one camera (a closed or multi-view surface):
+   normals point outward, ``sum_i n_i . (p_i - c) > 0`` with ``c`` the piece's centroid.
+4. **auto: convex side (ambiguous)**: both signs admit a camera. This is the usual single-
+   view scan: the visible part of a surface is a height field seen along the view axis, and
+   the same points are seen just as well from the mirror side (a plate from above or from
+   below; the front of a ball from outside, or the inside of a bowl of that shape). No
+   geometric rule can tell them apart, so the prior "the camera was on the convex side"
+   (the outward rule of 3: right for scans of solid objects) is used, and a
+   :class:`~heatfields.errors.HeatfieldsWarning` says so: pass the camera position for
+   plates, bowls and other concave scans.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["camera_side", "SideDecision"]
+
+FEASIBLE = 0.01  # fraction of back-facing points below which a camera "sees" a side
+STANDOFF = 0.5  # the camera is at least this many scan diameters in front of the scan
+_MAX_POINTS = 400
+
+
+class SideDecision:
+    """Outcome of :func:`camera_side` for one piece.
+
+    Attributes:
+        sign: +1 keeps the given (consistent) normals, -1 flips them.
+        rule: "visibility", "closed" or "convex side".
+        ambiguous: both sides admit a camera (rule "convex side").
+        violation: ``(v_keep, v_flip)`` fractions of points back-facing from the best camera
+            of each side.
+        camera: ``(3,)`` a camera position consistent with the chosen side [m], or None.
+    """
+
+    def __init__(self, sign, rule, ambiguous, violation, camera):
+        self.sign = int(sign)
+        self.rule = rule
+        self.ambiguous = bool(ambiguous)
+        self.violation = tuple(float(v) for v in violation)
+        self.camera = camera
+
+    def __repr__(self) -> str:
+        return (f"SideDecision(sign={self.sign:+d}, rule={self.rule!r}, ambiguous={self.ambiguous}, "
+                f"violation=({self.violation[0]:.3g}, {self.violation[1]:.3g}))")
+
+
+def _directions(vbar: np.ndarray) -> list[np.ndarray]:
+    axes = [np.array(a, dtype=float) for a in np.vstack([np.eye(3), -np.eye(3)])]
+    out = list(axes)
+    nb = np.linalg.norm(vbar)
+    if nb > 1e-6:
+        w0 = -vbar / nb
+        out.insert(0, w0)
+        out += [w0 + 0.6 * a for a in axes if abs(w0 @ a) < 0.9]
+    return [w / np.linalg.norm(w) for w in out if np.linalg.norm(w) > 1e-9]
+
+
+def _least_violation(P: np.ndarray, N: np.ndarray, diam: float) -> tuple[float, np.ndarray | None]:
+    """The camera that violates the front-side constraints of the points ``P`` with normals
+    ``N`` least (summed violation), outside the hull (in front of a plane ``w . x = min w . p``
+    set back by ``STANDOFF`` diameters), within 20 diameters of the centroid: ``(fraction of
+    points back-facing from it, camera)``."""
+    from scipy.optimize import linprog
+    from scipy.sparse import csr_matrix, hstack, identity, vstack
+
+    m = P.shape[0]
+    c0 = P.mean(axis=0)
+    L = 20.0 * diam
+    # variables: C (3), slack (m) >= 0; minimise sum slack
+    # front side: N_i . C + xi_i >= N_i . p_i   ->  -N_i . C - xi_i <= -N_i . p_i
+    A_front = hstack([csr_matrix(-N), -identity(m, format="csr")])
+    b_front = -np.einsum("ij,ij->i", N, P)
+    cost = np.r_[np.zeros(3), np.ones(m)]
+    bounds = [(c0[k] - L, c0[k] + L) for k in range(3)] + [(0.0, None)] * m
+    best, cam = np.inf, None
+    for w in _directions(N.mean(axis=0)):
+        A = vstack([A_front, csr_matrix(np.r_[w, np.zeros(m)][None, :])], format="csr")
+        b = np.r_[b_front, float(np.min(P @ w)) - STANDOFF * diam]
+        res = linprog(cost, A_ub=A, b_ub=b, bounds=bounds, method="highs")
+        if res.status == 0 and res.fun < best:
+            best, cam = float(res.fun), res.x[:3].copy()
+            if best <= 1e-12:
+                break
+    if cam is None:
+        return 1.0, None
+    return float(np.mean(np.einsum("ij,ij->i", N, cam - P) < -1e-9 * diam)), cam
+
+
+def camera_side(points: np.ndarray, normals: np.ndarray, *, feasible: float = FEASIBLE) -> SideDecision:
+    """Choose the global sign of one consistently oriented piece (module doc, rules 2-4).
+
+    Args:
+        points: ``(n, 3)`` the piece's points [m].
+        normals: ``(n, 3)`` its consistently oriented unit normals (either global sign).
+        feasible: fraction of back-facing points below which a side admits a camera.
+    """
+    P = np.asarray(points, dtype=np.float64)
+    N = np.asarray(normals, dtype=np.float64)
+    c = P.mean(axis=0)
+    outward = 1 if np.sum(np.einsum("ij,ij->i", N, P - c)) >= 0 else -1
+    diam = float(np.linalg.norm(P.max(axis=0) - P.min(axis=0)))
+    if P.shape[0] < 8 or diam <= 0:
+        return SideDecision(outward, "closed", False, (np.nan, np.nan), None)
+    sel = np.linspace(0, P.shape[0] - 1, min(P.shape[0], _MAX_POINTS)).astype(np.int64)
+    Ps, Ns = P[sel], N[sel]
+    v_keep, cam_keep = _least_violation(Ps, Ns, diam)
+    v_flip, cam_flip = _least_violation(Ps, -Ns, diam)
+    ok_keep, ok_flip = v_keep < feasible, v_flip < feasible
+    if ok_keep and not ok_flip:
+        return SideDecision(1, "visibility", False, (v_keep, v_flip), cam_keep)
+    if ok_flip and not ok_keep:
+        return SideDecision(-1, "visibility", False, (v_keep, v_flip), cam_flip)
+    if not ok_keep and not ok_flip:
+        return SideDecision(outward, "closed", False, (v_keep, v_flip), None)
+    return SideDecision(outward, "convex side", True, (v_keep, v_flip), cam_keep if outward > 0 else cam_flip)

@@ -1,0 +1,216 @@
+"""Normals of single-view scans (issue 9 part 3): the sensor position carried by the file (PCD
+VIEWPOINT, PLY camera element) or given by the user, else the automatic rule of
+heatfields.geometry.viewpoint, which decides where visibility decides and warns where the side
+of an open scan is a guess. Scans are virtual: a dense surface sampled through a z-buffer
+from a pinhole camera, one point per pixel, as an RGB-D frame."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from heatfields.errors import FileFormatError, HeatfieldsWarning
+from heatfields.geometry.io import load, load_data, save
+from heatfields.geometry.pointcloud import PointCloud
+from heatfields.geometry.viewpoint import camera_side
+
+
+def virtual_scan(P: np.ndarray, camera, target, pixel: float = 0.012, rng=0) -> np.ndarray:
+    """The points of the dense surface samples ``P`` that a pinhole camera at ``camera`` looking
+    at ``target`` sees first: image coordinates binned by ``pixel`` (radians), nearest point per
+    pixel kept (a z-buffer), with 0.2 mm depth noise."""
+    C = np.asarray(camera, dtype=float)
+    z = np.asarray(target, dtype=float) - C
+    z /= np.linalg.norm(z)
+    x = np.cross(z, [0.0, 0.0, 1.0] if abs(z[2]) < 0.9 else [1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    V = P - C
+    depth = V @ z
+    front = depth > 1e-9
+    u = np.floor((V @ x)[front] / depth[front] / pixel).astype(np.int64)
+    v = np.floor((V @ y)[front] / depth[front] / pixel).astype(np.int64)
+    dist = np.linalg.norm(V[front], axis=1)
+    key = (u - u.min()) * (v.max() - v.min() + 1) + (v - v.min())
+    order = np.lexsort((dist, key))
+    first = order[np.r_[True, key[order][1:] != key[order][:-1]]]
+    pts = P[front][first]
+    ray = (pts - C) / np.linalg.norm(pts - C, axis=1, keepdims=True)
+    return pts + np.random.default_rng(rng).normal(scale=2e-4, size=(pts.shape[0], 1)) * ray
+
+
+def sphere_samples(n: int, radius: float) -> np.ndarray:
+    i = np.arange(n) + 0.5
+    zz = 1.0 - 2.0 * i / n
+    phi = np.pi * (1.0 + 5**0.5) * i
+    r = np.sqrt(1.0 - zz * zz)
+    return radius * np.stack([r * np.cos(phi), r * np.sin(phi), zz], axis=1)
+
+
+def deep_bowl(n: int = 400_000, radius: float = 0.1) -> np.ndarray:
+    """A sphere cut at z = 0.3 R, open at the top: deeper than a hemisphere (the wall overhangs)."""
+    S = sphere_samples(n, radius)
+    return S[S[:, 2] < 0.3 * radius]
+
+
+def shallow_plate(n: int = 250_000, radius: float = 0.1) -> np.ndarray:
+    """A plate: flat bottom of radius 0.6 R and a rim rising as a quarter circle to z = 0.15 R."""
+    rng = np.random.default_rng(1)
+    r = radius * np.sqrt(rng.uniform(0, 1, n))
+    t = rng.uniform(0, 2 * np.pi, n)
+    rim = np.clip((r - 0.6 * radius) / (0.4 * radius), 0.0, 1.0)
+    zz = 0.15 * radius * (1.0 - np.sqrt(1.0 - rim**2))
+    return np.stack([r * np.cos(t), r * np.sin(t), zz], axis=1)
+
+
+def facing(cloud: PointCloud, camera) -> float:
+    """Fraction of normals facing the camera, n . (C - p) > 0."""
+    return float(np.mean(np.einsum("ij,ij->i", cloud.normals, np.asarray(camera) - cloud.points) > 0))
+
+
+BOWL_CAMERAS = [(0.0, 0.0, 0.12), (0.02, 0.01, 0.13), (-0.015, 0.02, 0.15)]
+PLATE_CAMERAS = [(0.0, 0.0, 0.45), (0.12, 0.05, 0.4), (-0.1, -0.2, 0.35)]
+
+
+@pytest.fixture(scope="module")
+def bowl_scans():
+    B = deep_bowl()
+    return [(C, virtual_scan(B, C, (0.0, 0.0, -0.05))) for C in BOWL_CAMERAS]
+
+
+@pytest.fixture(scope="module")
+def plate_scans():
+    Pl = shallow_plate()
+    return [(C, virtual_scan(Pl, C, (0.0, 0.0, 0.0), pixel=0.006)) for C in PLATE_CAMERAS]
+
+
+# ---------------------------------------------------------------------------- file viewpoints
+@pytest.mark.parametrize("fmt", ["pcd", "ply", "ply-ascii"])
+def test_file_viewpoint_orients_every_view(tmp_path, plate_scans, bowl_scans, fmt):
+    """A PCD VIEWPOINT or a PLY camera element (view_px, view_py, view_pz): >= 99% of the
+    normals face the camera, for concave scans from several positions."""
+    for k, (C, pts) in enumerate(plate_scans + bowl_scans):
+        path = tmp_path / f"scan{k}.{fmt[:3]}"
+        save(path, PointCloud(pts, viewpoint=C), binary=fmt != "ply-ascii")
+        assert np.allclose(load_data(path).viewpoint, C)
+        cloud = load(path)
+        assert cloud.normals_rule == "file"
+        assert facing(cloud, C) >= 0.99
+        assert cloud.normals_report["agreement"] > 0.9  # a single view: consistent with facing it
+
+
+def test_ply_camera_element_as_range_scan_tools_write_it(tmp_path):
+    """A PLY camera element with the full range-scan layout (view point, axes, focal, scales,
+    viewport, k1..k4): only the view point is used; the file's other elements still load."""
+    C = np.array([0.05, -0.02, 0.5])
+    pts = virtual_scan(shallow_plate(60_000), C, (0.0, 0.0, 0.0), pixel=0.01)
+    props = ["view_px", "view_py", "view_pz", "x_axisx", "x_axisy", "x_axisz", "y_axisx", "y_axisy", "y_axisz",
+             "z_axisx", "z_axisy", "z_axisz", "focal", "scalex", "scaley", "centerx", "centery"]
+    head = ["ply", "format ascii 1.0", f"element vertex {pts.shape[0]}", "property float x", "property float y",
+            "property float z", "element camera 1"] + [f"property float {p}" for p in props]
+    head += ["property int viewportx", "property int viewporty", "end_header"]
+    body = [" ".join(f"{v:.7g}" for v in p) for p in pts]
+    cam = list(C) + [1, 0, 0, 0, 1, 0, 0, 0, 1, 500, 1, 1, 320, 240]
+    body.append(" ".join(f"{v:.7g}" for v in cam) + " 640 480")
+    path = tmp_path / "range.ply"
+    path.write_text("\n".join(head + body) + "\n")
+    cloud = load(path)
+    assert cloud.viewpoint_source == "file"
+    np.testing.assert_allclose(cloud.viewpoint, C, rtol=1e-6)
+    assert facing(cloud, C) >= 0.99
+
+
+def test_user_viewpoint_overrides_the_file(tmp_path, plate_scans):
+    C, pts = plate_scans[0]
+    path = tmp_path / "p.pcd"
+    # a wrong viewpoint in the file, level with the plate: facing it splits the flat bottom
+    save(path, PointCloud(pts, viewpoint=[0.5, 0.0, 0.002]))
+    with pytest.warns(HeatfieldsWarning, match="agree"):
+        wrong = load(path)
+        _ = wrong.normals
+    cloud = load(path, viewpoint=C)
+    assert cloud.normals_rule == "user"
+    assert facing(cloud, C) >= 0.99
+
+
+def test_pcd_default_identity_viewpoint_is_unknown(tmp_path):
+    """PCL and Open3D write VIEWPOINT 0 0 0 1 0 0 0 for every cloud: it is not taken as the camera
+    (a note says so), while a cloud saved by heatfields without a viewpoint reloads silently."""
+    pts = shallow_plate(3000)
+    path = tmp_path / "pcl.pcd"
+    lines = ["VERSION 0.7", "FIELDS x y z", "SIZE 4 4 4", "TYPE F F F", "COUNT 1 1 1", f"WIDTH {len(pts)}",
+             "HEIGHT 1", "VIEWPOINT 0 0 0 1 0 0 0", f"POINTS {len(pts)}", "DATA ascii"]
+    path.write_text("\n".join(lines + [" ".join(f"{v:.6g}" for v in p) for p in pts]) + "\n")
+    assert load_data(path).viewpoint is None
+    with pytest.warns(HeatfieldsWarning, match="default identity pose"):
+        load(path, warn_ambiguous=False)
+    ours = tmp_path / "ours.pcd"
+    save(ours, pts)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert load(ours, warn_ambiguous=False).viewpoint is None
+
+
+def test_bad_viewpoint_in_file_raises(tmp_path):
+    path = tmp_path / "bad.pcd"
+    path.write_text("FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 1\nHEIGHT 1\nVIEWPOINT 0 0 nan 1 0 0 0\nPOINTS 1\n"
+                    "DATA ascii\n0 0 0\n")
+    with pytest.raises(FileFormatError, match="VIEWPOINT"):
+        load_data(path)
+
+
+def test_round_trip_keeps_the_viewpoint(tmp_path):
+    pts = shallow_plate(2000)
+    C = np.array([0.01, 0.02, 0.3])
+    for name in ("a.ply", "b.pcd"):
+        save(tmp_path / name, PointCloud(pts, viewpoint=C), dtype="float64")
+        back = load(tmp_path / name)
+        np.testing.assert_array_equal(back.viewpoint, C)
+        np.testing.assert_allclose(back.points, pts)
+
+
+# ---------------------------------------------------------------------------- automatic rule
+def test_auto_rule_decides_deep_bowls_by_visibility(bowl_scans):
+    """Scans of a bowl deeper than a hemisphere from its opening: its normals span more than a
+    hemisphere, which no camera outside could see; the rule finds the inside, with no warning."""
+    for C, pts in bowl_scans:
+        cloud = PointCloud(pts, warn_ambiguous=True)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            f = facing(cloud, C)
+        assert cloud.normals_report["rule"] == "auto"
+        assert "visibility" in cloud.normals_report["detail"]
+        assert not cloud.normals_report["ambiguous"]
+        assert f >= 0.99
+
+
+def test_auto_rule_warns_on_an_ambiguous_open_scan(tmp_path, plate_scans):
+    """A plate seen from above is a height field: the same points are seen as well from below.
+    The rule says so (warning, report) and keeps the convex side -- which is the underside here,
+    as the warning explains."""
+    C, pts = plate_scans[0]
+    path = tmp_path / "plate.ply"
+    save(path, pts)
+    cloud = load(path)
+    with pytest.warns(HeatfieldsWarning, match="camera side cannot be told"):
+        f = facing(cloud, C)
+    assert cloud.normals_report["ambiguous"]
+    assert f < 0.01  # the convex side of a plate seen from above is its underside
+
+
+def test_camera_side_closed_surface_points_outward():
+    S = sphere_samples(2000, 0.2) + [0.3, 0.0, 0.1]
+    d = camera_side(S, -(S - [0.3, 0.0, 0.1]))  # inward normals given
+    assert d.rule == "closed" and d.sign == -1 and not d.ambiguous
+
+
+def test_camera_side_is_rigid_invariant(bowl_scans):
+    from scipy.spatial.transform import Rotation
+
+    _, pts = bowl_scans[1]
+    R = Rotation.from_rotvec([0.3, -1.1, 0.5]).as_matrix()
+    a = PointCloud(pts)
+    b = PointCloud(pts @ R.T + [1.0, -2.0, 0.5])
+    np.testing.assert_allclose(b.normals, a.normals @ R.T, atol=1e-8)
