@@ -555,7 +555,7 @@ def test_mesh_boundary():
     rng = np.random.default_rng(23)
     X = directions(12, rng) * rng.uniform(0.2, 0.6, 12)[:, None]
     solver = WalkOnSpheres(Scene().add(mesh, quad(V)), epsilon=1e-3)
-    assert solver.backend == "numpy"
+    assert solver.backend == ("numba" if HAVE_NUMBA else "numpy")  # meshes run in the kernel (triangle BVH)
     res = solver.estimate(X, 512, rng=24)
     # the piecewise-linear data differ from x^2 - y^2 by < 0.01 on this mesh (edge 0.15)
     assert np.mean(np.abs(res.value - quad(X)) < 3 * res.stderr + 0.01) >= 0.9

@@ -98,3 +98,71 @@ def test_noisy_cloud_model_sees_the_noise():
             assert 1.5 * sigma < np.median(wos.surface_fits[0].c0) < 5 * sigma
         err[fit] = np.abs(wos.estimate(X, 20_000, rng=2).value - exact(X)) / exact(X)
     assert np.all(err[True] < 0.7 * err[False]), err
+
+
+# ---------------------------------------------------------------------------- meshes
+@pytest.fixture(scope="module")
+def icosphere():
+    from heatfields.geometry import shapes
+
+    return shapes.icosphere(R, 4)
+
+
+def test_mesh_walked_by_the_kernel_matches_numpy_walk_for_walk(icosphere):
+    """Meshes run in the compiled kernel (exact triangle distances through the mesh's BVH); it
+    traces the same walks as the numpy path, together with a cloud and a primitive."""
+    from heatfields.geometry.primitives import Capsule
+
+    V = np.asarray(icosphere.vertices)
+    Q = fibonacci_sphere(800, 0.1) + [0.7, 0.0, 0.0]
+    f = lambda y: y[:, 0] + 2 * y[:, 2]  # noqa: E731
+    scene = (Scene().add(icosphere, f(V)).add(PointCloud(Q), f(Q))
+             .add(Capsule((0, -0.8, -0.2), (0, -0.8, 0.3), 0.1), f))
+    X = np.array([[0.0, 0.1, 0.05], [0.2, -0.1, 0.6], [0.5, 0.4, -0.3], [-0.6, 0.1, 0.2]])
+    a = WalkOnSpheres(scene, backend="numba", grid_max=24)
+    b = WalkOnSpheres(scene, backend="numpy", grid_max=24)
+    assert a.backend == "numba" and WalkOnSpheres(scene).backend == ("numba" if HAVE_NUMBA else "numpy")
+    ra = a.estimate(X, 64, rng=5, return_walks=True)
+    rb = b.estimate(X, 64, rng=5, return_walks=True)
+    for k in ("status", "steps", "boundary", "sample"):
+        assert np.mean(ra.walks[k] == rb.walks[k]) >= 0.999, k
+    np.testing.assert_allclose(ra.value, rb.value, atol=1e-9)
+    assert {0, 1, 2} <= set(np.unique(ra.walks["boundary"]).tolist())
+
+
+@needs_numba
+def test_mesh_exact_closest_points_are_unbiased(icosphere):
+    """Harmonic data z / R on an icosphere mesh (2,562 vertices, barycentric data): the exact
+    triangle distances and their 1e-3 R shell leave only the faceting error (< 1%)."""
+    V = np.asarray(icosphere.vertices)
+    wos = WalkOnSpheres(Scene().add(icosphere, V[:, 2] / R))
+    X = np.array([[0.0, 0.0, 0.5 * R], [0.0, 0.0, 1.3 * R]])
+    res = wos.estimate(X, 100_000, rng=4)
+    rel = (res.value - exact(X)) / exact(X)
+    assert np.all(np.abs(rel) < 0.015), rel
+
+
+def test_field_scene_walks_meshes_exactly(icosphere):
+    """FieldScene on a mesh field walks to the triangles (walks end within the 1e-3 shell of the
+    mesh, not within 2 h of a vertex) and takes the frame of the nearest vertex of the closest
+    triangle; mesh_closest='vertices' keeps the vertex-cloud walk."""
+    from heatfields.fields import FieldScene, OrientationField
+
+    fld = OrientationField(icosphere, keypoints=([0.0, 0.0, -R], [0.0, 0.0, R]), beta=50)
+    exact_scene = FieldScene([fld])
+    assert exact_scene.scene.boundaries[0].kind == "generic"
+    X = np.array([[0.1 * R, 0.2 * R, 0.3 * R], [0.9 * R, 0.6 * R, 0.2 * R]])
+    walks = exact_scene._walk(X, 512, np.random.default_rng(0))
+    ok = walks["status"] == 1
+    _, d, _ = icosphere.closest_point(walks["position"][ok])
+    assert d.max() < exact_scene.wos.epsilon[0] <= 1e-3 * exact_scene.wos.radius * 1.01
+    q = exact_scene.query(X, n_walks=512, rng=1)
+    assert np.all(q.n_terminated > 0) and np.all(np.isfinite(q.frames))
+    vert = FieldScene([fld], mesh_closest="vertices")
+    assert vert.scene.boundaries[0].kind == "cloud"
+    qv = vert.query(X, n_walks=512, rng=1)
+    from heatfields.lie import rotation_angle
+
+    # both estimate the same harmonic extension: within a few Monte Carlo standard errors
+    se = np.hypot(q.angular_stderr, qv.angular_stderr)
+    assert np.all(rotation_angle(q.frames, qv.frames) < 4 * se + 0.02)

@@ -139,13 +139,18 @@ class FieldScene:
         max_distance: largest allowed distance of a query from the scene centre [m] (default
             100 x the enclosing-ball radius).
         backend: WoS backend ("auto", "numba", "numpy").
+        mesh_closest: fields on a :class:`~heatfields.geometry.mesh.Mesh`: "exact" (default)
+            walks to the exact closest points of the triangles (shell ``1e-3`` x the scene
+            radius, or ``epsilon``; the frame is that of the nearest vertex of the closest
+            point's triangle; such scenes run on the numpy backend), or "vertices" (walk the
+            vertex cloud like a point cloud, on the compiled kernel).
 
     Raises:
         InputError: an empty scene (no field and no primitive).
     """
 
     def __init__(self, fields=(), primitives=(), *, enclosing=None, epsilon: float | None = None,
-                 max_distance: float | None = None, backend: str = "auto"):
+                 max_distance: float | None = None, backend: str = "auto", mesh_closest: str = "exact"):
         from ..geometry.primitives import Primitive
         from ..wos.scene import Scene
         from ..wos.solver import WalkOnSpheres
@@ -176,7 +181,16 @@ class FieldScene:
         from ..wos.covering import estimate_covering_radius
 
         self.covering = []
+        if mesh_closest not in ("exact", "vertices"):
+            raise InputError(f"mesh_closest must be 'exact' or 'vertices', got {mesh_closest!r}")
         for i, f in enumerate(self.fields):
+            mesh = self._exact_mesh(f) if mesh_closest == "exact" else None
+            if mesh is not None:
+                scene.add(mesh, f.surface_frames, kind="rotation", epsilon=epsilon,
+                          name=f"field{i}:{f.cloud.name or 'mesh'}")
+                self.covering.append(0.0)
+                self._kinds.append(("field", f))
+                continue
             # the shell is 2 h (Table B.3) unless the sampling has wider gaps (noisy or irregular
             # scans): then it grows so that the step radius keeps a margin over the covering radius
             cov = estimate_covering_radius(f.cloud)
@@ -200,6 +214,34 @@ class FieldScene:
         self.enclosing = enclosing
         r = self.wos.radius if np.isfinite(self.wos.radius) else self._finite_scale()
         self.max_distance = 100.0 * r if max_distance is None else check_positive(max_distance, "max_distance")
+
+    @staticmethod
+    def _exact_mesh(field):
+        """The field's Mesh when its points are the mesh's vertices (no piece dropped), else None."""
+        g = field.geometry
+        if not (hasattr(g, "faces") and callable(getattr(g, "closest_point", None))):
+            return None
+        V = np.asarray(g.vertices)
+        if V.shape != field.cloud.points.shape or not np.array_equal(V, field.cloud.points):
+            return None
+        return g
+
+    def _walk_samples(self, bi: int, m: np.ndarray, sidx: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """Sample (vertex) index per walk ``(Q, W)`` for the walks ``m`` that ended on field
+        boundary ``bi``: the walker's nearest sample for clouds; for an exact mesh, the vertex of
+        the closest point's triangle with the largest barycentric weight."""
+        b = self.scene.boundaries[bi]
+        if b.kind == "cloud":
+            return np.where(m, sidx, 0)
+        from ..wos.solver import _barycentric
+
+        j = np.zeros(m.shape, dtype=np.int64)
+        cp, _, face = b.shape.closest_point(pos[m])
+        tri = np.asarray(b.shape.faces)[face]
+        V = np.asarray(b.shape.vertices)
+        w = _barycentric(cp, V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]])
+        j[m] = tri[np.arange(tri.shape[0]), np.argmax(w, axis=1)]
+        return j
 
     def _finite_scale(self) -> float:
         pts = [f.cloud.points for f in self.fields]
@@ -395,10 +437,10 @@ class FieldScene:
             if kind[0] == "field":
                 f = kind[1]
                 # gather over all walks, then keep this boundary's (faster than boolean writes)
-                j = np.where(m, sidx, 0)
+                j = self._walk_samples(bi, m, sidx, pos)
                 m3 = m[..., None]
                 quats = np.where(m3, b.data[j], quats)
-                foot = np.where(m3, f.cloud.points[j], foot)
+                foot = np.where(m3, f.cloud.points[j] if b.kind == "cloud" else pos, foot)
                 nrm = np.where(m3, f.cloud.normals[j], nrm)
                 if f.keypoints is not None:
                     prog = np.where(m, f.progress[j], prog)
@@ -489,7 +531,7 @@ class FieldScene:
             if not np.any(m):
                 continue
             if kind[0] == "field":
-                mats[m] = kind[1].surface_frames[sidx[m]]
+                mats[m] = kind[1].surface_frames[self._walk_samples(bi, m, sidx, pos)[m]]
             else:
                 mats[m] = quat_to_matrix(self._primitive_quats(bi, pos[m]))
         n = np.maximum(term.sum(axis=1), 1)

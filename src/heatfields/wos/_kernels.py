@@ -4,7 +4,7 @@ Each ``prange`` work item runs ``BLOCK`` consecutive walkers to the end, one aft
 A move is: the exact exterior jump when the walker is outside the enclosing ball; otherwise
 the far-field grid bound, which is the step radius when it proves no shell is within reach;
 otherwise one exact closest-point query per boundary (k-d forest for point clouds, analytic
-distances for primitives), termination in an epsilon-shell, else a uniform step on the
+distances for primitives, a triangle BVH for meshes), termination in an epsilon-shell, else a uniform step on the
 largest safe sphere.
 
 The arithmetic mirrors :mod:`heatfields.wos._numpy_path` operation for operation and both
@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._numba import njit, prange
+from ..geometry.mesh import _pt_tri_row
 from ._kdforest import STACK, kd_nearest
 from ._rng import uniform_nb, walker_key_nb
 
@@ -161,9 +162,68 @@ def fit_step(y0, y1, y2, j, d, d2, r, f_pts, f_fit, patch, fine):
 
 
 @njit(inline="always")
+def _box_d2s(lo, hi, n, x0, x1, x2):
+    """Squared distance from (x0, x1, x2) to box ``n`` of ``lo``/``hi`` (nodes, 3)."""
+    d = 0.0
+    if x0 < lo[n, 0]:
+        d += (lo[n, 0] - x0) ** 2
+    elif x0 > hi[n, 0]:
+        d += (x0 - hi[n, 0]) ** 2
+    if x1 < lo[n, 1]:
+        d += (lo[n, 1] - x1) ** 2
+    elif x1 > hi[n, 1]:
+        d += (x1 - hi[n, 1]) ** 2
+    if x2 < lo[n, 2]:
+        d += (lo[n, 2] - x2) ** 2
+    elif x2 > hi[n, 2]:
+        d += (x2 - hi[n, 2]) ** 2
+    return d
+
+
+@njit(inline="always")
+def bvh_nearest(x0, x1, x2, root, m_T, m_degen, m_lo, m_hi, m_left, m_right, m_start, m_count, stack):
+    """Exact squared distance from (x0, x1, x2) to the triangles of the mesh whose BVH has its
+    root at node ``root`` (the traversal of :meth:`heatfields.geometry.mesh.Mesh.closest_point`,
+    nodes of all meshes in one array, nearer child first)."""
+    best2 = np.inf
+    sp = 1
+    stack[0] = root
+    while sp > 0:
+        sp -= 1
+        nd = stack[sp]
+        if _box_d2s(m_lo, m_hi, nd, x0, x1, x2) >= best2:
+            continue
+        if m_left[nd] < 0:
+            for k in range(m_start[nd], m_start[nd] + m_count[nd]):
+                d2 = _pt_tri_row(x0, x1, x2, m_T, k, m_degen)[3]
+                if d2 < best2:
+                    best2 = d2
+        else:
+            lft = m_left[nd]
+            rgt = m_right[nd]
+            dl = _box_d2s(m_lo, m_hi, lft, x0, x1, x2)
+            dr = _box_d2s(m_lo, m_hi, rgt, x0, x1, x2)
+            if dl <= dr:
+                if dr < best2:
+                    stack[sp] = rgt
+                    sp += 1
+                if dl < best2:
+                    stack[sp] = lft
+                    sp += 1
+            else:
+                if dl < best2:
+                    stack[sp] = lft
+                    sp += 1
+                if dr < best2:
+                    stack[sp] = rgt
+                    sp += 1
+    return best2
+
+
+@njit(inline="always")
 def query_scene(y0, y1, y2, warm, stack_n, stack_d,
                 f_box, f_right, f_start, f_end, f_roots, f_pts, f_sample, c_eps, c_delta,
-                p_code, p_params, p_eps, f_fit, c_patch, c_fine):
+                p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh, m_stack):
     """Exact closest-point queries of every boundary at (y0, y1, y2).
 
     Returns ``(safe radius, terminating boundary or -1, its nearest sample or -1)``; ``warm``
@@ -198,20 +258,32 @@ def query_scene(y0, y1, y2, warm, stack_n, stack_d,
             tidx = -1
         if d < rmin:
             rmin = d
+    n_p = p_code.shape[0]
+    m_roots, m_T, m_degen, m_lo, m_hi, m_left, m_right, m_start, m_count, m_eps = mesh
+    for k in range(m_roots.shape[0]):  # meshes: exact distances to their triangles
+        d = np.sqrt(bvh_nearest(y0, y1, y2, m_roots[k], m_T, m_degen, m_lo, m_hi, m_left, m_right, m_start,
+                                m_count, m_stack))
+        if d < m_eps[k] and d < best:
+            best = d
+            tb = n_cl + n_p + k
+            tidx = -1
+        if d < rmin:
+            rmin = d
     return rmin, tb, tidx
 
 
 @njit
 def _walk_block(blk, x0, n_walks, seed, gid0, nc1,
                 f_box, f_right, f_start, f_end, f_roots, f_pts, f_sample, c_eps, c_delta,
-                p_code, p_params, p_eps, f_fit, c_patch, c_fine, use_grid, G, go, gs, gn, t_far, bounded, center,
-                radius, max_steps, status, steps, term_b, term_idx, term_pos):
+                p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh, use_grid, G, go, gs, gn, t_far, bounded,
+                center, radius, max_steps, status, steps, term_b, term_idx, term_pos):
     """Walkers ``blk * BLOCK ... (blk + 1) * BLOCK - 1``: one full walk each (exterior jump,
     grid bound or exact queries, termination, sphere step). Everything on the per-step path is
     inlined: calls with many array arguments cost tens of nanoseconds each."""
     total = x0.shape[0] * n_walks
     stack_n = np.empty(STACK, dtype=np.int64)
     stack_d = np.empty(STACK)
+    m_stack = np.empty(256, dtype=np.int64)
     warm = np.empty(nc1, dtype=np.int64)
     # the first step is the same for every walker of a query: computed by the first walker of
     # the query in this block and reused by the others (same call site, so one inlined copy)
@@ -278,7 +350,7 @@ def _walk_block(blk, x0, n_walks, seed, gid0, nc1,
                 else:
                     rmin, tb, tidx = query_scene(y0, y1, y2, warm, stack_n, stack_d, f_box, f_right, f_start,
                                                  f_end, f_roots, f_pts, f_sample, c_eps, c_delta, p_code, p_params,
-                                                 p_eps, f_fit, c_patch, c_fine)
+                                                 p_eps, f_fit, c_patch, c_fine, mesh, m_stack)
                 if s == 0:
                     cq = q
                     c_r = rmin
@@ -316,7 +388,7 @@ def _walk_block(blk, x0, n_walks, seed, gid0, nc1,
 def walk_kernel(
     x0, n_walks, seed, gid0,
     f_box, f_right, f_start, f_end, f_roots, f_pts, f_sample, c_eps, c_delta,
-    p_code, p_params, p_eps, f_fit, c_patch, c_fine,
+    p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh,
     use_grid, G, go, gs, gn, t_far,
     bounded, center, radius, max_steps,
     status, steps, term_b, term_idx, term_pos,
@@ -325,8 +397,10 @@ def walk_kernel(
 
     Outputs (per walker): ``status`` (TERMINATED / ESCAPED / CAPPED), ``steps`` (moves made:
     sphere steps plus exterior jumps), ``term_b`` (boundary index: clouds first, then
-    primitives; -1 if not terminated), ``term_idx`` (nearest sample within its cloud, -1 for
-    primitives), ``term_pos`` (position where the walk ended).
+    primitives, then meshes; -1 if not terminated), ``term_idx`` (nearest sample within its
+    cloud, -1 for primitives and meshes), ``term_pos`` (position where the walk ended).
+    ``mesh`` is the tuple of the meshes' concatenated BVH arrays (:func:`bvh_nearest`) and
+    their shell widths.
 
     A step inside the ball first reads the grid bound (``use_grid``); if it is at least
     ``t_far`` (>= every epsilon, so no shell can be within reach) it is the step radius and no
@@ -341,5 +415,5 @@ def walk_kernel(
     for blk in prange(n_blocks):
         _walk_block(np.int64(blk), x0, n_walks, seed, gid0, nc1,
                     f_box, f_right, f_start, f_end, f_roots, f_pts, f_sample, c_eps, c_delta,
-                    p_code, p_params, p_eps, f_fit, c_patch, c_fine, use_grid, G, go, gs, gn, t_far, bounded, center,
-                    radius, max_steps, status, steps, term_b, term_idx, term_pos)
+                    p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh, use_grid, G, go, gs, gn, t_far, bounded,
+                    center, radius, max_steps, status, steps, term_b, term_idx, term_pos)

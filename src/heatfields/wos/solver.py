@@ -146,8 +146,8 @@ class WalkOnSpheres:
             ``epsilon``; default 2 h for point clouds, 1e-3 x scene radius otherwise.
         max_steps: safety cap on moves per walk; capped walks are counted, excluded and
             warned about (raise it if that happens).
-        backend: "auto" (numba when installed and every boundary is a point cloud or a
-            primitive), "numba" or "numpy".
+        backend: "auto" (numba when installed and every boundary is a point cloud, a
+            primitive or a mesh), "numba" or "numpy".
         value_at_infinity: scalar or ``(d,)`` value of escaped walks (default 0).
         center, radius: enclosing ball [m] (default: the centre of the bounding box of the
             geometry and the smallest radius about it that contains every boundary and its
@@ -200,10 +200,11 @@ class WalkOnSpheres:
             raise InputError(f"grid must be 'auto', True or False, got {grid!r}")
         if backend not in ("auto", "numba", "numpy"):
             raise InputError(f"backend must be 'auto', 'numba' or 'numpy', got {backend!r}")
-        has_generic = any(b.kind == "generic" for b in self.boundaries)
+        has_generic = any(b.kind == "generic" and not _is_mesh(b) for b in self.boundaries)
         if backend == "numba" and has_generic:
-            names = [b.name for b in self.boundaries if b.kind == "generic"]
-            raise InputError(f"backend='numba' supports point clouds and primitives only; {names} need backend='numpy'")
+            names = [b.name for b in self.boundaries if b.kind == "generic" and not _is_mesh(b)]
+            raise InputError(f"backend='numba' supports point clouds, primitives and meshes only; {names} need "
+                             "backend='numpy'")
         if backend == "auto":
             backend = "numba" if (HAVE_NUMBA and not has_generic) else "numpy"
         self.backend = backend
@@ -354,6 +355,7 @@ class WalkOnSpheres:
 
             clouds = [i for i, b in enumerate(self.boundaries) if b.kind == "cloud"]
             prims = [i for i, b in enumerate(self.boundaries) if b.kind == "primitive"]
+            meshes = [i for i, b in enumerate(self.boundaries) if _is_mesh(b)]
             forest = KDForest.build([self.boundaries[i].shape.points for i in clouds], leafsize=self.leafsize)
             p_code = np.array([self.boundaries[i].shape._code for i in prims], dtype=np.int64)
             p_params = np.zeros((len(prims), 16))
@@ -372,7 +374,8 @@ class WalkOnSpheres:
                 off += n_i
             self._kernel = {
                 "f_fit": np.ascontiguousarray(f_fit), "c_patch": c_patch, "c_fine": c_fine,
-                "order": np.array(clouds + prims, dtype=np.int64),
+                "mesh": _mesh_arrays([self.boundaries[i].shape for i in meshes], self.epsilon[meshes]),
+                "order": np.array(clouds + prims + meshes, dtype=np.int64),
                 "forest": forest,
                 "c_eps": self.epsilon[clouds].copy() if clouds else np.zeros(0),
                 "c_delta": self.covering_radius[clouds].copy() if clouds else np.zeros(0),
@@ -480,7 +483,7 @@ class WalkOnSpheres:
             walk_kernel(np.ascontiguousarray(x0), n_walks, np.uint64(seed), np.int64(gid0),
                         fo.box, fo.right, fo.start, fo.end, fo.roots, fo.pts, fo.sample,
                         plan["c_eps"], plan["c_delta"], plan["p_code"], plan["p_params"], plan["p_eps"],
-                        plan["f_fit"], plan["c_patch"], plan["c_fine"], ug, G, go, gs, gn, self.t_far,
+                        plan["f_fit"], plan["c_patch"], plan["c_fine"], plan["mesh"], ug, G, go, gs, gn, self.t_far,
                         bool(self.bounded), self.center, float(self.radius), self.max_steps,
                         status, steps, tb, tidx, tpos)
             order = plan["order"]
@@ -676,6 +679,40 @@ class WalkOnSpheres:
             se = 2.0 * np.sqrt(np.maximum(1.0 - conc, 0.0) / n_term)
         se = np.where(ok, se, np.nan)
         return value, se, quat, conc
+
+
+def _is_mesh(b) -> bool:
+    """A generic boundary the compiled kernel can walk: a Mesh with its triangle BVH."""
+    return b.kind == "generic" and "faces" in b.extra and hasattr(type(b.shape), "_bvh")
+
+
+def _mesh_arrays(meshes, eps) -> tuple:
+    """The meshes' BVHs concatenated (node and triangle indices offset) for the kernel:
+    ``(roots, T, degen, lo, hi, left, right, start, count, eps)``."""
+    roots, Ts, dgs, los, his, lefts, rights, starts, counts = [], [], [], [], [], [], [], [], []
+    n_off = t_off = 0
+    for m in meshes:
+        T, degen, _, lo, hi, left, right, start, count = m._bvh
+        roots.append(n_off)
+        Ts.append(T)
+        dgs.append(degen)
+        los.append(lo)
+        his.append(hi)
+        lefts.append(np.where(left >= 0, left + n_off, -1))
+        rights.append(np.where(right >= 0, right + n_off, -1))
+        starts.append(start + t_off)
+        counts.append(count)
+        n_off += lo.shape[0]
+        t_off += T.shape[0]
+    if not meshes:
+        zi = np.zeros(0, dtype=np.int64)
+        return (zi, np.zeros((0, 9)), np.zeros(0, dtype=np.bool_), np.zeros((0, 3)), np.zeros((0, 3)), zi.copy(),
+                zi.copy(), zi.copy(), zi.copy(), np.zeros(0))
+    cat = np.concatenate
+    return (np.asarray(roots, dtype=np.int64), np.ascontiguousarray(cat(Ts)), cat(dgs).astype(np.bool_),
+            np.ascontiguousarray(cat(los)), np.ascontiguousarray(cat(his)), cat(lefts).astype(np.int64),
+            cat(rights).astype(np.int64), cat(starts).astype(np.int64), cat(counts).astype(np.int64),
+            np.asarray(eps, dtype=np.float64).copy())
 
 
 def _barycentric(p, a, b, c):
