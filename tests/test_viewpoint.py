@@ -186,6 +186,30 @@ def test_auto_rule_decides_deep_bowls_by_visibility(bowl_scans):
         assert f >= 0.99
 
 
+def open_box(n: int = 200_000, a: float = 0.1, h: float = 0.06) -> np.ndarray:
+    """A box without lid: bottom and four walls (thin), open towards +z."""
+    g = np.random.default_rng(2)
+    m = n // 5
+    parts = [np.c_[g.uniform(-a / 2, a / 2, (m, 2)), np.zeros(m)]]
+    for ax in range(2):
+        for sgn in (-1.0, 1.0):
+            p = np.zeros((m, 3))
+            p[:, ax] = sgn * a / 2
+            p[:, 1 - ax] = g.uniform(-a / 2, a / 2, m)
+            p[:, 2] = g.uniform(0.0, h, m)
+            parts.append(p)
+    return np.vstack(parts)
+
+
+@pytest.mark.parametrize("camera", [(0.0, 0.0, 0.3), (0.02, 0.01, 0.25)])
+def test_auto_rule_sees_into_an_open_box(camera):
+    """An open box from above: the bottom faces up and the walls face inward, which no camera on
+    the outside could see at once (the outer walls face away from one another)."""
+    cloud = PointCloud(virtual_scan(open_box(), camera, (0.0, 0.0, 0.02), pixel=0.006))
+    assert facing(cloud, camera) >= 0.99
+    assert "visibility" in cloud.normals_report["detail"] and not cloud.normals_report["ambiguous"]
+
+
 def test_auto_rule_warns_on_an_ambiguous_open_scan(tmp_path, plate_scans):
     """A plate seen from above is a height field: the same points are seen as well from below.
     The rule says so (warning, report) and keeps the convex side -- which is the underside here,

@@ -13,11 +13,14 @@ graph, Hoppe et al. 1992) still has one free sign per connected piece. The rules
    these constraints least (total violation ``sum_i max(0, -s n_i . (C - p_i))`` over a
    subsample, for several viewing directions ``w``, at least half a scan diameter in front of
    the scan). When exactly one sign admits a camera (at most ``feasible`` = 1% of the points
-   back-facing from it), it is the answer: e.g. the inside of a deep bowl, whose normals span more than a hemisphere,
+   back-facing from it, while at least 5% are back-facing from every camera of the other
+   sign), it is the answer: e.g. the inside of a deep bowl, whose normals span more than a hemisphere,
    can only have been seen from the opening.
-3. **auto: closed**: neither sign admits one camera (a closed or multi-view surface):
+3. **auto: closed**: neither sign admits one camera (more than 5% back-facing from every
+   camera of either sign: a closed or multi-view surface):
    normals point outward, ``sum_i n_i . (p_i - c) > 0`` with ``c`` the piece's centroid.
-4. **auto: convex side (ambiguous)**: both signs admit a camera. This is the usual single-
+4. **auto: convex side (ambiguous)**: both signs admit a camera (or the margin between
+   them is too small to decide). This is the usual single-
    view scan: the visible part of a surface is a height field seen along the view axis, and
    the same points are seen just as well from the mirror side (a plate from above or from
    below; the front of a ball from outside, or the inside of a bowl of that shape). No
@@ -25,6 +28,15 @@ graph, Hoppe et al. 1992) still has one free sign per connected piece. The rules
    (the outward rule of 3: right for scans of solid objects) is used, and a
    :class:`~heatfields.errors.HeatfieldsWarning` says so: pass the camera position for
    plates, bowls and other concave scans.
+
+Measured on virtual scans (z-buffered pinhole views of dense surfaces, ``tests/test_viewpoint.py``
+has some): a bowl deeper than a hemisphere from three cameras and an open box from above: 100%
+of the normals face the camera by rule 2; a ball from outside: 100%, ambiguous (rule 4); a
+plate from above: ambiguous, 0% (the convex side is its underside). A limit of any consistent
+orientation: thin walls seen from both sides in one view (the outside of a cup's near wall and
+the inside of its far wall, from an oblique camera) cannot all face the camera (measured 82-89%
+for a cup and a box seen at 20-30 degrees off axis); only a viewpoint fixes that, since it
+flips each normal on its own.
 """
 
 from __future__ import annotations
@@ -124,10 +136,13 @@ def camera_side(points: np.ndarray, normals: np.ndarray, *, feasible: float = FE
     v_keep, cam_keep = _least_violation(Ps, Ns, diam)
     v_flip, cam_flip = _least_violation(Ps, -Ns, diam)
     ok_keep, ok_flip = v_keep < feasible, v_flip < feasible
-    if ok_keep and not ok_flip:
+    # a side is ruled out only with a clear margin (5x the threshold), so that noisy normals at
+    # grazing angles cannot tip a height field over to one side
+    bad_keep, bad_flip = v_keep > 5 * feasible, v_flip > 5 * feasible
+    if ok_keep and bad_flip:
         return SideDecision(1, "visibility", False, (v_keep, v_flip), cam_keep)
-    if ok_flip and not ok_keep:
+    if ok_flip and bad_keep:
         return SideDecision(-1, "visibility", False, (v_keep, v_flip), cam_flip)
-    if not ok_keep and not ok_flip:
+    if bad_keep and bad_flip:
         return SideDecision(outward, "closed", False, (v_keep, v_flip), None)
     return SideDecision(outward, "convex side", True, (v_keep, v_flip), cam_keep if outward > 0 else cam_flip)
