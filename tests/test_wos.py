@@ -22,7 +22,7 @@ from heatfields.wos import (
     exterior_return_cos_cdf,
     sample_exterior_return,
 )
-from heatfields.wos._kdforest import KDForest
+from heatfields.spatial import KDForest
 
 needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed or disabled")
 
@@ -286,7 +286,7 @@ def test_compiled_primitive_distances_match_primitives():
 
 def test_kdforest_matches_kdtree():
     """The compiled k-d trees (two clouds in one forest) equal pykdtree / cKDTree."""
-    from heatfields._kdtree import KDTree
+    from heatfields.spatial import KDTree
 
     rng = np.random.default_rng(15)
     P = fibonacci_sphere(4000) * [1.0, 0.6, 1.4]
@@ -390,7 +390,7 @@ class PointSet:
 
     def __init__(self, P):
         self.points = P
-        from heatfields._kdtree import KDTree
+        from heatfields.spatial import KDTree
 
         self._t = KDTree(P)
 

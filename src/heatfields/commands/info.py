@@ -22,7 +22,7 @@ def _version(dist: str) -> str:
 
 def _run(args) -> int:
     from .. import __version__
-    from .._kdtree import kdtree_backend
+    from ..spatial import kdtree_backend
     from ..diffusion._factor import cholesky_backend
     from .._numba import numba_status
 

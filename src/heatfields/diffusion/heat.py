@@ -16,7 +16,7 @@ import numpy as np
 
 from .._validation import as_finite_array, check_int, check_positive
 from ..errors import InputError
-from ..operators.laplacian import Laplacian, _check_laplacian
+from ..operators.laplacian import Laplacian, check_laplacian
 from ._factor import SPDFactor, cholesky_backend
 
 __all__ = ["HeatSolver", "diffusion_time", "cholesky_backend", "as_laplacian"]
@@ -42,7 +42,7 @@ def diffusion_time(geom, beta: float) -> float:
 def as_laplacian(obj) -> Laplacian:
     """A :class:`Laplacian` from a Laplacian, a ``(C, M)`` pair or a geometry."""
     if isinstance(obj, Laplacian) or isinstance(obj, tuple):
-        return _check_laplacian(obj)
+        return check_laplacian(obj)
     from ..operators.laplacian import laplacian
 
     return laplacian(obj)

@@ -858,7 +858,7 @@ class SurfaceIndex:
         N = P.shape[0]
         self.k = check_int(k, "k", minimum=1, maximum=N)
         if tree is None:
-            from .._kdtree import KDTree
+            from ..spatial import KDTree
 
             tree = KDTree(P)
         sample = P[:: max(1, N // 2000)]

@@ -151,7 +151,7 @@ class UVSMCController:
     def __init__(self, cloud, target, *, n_modes: int = 10, footprint_radius: float | None = None,
                  footprint_neighbors: int | None = None, coverage_rate: float = 1.0, dt: float = 0.1,
                  max_speed: float | None = None, damping: float = 1.0, gain: float | None = None, start=None):
-        from scipy.spatial import cKDTree
+        from ..spatial import KDTree
 
         from .surface import SurfaceIndex
 
@@ -160,7 +160,7 @@ class UVSMCController:
         P = np.ascontiguousarray(self.cloud.points)
         self.h = float(self.cloud.h)
         self.uv, self.axes, self.scale = pca_uv_map(P)
-        self._uvtree = cKDTree(self.uv)  # single queries: scipy (pykdtree's threads cost ms per call)
+        self._uvtree = KDTree(self.uv)  # single queries go to scipy (spatial.SMALL_BATCH policy)
         self.n_modes = check_int(n_modes, "n_modes", minimum=1, maximum=64)
         kk = np.stack(np.meshgrid(np.arange(self.n_modes), np.arange(self.n_modes), indexing="ij"), -1).reshape(-1, 2)
         self.k = kk.astype(np.float64)

@@ -76,7 +76,6 @@ class numba_threads:
 from ..wos._kernels import CAPPED, ESCAPED, TERMINATED  # walk status codes
 
 _SERIAL_WALKERS = 2048  # walkers below which one thread is faster than a parallel region
-_SMALL_BATCH = 4096  # query batches up to this size use scipy's cKDTree (see OrientationField.small_tree)
 _FILLER = -1  # status of padding walks (top-up rows that needed no more walks)
 
 
@@ -232,12 +231,7 @@ class FieldScene:
         for bi, kind in enumerate(self._kinds):
             if kind[0] == "field":
                 cl = kind[1].cloud
-                if X.shape[0] <= _SMALL_BATCH:
-                    # scipy's tree answers small batches ~10x faster than pykdtree, whose OpenMP
-                    # start-up dominates them (control loops)
-                    _, i = self._small_tree(bi, cl).query(X, k=1)
-                else:
-                    _, i = cl.tree.query(X, k=1)
+                _, i = cl.tree.query(X, k=1)  # small batches go to scipy (spatial.SMALL_BATCH)
                 i = np.atleast_1d(i)
                 v = X - cl.points[i]
                 s = np.einsum("ij,ij->i", v, cl.normals[i])
@@ -253,9 +247,6 @@ class FieldScene:
         if np.all(which < 0):
             best = np.full(X.shape[0], np.nan)
         return best, which
-
-    def _small_tree(self, bi: int, cloud):
-        return self._kinds[bi][1].small_tree
 
     # ------------------------------------------------------------------ queries
     def _check_queries(self, X: np.ndarray) -> None:
@@ -344,8 +335,7 @@ class FieldScene:
             if kind[0] != "field" or not np.any(m) or kind[1].keypoints is None:
                 continue
             cl = kind[1].cloud
-            tree = self._small_tree(bi, cl) if m.sum() <= _SMALL_BATCH else cl.tree
-            _, i = tree.query(X[m], k=1)
+            _, i = cl.tree.query(X[m], k=1)
             out[m] = kind[1].progress[np.atleast_1d(i)]
         return out
 

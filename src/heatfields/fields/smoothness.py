@@ -114,7 +114,7 @@ def neighbour_angles(points, directions, normals=None, *, k: int = 8) -> np.ndar
     """``(N,)`` mean angle [deg] between each point's direction and its ``k`` nearest
     neighbours' directions. With ``normals``, neighbour directions are first projected to the
     point's tangent plane (comparing tangent vectors at nearby points)."""
-    from .._kdtree import KDTree
+    from ..spatial import KDTree
 
     P = as_points(points)
     D = as_finite_array(directions, "directions", shape=(P.shape[0], 3))
@@ -179,7 +179,7 @@ def poincare_index(points, directions, normals, *, k: int = 10) -> np.ndarray:
     a source or sink, -1 at a saddle. Points whose ring has an angular gap above ``pi/2``
     (open boundary) get 0.
     """
-    from .._kdtree import KDTree
+    from ..spatial import KDTree
     from ..geometry.pointcloud import tangent_frames_from_normals
 
     P = as_points(points)
@@ -223,7 +223,7 @@ def find_singularities(
     (The thesis marks singularities by the neighbour-angle deviation, which also fires on
     strongly curved regions; the index is a topological test.)
     """
-    from .._kdtree import KDTree
+    from ..spatial import KDTree
 
     P = as_points(points)
     ind = poincare_index(P, directions, normals, k=k)

@@ -33,7 +33,7 @@ def surface_streamline(field, x0, *, step: float | None = None, n_steps: int = 4
     if axis not in (0, 1, 2):
         raise InputError(f"axis must be 0, 1 or 2, got {axis!r}")
     P, N, F = field.cloud.points, field.cloud.normals, field.surface_frames
-    tree = field.small_tree  # one-point queries: scipy's tree (see OrientationField.small_tree)
+    tree = field.cloud.tree  # one-point queries go to scipy (spatial.SMALL_BATCH)
     track_progress = field.keypoints is not None
     prog = field.progress if track_progress else None
     i = int(tree.query(X, k=1)[1])

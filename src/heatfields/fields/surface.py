@@ -63,7 +63,7 @@ def frames_from_directions(x_dir: np.ndarray, normals: np.ndarray, tree_points: 
     x = np.zeros_like(v)
     x[good] = v[good] / mag[good, None]
     if np.any(singular):
-        from .._kdtree import KDTree
+        from ..spatial import KDTree
 
         pts = tree_points if tree_points is not None else None
         if pts is None:
@@ -350,21 +350,10 @@ class OrientationField:
         """``(K, 3)`` positions of the keypoints [m]."""
         return self.cloud.points[self.keypoints.indices]
 
-    @cached_property
-    def small_tree(self):
-        """A scipy ``cKDTree`` of the points for small query batches (control loops): the
-        default pykdtree backend pays an OpenMP start-up per call that dominates one-point
-        queries (measured here: 0.2 ms idle, up to 20 ms on a loaded machine, against 16 us)."""
-        from scipy.spatial import cKDTree
-
-        return cKDTree(self.cloud.points)
-
     def nearest_index(self, x) -> np.ndarray:
         """``(Q,)`` index of the nearest surface point of each query ``(Q, 3)`` [m]."""
         X = as_points(x, "query points")
-        if X.shape[0] <= 4096:
-            return np.atleast_1d(self.small_tree.query(X, k=1)[1]).astype(np.int64)
-        return self.cloud.nearest(X)[0]
+        return np.atleast_1d(self.cloud.tree.query(X, k=1)[1]).astype(np.int64)
 
     def nearest_frames(self, x) -> np.ndarray:
         """``(Q, 3, 3)`` frame of the nearest surface point (the nearest-frame baseline, App. B.2.3)."""

@@ -19,17 +19,13 @@ are clamped to it (constant extension); use :meth:`Grid.contains` to test member
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 import scipy.sparse as sp
 
 from .._numba import njit
 from .._validation import as_finite_array, check_positive
 from ..errors import InputError
-
-if TYPE_CHECKING:  # imported lazily at run time: operators sits above geometry
-    from ..operators.laplacian import Laplacian
+from .cache import operator
 
 __all__ = ["Grid"]
 
@@ -49,7 +45,7 @@ class Grid:
         cell_volume: ``dx**dim`` [m^d].
     """
 
-    __slots__ = ("_shape", "_dx", "_origin", "_lap")
+    __slots__ = ("_shape", "_dx", "_origin", "_cache")
 
     def __init__(self, shape, dx: float, origin=None):
         try:
@@ -69,7 +65,7 @@ class Grid:
         org = np.array(org, dtype=np.float64)
         org.setflags(write=False)
         self._origin = org
-        self._lap = None
+        self._cache = {}
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -292,43 +288,15 @@ class Grid:
         return val.reshape(batch), grad.reshape(*batch, self.dim)
 
     # ------------------------------------------------------------------ operators
-    def laplacian(self) -> "Laplacian":
-        """Cell-centred finite-volume Laplacian with zero-Neumann boundary (cached).
+    @property
+    def operator_cache(self) -> dict:
+        """Per-grid cache of derived operators, filled by :mod:`heatfields.operators`."""
+        return self._cache
 
-        ``C = dx^(d-2) L_graph`` where ``L_graph`` is the graph Laplacian of the cell adjacency
-        (face neighbours only); ``C`` is symmetric positive semi-definite, its rows sum to
-        zero (so constants are in its kernel and ``sum(C u) = 0``: no flux leaves the domain),
-        and ``M = dx^d I``. Then ``-M^{-1} C u`` is the 5-point (2D) / 7-point (3D) stencil
-        ``(sum_nb u_nb - u_c) / dx^2`` over the neighbours that exist.
-        """
-        if self._lap is None:
-            from ..operators.laplacian import Laplacian
-
-            mats = [_path_laplacian(n) for n in self._shape]
-            eyes = [sp.identity(n, format="csr") for n in self._shape]
-            L = None
-            for ax in range(self.dim):
-                factors = [mats[i] if i == ax else eyes[i] for i in range(self.dim)]
-                term = factors[0]
-                for f in factors[1:]:
-                    term = sp.kron(term, f, format="csr")
-                L = term if L is None else L + term
-            C = (L * self._dx ** (self.dim - 2)).tocsr()
-            C.sort_indices()
-            M = sp.identity(self.n_cells, format="csr") * self.cell_volume
-            kind = "grid2d" if self.dim == 2 else "grid3d"
-            self._lap = Laplacian(C=C.tocsr(), M=M.tocsr(), kind=kind, h=self._dx)
-        return self._lap
-
-
-def _path_laplacian(n: int) -> sp.csr_matrix:
-    """Graph Laplacian of a path with ``n`` nodes (1D Neumann finite volumes, unit spacing)."""
-    if n == 1:
-        return sp.csr_matrix((1, 1))
-    main = np.full(n, 2.0)
-    main[0] = main[-1] = 1.0
-    off = -np.ones(n - 1)
-    return sp.diags([off, main, off], [-1, 0, 1], format="csr")
+    def laplacian(self):
+        """Cell-centred finite-volume Laplacian with zero-Neumann boundary (cached); same as
+        ``heatfields.laplacian(grid)``, see :func:`heatfields.operators.grid.grid_laplacian`."""
+        return operator("laplacian")(self)
 
 
 def _axis_gradient(u: np.ndarray, ax: int, dx: float) -> np.ndarray:

@@ -101,7 +101,7 @@ def holes_mask(geom, n_holes: int, radius: float, rng=None, *, centers=None) -> 
     keep = np.ones(P.shape[0], dtype=bool)
     if C.shape[0] == 0:
         return keep
-    from .._kdtree import KDTree
+    from ..spatial import KDTree
 
     for lst in KDTree(P).query_ball(C, r):
         keep[np.asarray(lst, dtype=np.int64)] = False

@@ -6,15 +6,15 @@ everything derived from them; every derived quantity is computed lazily on first
 
 from __future__ import annotations
 
-import warnings
 from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
 
-from .._kdtree import KDTree
 from .._validation import as_finite_array, as_index_array, as_points, check_int
-from ..errors import GeometryError, HeatfieldsWarning, InputError
+from ..errors import GeometryError, InputError
+from ..spatial import KDTree
+from .cache import operator
 
 __all__ = ["PointCloud", "pca_normals", "orient_normals", "boundary_mask", "tangent_frames_from_normals"]
 
@@ -358,51 +358,20 @@ class PointCloud:
         return PointCloud(self._points @ R.T + t, normals=nrm, colors=self.colors, k=self.k, viewpoint=vp, name=self.name)
 
     # ------------------------------------------------------------------ operators
+    @property
+    def operator_cache(self) -> dict:
+        """Per-cloud cache of derived operators, filled by :mod:`heatfields.operators`."""
+        return self.__dict__.setdefault("_operator_cache", {})
+
     def laplacian(self, n_neighbors: int = 30, mollify_factor: float = 1e-5):
         """Weak Laplacian ``C`` (PSD) and lumped mass ``M`` by ``robust_laplacian`` (Sec. 2.3.1).
 
-        Cached per parameter set. See :mod:`heatfields.operators.laplacian` for the sign.
+        Same as ``heatfields.laplacian(cloud, ...)``; cached per parameter set. See
+        :mod:`heatfields.operators.laplacian` for the sign.
         """
-        key = (int(n_neighbors), float(mollify_factor))
-        cache = self.__dict__.setdefault("_lap_cache", {})
-        if key not in cache:
-            from ..operators.laplacian import Laplacian
+        return operator("laplacian")(self, n_neighbors=n_neighbors, mollify_factor=mollify_factor)
 
-            import robust_laplacian
-
-            nn = check_int(n_neighbors, "n_neighbors", minimum=3)
-            if self.n_points <= nn:
-                raise GeometryError(
-                    f"the point-cloud Laplacian uses n_neighbors={nn} but the cloud has {self.n_points} points; "
-                    "pass a smaller n_neighbors"
-                )
-            n_comp, labels = self.components
-            if n_comp > 1:
-                sizes = np.bincount(labels)
-                warnings.warn(
-                    f"the point cloud has {n_comp} disconnected pieces (sizes {sorted(sizes.tolist(), reverse=True)[:5]}); "
-                    "diffusion will not cross between them",
-                    HeatfieldsWarning,
-                    stacklevel=2,
-                )
-            try:
-                # robust_laplacian is not translation invariant (measured: a 0.3 m shift of a
-                # 10 cm object changed entries of C by up to 55%); centring restores invariance
-                centred = np.ascontiguousarray(self._points - self._points.mean(axis=0))
-                C, M = robust_laplacian.point_cloud_laplacian(centred, mollify_factor=mollify_factor, n_neighbors=nn)
-            except Exception as exc:  # robust_laplacian asserts on degenerate input
-                raise GeometryError(f"robust_laplacian failed on this cloud ({type(exc).__name__}: {exc})") from exc
-            C = sp.csr_matrix(C)
-            M = sp.csr_matrix(M)
-            if np.any(M.diagonal() <= 0):
-                bad = int(np.sum(M.diagonal() <= 0))
-                raise GeometryError(f"{bad} points received zero area in the Laplacian (isolated or degenerate points)")
-            cache[key] = Laplacian(C=C, M=M, kind="pointcloud", h=self.h)
-        return cache[key]
-
-    @cached_property
+    @property
     def gradient_operator(self):
-        """Sparse surface gradient, see :func:`heatfields.operators.gradient.surface_gradient_operator`."""
-        from ..operators.gradient import surface_gradient_operator
-
-        return surface_gradient_operator(self)
+        """Sparse surface gradient (cached), see :func:`heatfields.operators.gradient.surface_gradient_operator`."""
+        return operator("surface_gradient")(self)

@@ -15,7 +15,6 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from scipy.spatial import cKDTree
 
 from .._validation import as_finite_array, check_int
 from ..errors import InputError
@@ -89,9 +88,9 @@ class DemonstrationSet:
         self._all_obs = np.concatenate(obs)
         self._demo_of = np.concatenate([np.full(len(o), i) for i, o in enumerate(obs)])
         self._time_of = np.concatenate([np.arange(len(o)) for o in obs])
-        # single-query retrieval: scipy's tree with one worker (no thread start-up per query)
-        self._tree = cKDTree(self._all_obs)
-        self._trees = [cKDTree(o) for o in obs]
+        # single-query retrieval goes to scipy's tree (spatial.SMALL_BATCH policy)
+        self._tree = KDTree(self._all_obs)
+        self._trees = [KDTree(o) for o in obs]
 
     def __len__(self) -> int:
         return len(self.demos)

@@ -1,6 +1,28 @@
-"""Discrete differential operators: Laplacians (C, M) and surface gradients."""
+"""Discrete differential operators: Laplacians (C, M) of clouds, meshes and grids behind the one
+dispatching :func:`laplacian`, and surface gradients.
 
+Operators are built here and cached on the geometry object (``geom.operator_cache``); the
+geometry classes' convenience methods (``cloud.laplacian()``, ``cloud.gradient_operator``)
+reach these builders through :mod:`heatfields.geometry.cache`, registered below.
+"""
+
+from ..geometry.cache import register_operator
 from .gradient import SurfaceGradient, surface_gradient_operator
-from .laplacian import Laplacian, laplacian
+from .grid import grid_laplacian
+from .laplacian import Laplacian, check_laplacian, laplacian
+from .mesh import mesh_laplacian
+from .pointcloud import pointcloud_laplacian
 
-__all__ = ["Laplacian", "laplacian", "SurfaceGradient", "surface_gradient_operator"]
+register_operator("laplacian", laplacian)
+register_operator("surface_gradient", surface_gradient_operator)
+
+__all__ = [
+    "Laplacian",
+    "laplacian",
+    "check_laplacian",
+    "pointcloud_laplacian",
+    "mesh_laplacian",
+    "grid_laplacian",
+    "SurfaceGradient",
+    "surface_gradient_operator",
+]

@@ -52,12 +52,21 @@ class SurfaceGradient:
 
 
 def surface_gradient_operator(cloud, k: int | None = None) -> SurfaceGradient:
-    """Build the :class:`SurfaceGradient` of a :class:`~heatfields.PointCloud`.
+    """The :class:`SurfaceGradient` of a :class:`~heatfields.PointCloud` (cached per ``k`` in
+    ``cloud.operator_cache``; ``cloud.gradient_operator`` is the default-``k`` one).
 
     Args:
         cloud: the point cloud (its normals define the tangent planes).
         k: neighbours per point (default ``cloud.k``).
     """
+    key = ("surface_gradient", cloud.k if k is None else int(k))
+    cache = cloud.operator_cache
+    if key not in cache:
+        cache[key] = _build_gradient(cloud, k)
+    return cache[key]
+
+
+def _build_gradient(cloud, k: int | None) -> SurfaceGradient:
     P = cloud.points
     N = P.shape[0]
     if k is None or k == cloud.k:

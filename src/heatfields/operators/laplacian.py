@@ -16,7 +16,7 @@ import scipy.sparse as sp
 
 from ..errors import InputError
 
-__all__ = ["Laplacian", "laplacian"]
+__all__ = ["Laplacian", "laplacian", "check_laplacian"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,31 +56,44 @@ class Laplacian:
 
 
 def laplacian(geom, **kwargs) -> Laplacian:
-    """Weak Laplacian and lumped mass of a point cloud, mesh or regular grid.
+    """Weak Laplacian and lumped mass of a point cloud, mesh or regular grid (the one dispatcher).
 
     Args:
-        geom: a :class:`~heatfields.PointCloud`, :class:`~heatfields.geometry.Mesh` or
-            :class:`~heatfields.geometry.Grid`.
+        geom: a :class:`~heatfields.PointCloud` (:func:`~heatfields.operators.pointcloud.pointcloud_laplacian`),
+            :class:`~heatfields.geometry.Mesh` (:func:`~heatfields.operators.mesh.mesh_laplacian`) or
+            :class:`~heatfields.geometry.Grid` (:func:`~heatfields.operators.grid.grid_laplacian`).
         **kwargs: forwarded to the geometry-specific builder (e.g. ``n_neighbors`` and
             ``mollify_factor`` for point clouds, see ``robust_laplacian.point_cloud_laplacian``).
 
     Returns:
-        :class:`Laplacian` with ``C`` positive semi-definite (see module docstring for the sign).
+        :class:`Laplacian` with ``C`` positive semi-definite (see module docstring for the sign),
+        cached in ``geom.operator_cache``.
     """
-    from ..geometry.pointcloud import PointCloud
+    from ..geometry import Grid, Mesh, PointCloud
 
     if isinstance(geom, PointCloud):
-        return geom.laplacian(**kwargs)
-    laplacian_method = getattr(geom, "laplacian", None)
-    if callable(laplacian_method):
-        return laplacian_method(**kwargs)
+        from .pointcloud import pointcloud_laplacian
+
+        return pointcloud_laplacian(geom, **kwargs)
+    if isinstance(geom, Mesh):
+        from .mesh import mesh_laplacian
+
+        return mesh_laplacian(geom, **kwargs)
+    if isinstance(geom, Grid):
+        from .grid import grid_laplacian
+
+        if kwargs:
+            raise InputError(f"the grid Laplacian takes no options, got {sorted(kwargs)}")
+        return grid_laplacian(geom)
     raise InputError(
         f"laplacian() takes a PointCloud, Mesh or Grid, got {type(geom).__name__}; "
         "wrap raw (N, 3) points with heatfields.PointCloud(points)"
     )
 
 
-def _check_laplacian(L) -> Laplacian:
+def check_laplacian(L) -> Laplacian:
+    """``L`` as a :class:`Laplacian`: returned as is, or built from a ``(C, M)`` pair of square
+    sparse matrices of the same size (``kind="custom"``, ``h = sqrt(mean(diag M))``)."""
     if isinstance(L, Laplacian):
         return L
     if isinstance(L, tuple) and len(L) == 2:

@@ -12,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .._validation import as_finite_array, as_rng, check_nonnegative, check_positive
 from ..errors import GeometryError, InputError
@@ -134,10 +133,10 @@ def poisson_disk_sample(capsules, spacing: float, rng=None, oversample: int = 30
         P = P[~inside]
     order = rng.permutation(len(P))
     P = P[order]
-    tree = cKDTree(P)
+    tree = KDTree(P)
     removed = np.zeros(len(P), dtype=bool)
     keep = []
-    neighbours = tree.query_ball_point(P, r=spacing * (1 - 1e-12))
+    neighbours = tree.query_ball(P, spacing * (1 - 1e-12))
     for i in range(len(P)):
         if removed[i]:
             continue

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._numba import njit, prange
-from ._kdforest import STACK, kd_nearest
+from ..spatial import STACK, kd_nearest
 from ._rng import uniform_nb, walker_key_nb
 
 ALIVE = 0

@@ -325,7 +325,7 @@ class WalkOnSpheres:
 
     def _kernel_plan(self):
         if self._kernel is None:
-            from ._kdforest import KDForest
+            from ..spatial import KDForest
 
             clouds = [i for i, b in enumerate(self.boundaries) if b.kind == "cloud"]
             prims = [i for i, b in enumerate(self.boundaries) if b.kind == "primitive"]
@@ -504,7 +504,7 @@ class WalkOnSpheres:
             bary = _barycentric(cp, P[tri[:, 0]], P[tri[:, 1]], P[tri[:, 2]])
             return b.data[tri], bary
         if "tree" not in b.extra:
-            from .._kdtree import KDTree
+            from ..spatial import KDTree
 
             b.extra["tree"] = KDTree(P)
         _, i = b.extra["tree"].query(cp, k=1)

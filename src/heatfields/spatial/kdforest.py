@@ -10,7 +10,7 @@ leaf scans a contiguous block. Build (numpy, no compilation): median split
 Query (:func:`kd_nearest`): exact, depth-first, nearer child first, pruned by the squared
 distance to each child's box; an optional warm-start position (the previous nearest sample of
 the same walker, an upper bound) lets most queries of a walk prune early. Results equal
-:class:`heatfields._kdtree.KDTree` (ties aside; tested).
+:class:`heatfields.spatial.KDTree` (ties aside; tested).
 """
 
 from __future__ import annotations
@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._numba import njit
+
+__all__ = ["KDForest", "kd_nearest", "STACK"]
 
 STACK = 128
 
