@@ -78,7 +78,7 @@ def test_heat_kernel_on_flat_patch_is_gaussian():
     """
     c = hf.PointCloud(jittered_square(70, jitter=0.25))
     S = hf.SpectralBasis(c, 300)
-    centre = int(c.nearest([0.0, 0.0, 0.0])[0][0])
+    centre = int(c.nearest([0.0, 0.0, 0.0])[1][0])
     tau = 0.004  # sigma = sqrt(2 tau) ~ 0.09: well inside the unit square, resolved by 300 modes
     K = S.heat_kernel(tau, rows=[centre])[0]
     r2 = np.sum((c.points - c.points[centre]) ** 2, axis=1)
@@ -90,7 +90,7 @@ def test_heat_kernel_on_flat_patch_is_gaussian():
 def test_varadhan_distance_short_time():
     c = hf.PointCloud(jittered_square(70, jitter=0.25))
     S = hf.SpectralBasis(c, 300)
-    centre = int(c.nearest([0.0, 0.0, 0.0])[0][0])
+    centre = int(c.nearest([0.0, 0.0, 0.0])[1][0])
     d = S.varadhan_distance(0.004, [centre])[0]
     r = np.linalg.norm(c.points - c.points[centre], axis=1)
     ring = (r > 0.05) & (r < 0.15)

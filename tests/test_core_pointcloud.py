@@ -95,6 +95,6 @@ def test_index_validation():
 def test_nearest_queries():
     P = fibonacci_sphere(500)
     c = hf.PointCloud(P)
-    idx, d = c.nearest(P[[3, 7]] * 1.1)
+    d, idx = c.nearest(P[[3, 7]] * 1.1)
     np.testing.assert_array_equal(idx, [3, 7])
     np.testing.assert_allclose(d, 0.1, rtol=1e-12)

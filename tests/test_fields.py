@@ -90,7 +90,7 @@ def test_progress_runs_from_start_to_goal(sphere_field):
     # moving along x increases the progress
     i = np.flatnonzero(np.abs(f.cloud.points[:, 2]) < 0.8)
     ahead = f.cloud.points[i] + 0.05 * f.surface_frames[i, :, 0]
-    j, _ = f.cloud.nearest(ahead)
+    _, j = f.cloud.nearest(ahead)
     assert np.mean(s[j] > s[i]) > 0.97
 
 
@@ -162,7 +162,7 @@ def test_isometric_bending_leaves_field_unchanged_in_local_terms():
 def test_keypoint_positions_snap_and_equal_indices(banana):
     e = banana.ends
     f_pos = OrientationField(banana, keypoints=(e[0] + 1e-4, e[1]), beta=100)
-    i0, _ = banana.nearest(e)
+    _, i0 = banana.nearest(e)
     f_idx = OrientationField(banana, keypoints=(int(i0[0]), int(i0[1])), beta=100)
     np.testing.assert_array_equal(f_pos.keypoints.indices, f_idx.keypoints.indices)
     np.testing.assert_allclose(f_pos.surface_frames, f_idx.surface_frames)

@@ -191,7 +191,7 @@ def test_exploration_plateau_rule_and_baselines_run(dimple):
         # samples all lie on an inclusion predicts the whole unexplored surface too stiff)
         assert r.t_stop == pytest.approx(60.0) and np.all(np.isfinite(r.rmse)), m
         assert r.samples.size == 300 and np.all(np.isfinite(r.estimate)), m
-        _, d = cloud.nearest(r.trajectory)
+        d, _ = cloud.nearest(r.trajectory)
         assert d.max() < 3 * cloud.h, m  # every method stays on the surface
     with pytest.raises(InputError):
         ExplorationConfig(method="random").validate()

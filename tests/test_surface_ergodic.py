@@ -200,7 +200,7 @@ def test_replace_coverage_and_orientation(patch):
     np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
     assert np.linalg.det(R) == pytest.approx(1.0)
     np.testing.assert_allclose(R[:, 2], c.normal)
-    i, _ = cloud.nearest(c.position)
+    _, i = cloud.nearest(c.position)
     assert np.dot(c.normal, cloud.normals[i[0]]) > 0.9  # the orientation target is the normal
 
 
@@ -247,7 +247,7 @@ def test_agent_stays_within_one_spacing_on_the_open_bunny_scan(shared_data):
     c = SurfaceErgodicController(bunny, q, n_eigs=60, start=start)
     c.agent.v[:] = 3 * c.agent.max_speed * out / np.linalg.norm(out)
     r = c.run(3000)
-    _, d = bunny.nearest(r.positions)
+    d, _ = bunny.nearest(r.positions)
     assert d.max() <= bunny.h * (1 + 1e-9), d.max() / bunny.h
     assert np.all(np.isfinite(r.positions))
     assert r.guard_count > 0  # the boundary was met and handled

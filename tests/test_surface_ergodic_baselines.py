@@ -69,7 +69,7 @@ def test_uv_smc_time_average_and_metric(patch):
     u.run(800)
     assert u.spectral_metric() < e0
     assert np.all((u.z >= 0) & (u.z <= 1))
-    _, d = cloud.nearest(u.position)
+    d, _ = cloud.nearest(u.position)
     assert d[0] < 2 * cloud.h  # lifted back onto the cloud
 
 

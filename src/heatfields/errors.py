@@ -11,6 +11,7 @@ from __future__ import annotations
 __all__ = [
     "HeatfieldsError",
     "InputError",
+    "RenamedArgumentError",
     "GeometryError",
     "SolverError",
     "StabilityError",
@@ -26,6 +27,10 @@ class HeatfieldsError(Exception):
 
 class InputError(HeatfieldsError, ValueError):
     """An argument has the wrong shape, type, range, or contains NaN / inf."""
+
+
+class RenamedArgumentError(InputError, TypeError):
+    """A keyword argument was renamed; the message names the new one (e.g. ``t_factor`` -> ``beta``)."""
 
 
 class GeometryError(HeatfieldsError, ValueError):

@@ -37,7 +37,7 @@ def naive_boundary_loop(points: np.ndarray, frames: np.ndarray, nbr_idx: np.ndar
 def _cloud_records(name: str, P: np.ndarray, quick: bool) -> list[BenchRecord]:
     import scipy.sparse.linalg as spla
 
-    from ..diffusion._factor import SPDFactor
+    from ..diffusion.factor import SPDFactor
     from ..diffusion.spectral import SpectralBasis
     from ..geometry.pointcloud import PointCloud, boundary_mask, orient_normals, pca_normals
 

@@ -23,7 +23,7 @@ def _version(dist: str) -> str:
 def _run(args) -> int:
     from .. import __version__
     from ..spatial import kdtree_backend
-    from ..diffusion._factor import cholesky_backend
+    from ..diffusion.factor import cholesky_backend
     from .._numba import numba_status
 
     print(f"heatfields {__version__}")

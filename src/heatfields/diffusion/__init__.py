@@ -1,6 +1,6 @@
 """Heat diffusion: backward Euler, spectral bases, heat kernels, geodesics, transport."""
 
-from ._factor import SPDFactor, cholesky_backend
+from .factor import SPDFactor, cholesky_backend
 from .geodesic import GeodesicSolver, geodesic_distance, transport_tangent_vectors
 from .heat import HeatSolver, as_laplacian, diffusion_time
 from .spectral import SpectralBasis

@@ -17,8 +17,9 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import as_finite_array, as_index_array, check_positive
-from ..errors import InputError
-from ._factor import SPDFactor
+from ..errors import InputError, RenamedArgumentError
+from ..operators.gradient import surface_gradient_operator
+from .factor import SPDFactor
 
 __all__ = ["GeodesicSolver", "geodesic_distance", "transport_tangent_vectors"]
 
@@ -28,7 +29,8 @@ class GeodesicSolver:
 
     Args:
         cloud: a :class:`~heatfields.PointCloud`.
-        t_factor: short diffusion time in units of ``h^2`` (default 1.0, Crane's choice ``t = h^2``).
+        beta: short diffusion time in units of ``h^2``, ``t = beta h^2`` (default 1.0, Crane's
+            choice ``t = h^2``; the same units as :class:`~heatfields.HeatSolver`'s ``beta``).
         k_gradient: neighbours of the tangent-gradient fit (default 12). Measured on 10k-point
             unit spheres (mean relative error against great circles, 3 sources): Fibonacci
             sampling 2.1-2.5% (k=8), 2.6% (k=12), 2.8-3.1% (k=16); uniform random sampling
@@ -36,22 +38,26 @@ class GeodesicSolver:
             the source better; larger ones average out irregular sampling.
     """
 
-    def __init__(self, cloud, t_factor: float = 1.0, k_gradient: int = 12):
+    def __init__(self, cloud, beta: float = 1.0, k_gradient: int = 12, *, t_factor=None):
         from ..geometry.pointcloud import PointCloud
 
+        if t_factor is not None:
+            raise RenamedArgumentError(
+                "GeodesicSolver(t_factor=...) was renamed beta (diffusion time in h² units, as in HeatSolver); "
+                f"pass beta={t_factor!r}"
+            )
         if not isinstance(cloud, PointCloud):
             raise InputError(f"GeodesicSolver takes a PointCloud, got {type(cloud).__name__}")
         self.cloud = cloud
         L = cloud.laplacian()
-        self.t = check_positive(t_factor, "t_factor") * cloud.h**2
+        self.beta = check_positive(beta, "beta")
+        self.t = self.beta * cloud.h**2
         self._m = L.mass
         self._heat = SPDFactor((L.M + self.t * L.C).tocsr())
         # C is singular (constants); a tiny mass shift makes it SPD without visibly biasing phi
         eps = 1e-10 * float(np.mean(L.C.diagonal() / self._m))
         self._poisson = SPDFactor((L.C + eps * L.M).tocsr())
-        from ..operators.gradient import surface_gradient_operator
-
-        self._G = cloud.gradient_operator if k_gradient == cloud.k else surface_gradient_operator(cloud, k=k_gradient)
+        self._G = surface_gradient_operator(cloud, k=k_gradient)
 
     def distance(self, sources) -> np.ndarray:
         """``(N,)`` geodesic distance [m] from the nearest of the ``sources`` (point indices)."""

@@ -17,7 +17,7 @@ import numpy as np
 from .._validation import as_finite_array, check_int, check_positive
 from ..errors import InputError
 from ..operators.laplacian import Laplacian, check_laplacian
-from ._factor import SPDFactor, cholesky_backend
+from .factor import SPDFactor, cholesky_backend
 
 __all__ = ["HeatSolver", "diffusion_time", "cholesky_backend", "as_laplacian"]
 

@@ -17,9 +17,9 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse.linalg as spla
 
-from .._validation import as_finite_array, as_index_array, check_int, check_positive
-from ..errors import GeometryError, InputError, SolverError
-from ._factor import SPDFactor
+from .._validation import as_finite_array, as_index_array, as_rng, check_int, check_positive
+from ..errors import GeometryError, InputError, RenamedArgumentError, SolverError
+from .factor import SPDFactor
 from .heat import as_laplacian
 
 __all__ = ["SpectralBasis"]
@@ -31,7 +31,8 @@ class SpectralBasis:
     Args:
         laplacian: a Laplacian, ``(C, M)`` pair or geometry.
         k: number of eigenpairs (``1 <= k <= N - 2``).
-        seed: seed of the fixed starting vector (same seed, same basis).
+        rng: seed or ``numpy.random.Generator`` of the starting vector of the eigen-solver
+            (default 0: a fixed start, so the same geometry gives the same basis).
 
     Attributes:
         eigenvalues: ``(k,)`` ascending, ``>= 0`` [1/m^2].
@@ -40,7 +41,10 @@ class SpectralBasis:
         mass: ``(N,)`` lumped mass.
     """
 
-    def __init__(self, laplacian, k: int, *, seed: int = 0):
+    def __init__(self, laplacian, k: int, *, rng=0, seed=None):
+        if seed is not None:
+            raise RenamedArgumentError(f"SpectralBasis(seed=...) was renamed rng (an int seed or a Generator); pass rng={seed!r}")
+        gen = as_rng(rng)
         self.L = as_laplacian(laplacian)
         N = self.L.n
         if N < 3:
@@ -57,7 +61,7 @@ class SpectralBasis:
         sigma = -1e-6 * scale  # shift-invert just below 0: C - sigma M is SPD
         factor = SPDFactor((C - sigma * M).tocsr())
         OPinv = spla.LinearOperator((N, N), matvec=factor.solve, dtype=np.float64)
-        v0 = np.random.default_rng(seed).standard_normal(N)
+        v0 = gen.standard_normal(N)
         try:
             lam, phi = spla.eigsh(C, k=self.k, M=M, sigma=sigma, which="LM", OPinv=OPinv, v0=v0)
         except Exception as exc:

@@ -960,7 +960,7 @@ class SurfaceAgent:
     def _resolve_start(self, start) -> np.ndarray:
         P = self._P
         if start is None:
-            i, _ = self.cloud.nearest(self.cloud.centroid)
+            _, i = self.cloud.nearest(self.cloud.centroid)
             return P[int(i[0])].copy()
         arr = np.asarray(start)
         if arr.ndim == 0:
@@ -969,7 +969,7 @@ class SurfaceAgent:
             i = check_int(int(arr), "start index", minimum=0, maximum=self.cloud.n_points - 1)
             return P[i].copy()
         x = as_finite_array(start, "start", shape=(3,))
-        _, d = self.cloud.nearest(x)
+        d, _ = self.cloud.nearest(x)
         if float(d[0]) > self.start_tolerance:
             raise InputError(
                 f"the start position is {float(d[0]):.4g} m from the nearest cloud point, more than "

@@ -205,12 +205,12 @@ class UVSMCController:
 
     def reset(self, start=None) -> None:
         if start is None:
-            i, _ = self.cloud.nearest(self.cloud.centroid)
+            _, i = self.cloud.nearest(self.cloud.centroid)
             i = int(i[0])
         elif np.ndim(start) == 0:
             i = check_int(start, "start", minimum=0, maximum=self.cloud.n_points - 1)
         else:
-            i, _ = self.cloud.nearest(as_finite_array(start, "start", shape=(3,)))
+            _, i = self.cloud.nearest(as_finite_array(start, "start", shape=(3,)))
             i = int(i[0])
         self.z = self.uv[i].copy()
         self.w = np.zeros(2)

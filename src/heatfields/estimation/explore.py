@@ -270,7 +270,7 @@ def explore(cloud, truth, config: ExplorationConfig | None = None, *, basis=None
         run = ctrl.run(steps)
         trajs.append(run.positions)
         contacts = run.positions[cfg.sample_every - 1 :: cfg.sample_every]
-        idx, _ = cloud.nearest(contacts)
+        _, idx = cloud.nearest(contacts)
         gp.add(idx, probe.measure(idx, gen))
         samples.append(idx)
         mu, var = gp.predict()

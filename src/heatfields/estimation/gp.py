@@ -224,7 +224,7 @@ class HeatKernelGP:
         """Add observations at positions ``(b, 3)`` [m], attached to their nearest cloud points."""
         if self.cloud is None:
             raise InputError("add_points needs the cloud: construct the GP with cloud=... or use add(indices, values)")
-        idx, _ = self.cloud.nearest(points)
+        _, idx = self.cloud.nearest(points)
         self.add(idx, values)
 
     def add(self, indices, values) -> None:

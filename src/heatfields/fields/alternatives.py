@@ -74,7 +74,7 @@ def oriented_keypoint_field(geom, indices, rotations, beta: float = 1000.0, *, s
     """
     from ..diffusion.heat import HeatSolver
     from ..lie import markley_mean, quat_align, quat_conjugate, quat_exp, quat_from_matrix, quat_log, quat_multiply, quat_to_matrix
-    from ..lie._checks import as_rotations
+    from ..lie.validation import as_rotations
 
     cloud, lap_fn, _ = _as_surface(geom)
     idx = as_index_array(indices, cloud.n_points, "indices")

@@ -75,7 +75,7 @@ def vector_projection_frames(field, x=None, normals=None, *, keypoint_positions=
     """
     X = field.cloud.points if x is None else as_points(x, "x")
     if normals is None:
-        i, _ = field.cloud.nearest(X)
+        _, i = field.cloud.nearest(X)
         normals = field.cloud.normals[i]
     n = as_finite_array(normals, "normals", shape=(X.shape[0], 3))
     P, v = _kp(field, keypoint_positions, keypoint_values)
@@ -115,7 +115,7 @@ def euclidean_diffusion_frames(field, x=None, normals=None, *, tau: float | None
     """
     X = field.cloud.points if x is None else as_points(x, "x")
     if normals is None:
-        i, _ = field.cloud.nearest(X)
+        _, i = field.cloud.nearest(X)
         normals = field.cloud.normals[i]
     n = as_finite_array(normals, "normals", shape=(X.shape[0], 3))
     P, v = _kp(field, keypoint_positions, keypoint_values)

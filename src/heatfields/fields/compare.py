@@ -119,7 +119,7 @@ def _nearest(scene, X) -> np.ndarray:
     best = np.full(X.shape[0], np.inf)
     F = np.tile(np.eye(3), (X.shape[0], 1, 1))
     for f in scene.fields:
-        i, d = f.cloud.nearest(X)
+        d, i = f.cloud.nearest(X)
         closer = d < best
         F[closer] = f.surface_frames[i[closer]]
         best = np.minimum(best, d)

@@ -73,9 +73,12 @@ class numba_threads:
 
             numba.set_num_threads(self.old)
 
-from ..wos._kernels import CAPPED, ESCAPED, TERMINATED  # walk status codes
+from ..wos import WalkStatus
+
+TERMINATED, ESCAPED, CAPPED = WalkStatus.TERMINATED, WalkStatus.ESCAPED, WalkStatus.CAPPED
 
 _SERIAL_WALKERS = 2048  # walkers below which one thread is faster than a parallel region
+_FIELD_INTERFACE = ("cloud", "surface_frames", "progress", "keypoints")
 _FILLER = -1  # status of padding walks (top-up rows that needed no more walks)
 
 
@@ -148,11 +151,12 @@ class FieldScene:
         from ..geometry.primitives import Primitive
         from ..wos.scene import Scene
         from ..wos.solver import WalkOnSpheres
-        from .surface import OrientationField
-
         self.fields = list(fields)
         for f in self.fields:
-            if not isinstance(f, OrientationField):
+            # any surface field with the OrientationField interface (duck-typed: the surface
+            # module builds scenes for its fields, so this module does not import it back)
+            # (looked up without evaluating the lazy properties)
+            if not all(hasattr(type(f), a) or a in getattr(f, "__dict__", {}) for a in _FIELD_INTERFACE):
                 raise InputError(f"fields must be OrientationField objects, got {type(f).__name__}")
         prims = []
         for p in primitives:
@@ -425,7 +429,7 @@ class FieldScene:
             miss = np.flatnonzero(npg == 0)
             f0 = next((f for f in self.fields if f.keypoints is not None), None)
             if f0 is not None:
-                i, _ = f0.cloud.nearest(X[miss])
+                _, i = f0.cloud.nearest(X[miss])
                 progress[miss] = f0.progress[i]
         se = 2.0 * np.sqrt(np.maximum(1.0 - mm.concentration, 0.0) / n_term)
         return FieldQuery(

@@ -359,10 +359,6 @@ class OrientationField:
         """``(Q, 3, 3)`` frame of the nearest surface point (the nearest-frame baseline, App. B.2.3)."""
         return self._frames[self.nearest_index(x)]
 
-    def to_local(self, frames: np.ndarray, v) -> np.ndarray:
-        """Express world vectors ``v`` ``(Q, 3)`` in the local frames ``(Q, 3, 3)``: ``R^T v``."""
-        return np.einsum("qji,qj->qi", np.asarray(frames), np.atleast_2d(np.asarray(v, dtype=np.float64)))
-
     # ------------------------------------------------------------------ workspace
     @property
     def scene(self):
@@ -398,7 +394,7 @@ class OrientationField:
             keypoints: optional :class:`Keypoints` (used for the progress scalar and plots).
             singular: optional ``(N,)`` bool mask of filled-in frames.
         """
-        from ..lie._checks import as_rotations
+        from ..lie.validation import as_rotations
 
         cloud, _, source = _as_surface(geom)
         F = as_rotations(frames, "frames", atol=1e-6)

@@ -167,7 +167,7 @@ def perturb_keypoints(cloud, keypoints, sigma: float, rng=None) -> np.ndarray:
         X = as_points(kp, "keypoints")
     s = check_nonnegative(sigma, "sigma")
     X = X + as_rng(rng).normal(scale=s, size=X.shape)
-    return cloud.nearest(X)[0]
+    return cloud.nearest(X)[1]
 
 
 def voxel_downsample(cloud, voxel: float, *, origin=None):

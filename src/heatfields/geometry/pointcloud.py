@@ -297,10 +297,10 @@ class PointCloud:
 
     # ------------------------------------------------------------------ queries
     def nearest(self, x) -> tuple[np.ndarray, np.ndarray]:
-        """Nearest cloud point of each query: ``(idx (Q,), dist (Q,) [m])``."""
+        """Nearest cloud point of each query: ``(dist (Q,) [m], idx (Q,))`` (the order of
+        :meth:`query` and of :class:`heatfields.spatial.KDTree`)."""
         q = as_points(x, "query points")
-        d, i = self._tree.query(q, k=1)
-        return i, d
+        return self._tree.query(q, k=1)
 
     def query(self, x, k: int) -> tuple[np.ndarray, np.ndarray]:
         """``k`` nearest cloud points of each query: ``(dist (Q, k), idx (Q, k))``."""
@@ -313,12 +313,12 @@ class PointCloud:
 
     def closest_point(self, x) -> tuple[np.ndarray, np.ndarray]:
         """Closest cloud point to each query: ``(points (Q, 3), dist (Q,))``."""
-        i, d = self.nearest(x)
+        d, i = self.nearest(x)
         return self._points[i], d
 
     def index_of(self, x) -> np.ndarray:
         """Indices of the cloud points nearest to positions ``x`` (``(Q, 3)`` or ``(3,)``)."""
-        return self.nearest(x)[0]
+        return self.nearest(x)[1]
 
     def check_indices(self, idx, name: str = "indices") -> np.ndarray:
         return as_index_array(idx, self.n_points, name)

@@ -97,10 +97,6 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return a
 
 
-def _normalize_rows(v: np.ndarray) -> np.ndarray:
-    return v / np.linalg.norm(v, axis=1, keepdims=True)
-
-
 def _frames_from_normals(z: np.ndarray, a: np.ndarray, b: np.ndarray | None) -> np.ndarray:
     """Frames ``(Q, 3, 3)`` with columns (x, y, z): x = tangent projection of ``a`` (of ``b``
     where ``a`` is within ``_POLE_TOL`` of the normal), y = z cross x."""

@@ -18,7 +18,8 @@ import numpy as np
 
 from .._validation import as_finite_array, check_int
 from ..errors import InputError
-from ..lie._checks import as_poses
+from ..spatial import KDTree
+from ..lie.validation import as_poses
 
 __all__ = ["DemonstrationSet", "Retrieval", "RetrievalPolicy"]
 

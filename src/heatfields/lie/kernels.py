@@ -32,7 +32,7 @@ import numpy as np
 
 from .._validation import check_int, check_positive
 from ..errors import InputError
-from ._checks import as_poses, as_rotations, as_vectors
+from .validation import as_poses, as_rotations, as_vectors
 
 __all__ = [
     "euclidean_heat_kernel",

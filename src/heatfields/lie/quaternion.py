@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 
 from .._validation import as_finite_array
 from ..errors import InputError
-from ._checks import as_quaternions, as_rotations, as_vectors
+from .validation import as_quaternions, as_rotations, as_vectors
 from .so3 import _coef_A
 
 __all__ = [

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ._checks import as_poses, as_rotations, as_vectors
+from .validation import as_poses, as_rotations, as_vectors
 from .so3 import _C2, _C3, _coef, _coef_C, _exp, _hat, _jac, _jac_inv, _log, _vee
 
 __all__ = [

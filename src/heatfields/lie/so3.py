@@ -24,8 +24,9 @@ from typing import Any
 
 import numpy as np
 
+from .._numba import njit
 from ..errors import InputError
-from ._checks import as_rotations, as_vectors
+from .validation import as_rotations, as_vectors
 
 __all__ = [
     "so3_hat",
@@ -38,6 +39,14 @@ __all__ = [
     "so3_right_jacobian_inv",
     "project_to_so3",
     "rotation_angle",
+    "so3_exp_unchecked",
+    "so3_series_coefficients",
+    "SERIES_BELOW",
+    "SERIES_A",
+    "SERIES_B",
+    "SERIES_C",
+    "SERIES_C2",
+    "SERIES_C3",
 ]
 
 # Below this angle [rad] the coefficient functions use their Taylor series.
@@ -59,6 +68,39 @@ _C3 = _coeffs(lambda n: (-1) ** n * (n + 1) / factorial(2 * n + 5))  # (2t - 3 s
 _BERNOULLI = [1 / 6, -1 / 30, 1 / 42, -1 / 30, 5 / 66, -691 / 2730, 7 / 6, -3617 / 510, 43867 / 798,
               -174611 / 330, 854513 / 138, -236364091 / 2730]
 _D = np.array([(-1) ** n * _BERNOULLI[n] / factorial(2 * n + 2) for n in range(_NTERMS)])
+
+#: Public names of the series (read-only arrays, coefficient of ``theta^(2n)``) and of the angle
+#: below which they are used; compiled code (numba) may read them as global constants.
+SERIES_BELOW = _SERIES_BELOW
+SERIES_A, SERIES_B, SERIES_C, SERIES_C2, SERIES_C3 = _A, _B, _C, _C2, _C3
+
+
+@njit
+def _horner_scalar(t2, c):  # pragma: no cover - compiled
+    out = c[c.shape[0] - 1]
+    for i in range(c.shape[0] - 2, -1, -1):
+        out = out * t2 + c[i]
+    return out
+
+
+@njit
+def so3_series_coefficients(theta):  # pragma: no cover - compiled
+    """The five SO(3)/SE(3) coefficient functions at one angle ``theta >= 0`` [rad] (a float;
+    numba-callable from compiled code):
+
+    ``A = sin t / t``, ``B = (1 - cos t) / t^2``, ``C = (t - sin t) / t^3``,
+    ``C2 = (t^2 + 2 cos t - 2) / (2 t^4)``, ``C3 = (2 t - 3 sin t + t cos t) / (2 t^5)``,
+    by their twelve-term Taylor series below :data:`SERIES_BELOW` (exact to round-off, zero
+    included) and in closed form above. Returns the tuple ``(A, B, C, C2, C3)``.
+    """
+    if theta < SERIES_BELOW:
+        t2 = theta * theta
+        return (_horner_scalar(t2, SERIES_A), _horner_scalar(t2, SERIES_B), _horner_scalar(t2, SERIES_C),
+                _horner_scalar(t2, SERIES_C2), _horner_scalar(t2, SERIES_C3))
+    s, c = np.sin(theta), np.cos(theta)
+    t2 = theta * theta
+    return (s / theta, 2.0 * np.sin(0.5 * theta) ** 2 / t2, (theta - s) / (t2 * theta),
+            (t2 + 2.0 * c - 2.0) / (2.0 * t2 * t2), (2.0 * theta - 3.0 * s + theta * c) / (2.0 * t2 * t2 * theta))
 
 
 def _horner(t2: np.ndarray, c: np.ndarray) -> np.ndarray:
@@ -118,6 +160,11 @@ def _exp(w: np.ndarray) -> np.ndarray:
     K = _hat(w)
     K2 = K @ K
     return np.eye(3) + _coef_A(theta)[..., None, None] * K + _coef_B(theta)[..., None, None] * K2
+
+
+def so3_exp_unchecked(w: np.ndarray) -> np.ndarray:
+    """``Exp(w)`` for float arrays ``(*, 3)`` without validation (hot loops that already checked)."""
+    return _exp(w)
 
 
 def _log(R: np.ndarray) -> np.ndarray:

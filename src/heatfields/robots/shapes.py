@@ -15,6 +15,7 @@ import numpy as np
 
 from .._validation import as_finite_array, as_rng, check_nonnegative, check_positive
 from ..errors import GeometryError, InputError
+from ..spatial import KDTree
 
 __all__ = ["Capsule", "LinkGeometry", "poisson_disk_sample"]
 

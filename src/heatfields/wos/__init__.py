@@ -6,12 +6,14 @@ from .covering import estimate_covering_radius
 from .exterior import exterior_return_cos_cdf, sample_exterior_return
 from .scene import Boundary, Scene
 from .solver import WalkOnSpheres, WoSResult
+from .status import WalkStatus
 
 __all__ = [
     "Scene",
     "Boundary",
     "WalkOnSpheres",
     "WoSResult",
+    "WalkStatus",
     "estimate_covering_radius",
     "sample_exterior_return",
     "exterior_return_cos_cdf",

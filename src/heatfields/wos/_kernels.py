@@ -21,11 +21,13 @@ import numpy as np
 from .._numba import njit, prange
 from ..spatial import STACK, kd_nearest
 from ._rng import uniform_nb, walker_key_nb
+from .status import WalkStatus
 
-ALIVE = 0
-TERMINATED = 1
-ESCAPED = 2
-CAPPED = 3
+# plain ints for the compiled code (numba reads module globals as constants)
+ALIVE = int(WalkStatus.ALIVE)
+TERMINATED = int(WalkStatus.TERMINATED)
+ESCAPED = int(WalkStatus.ESCAPED)
+CAPPED = int(WalkStatus.CAPPED)
 
 TWO_PI = 2.0 * np.pi
 REENTRY_SHRINK = 1.0 - 1e-12  # re-entry points are put a hair inside the ball (see exterior.py)
