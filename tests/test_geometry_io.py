@@ -95,6 +95,8 @@ def test_save_accepts_arrays_and_rejects_other_things(tmp_path):
     with pytest.raises(InputError):
         save(tmp_path / "p.ply", "not geometry")
     with pytest.raises(FileFormatError, match="unknown file extension"):
+        save(tmp_path / "p.abc", P)
+    with pytest.raises(FileFormatError, match="read but not written"):  # STL is read-only (trimesh)
         save(tmp_path / "p.stl", P)
 
 
@@ -308,15 +310,15 @@ def test_malformed_files_raise(tmp_path, name, content, match):
 
 
 def test_unknown_missing_and_unreadable(tmp_path):
-    with pytest.raises(FileFormatError, match=r"x\.stl.*unknown file extension"):
-        load(tmp_path / "x.stl")
+    with pytest.raises(FileFormatError, match=r"x\.abc.*unknown file extension"):
+        load(tmp_path / "x.abc")
     with pytest.raises(FileFormatError, match="no such file"):
         load(tmp_path / "missing.ply")
     (tmp_path / "dir.ply").mkdir()
     with pytest.raises(FileFormatError, match="directory"):
         load(tmp_path / "dir.ply")
     with pytest.raises(FileFormatError, match="unknown format"):
-        load(tmp_path / "x.ply", format="stl")
+        load(tmp_path / "x.ply", format="abc")
     np.savez(tmp_path / "w.npz", foo=np.zeros((4, 3)), bar=np.zeros(2))
     with pytest.raises(FileFormatError, match="no 'points'"):
         load(tmp_path / "w.npz")
@@ -371,3 +373,49 @@ def test_bottle_mesh(shared_data):
     q = np.asarray(m.vertices)[::97] + 0.003 * np.asarray(m.vertex_normals)[::97]
     _, dist, _ = m.closest_point(q)
     assert np.all(dist <= 0.003 + 1e-12) and np.median(dist) > 0.0025
+
+
+# ---------------------------------------------------------------------- registry, trimesh formats
+@pytest.mark.parametrize("ext", ["stl", "off", "glb"])
+def test_trimesh_formats_read_back_what_trimesh_wrote(tmp_path, ext):
+    import trimesh
+
+    V = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]) * 0.25 + 0.125
+    F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    path = tmp_path / f"tet.{ext}"
+    trimesh.Trimesh(V, F, process=False).export(str(path))
+    d = load_data(path)
+    assert d.format == ext and d.faces.shape == (4, 3)
+    tol = 1e-7 if ext != "off" else 1e-12  # STL and GLB store float32
+    if ext == "stl":  # per-triangle corners, merged on reading: the same vertex set
+        got = d.points[np.lexsort(d.points.T[::-1])]
+        np.testing.assert_allclose(got, V[np.lexsort(V.T[::-1])], atol=tol)
+    else:
+        np.testing.assert_allclose(d.points, V, atol=tol)
+    # the faces describe the same triangles (as vertex position sets)
+    tri = lambda P, T: sorted(tuple(sorted(map(tuple, np.round(P[t], 6)))) for t in T)  # noqa: E731
+    assert tri(d.points, d.faces) == tri(V, F)
+    m = load(path)
+    assert isinstance(m, Mesh) and m.is_closed
+    np.testing.assert_allclose(m.volume, (0.25**3) / 6, rtol=1e-5)
+
+
+def test_format_registry_round_trips_every_writable_format(tmp_path):
+    from heatfields.geometry.io import FORMATS, SUPPORTED_FORMATS, FileFormat, get_format, register_format
+
+    P = _cloud().points
+    for name, fmt in FORMATS.items():
+        assert all(SUPPORTED_FORMATS[s] == name for s in fmt.suffixes)
+        if fmt.write is None:
+            continue
+        path = tmp_path / f"p{fmt.suffixes[0]}"
+        save(path, P)
+        np.testing.assert_allclose(load_data(path).points, P, atol=1e-6 if name == "pcd" else 0)
+    # a new format is one registration: here a reader of ".pts" as text columns
+    register_format(FileFormat("pts", (".pts",), get_format("xyz").read, get_format("xyz").write, ("columns",)))
+    try:
+        save(tmp_path / "p.pts", P)
+        np.testing.assert_array_equal(load(tmp_path / "p.pts").points, P)
+    finally:
+        FORMATS.pop("pts")
+        SUPPORTED_FORMATS.pop(".pts")
