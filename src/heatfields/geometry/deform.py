@@ -85,7 +85,7 @@ class Deformation:
         Clouds keep colours, target and ``k``; their normals are transformed when they are known
         (given or already computed), otherwise left to be re-estimated. A ``ShapeCloud``'s
         landmarks are deformed too. A mesh gets new vertices and recomputes its normals."""
-        from .shapes import ShapeCloud, _known_normals, _rebuild_like
+        from .shapes.cloud import ShapeCloud, _known_normals, _rebuild_like
 
         if isinstance(geom, Mesh):
             V = self.map(np.asarray(geom.vertices))

@@ -40,7 +40,7 @@ def _points_of(geom) -> np.ndarray:
 
 
 def _subset(cloud: PointCloud, keep: np.ndarray, what: str) -> PointCloud:
-    from .shapes import _known_normals, _rebuild_like
+    from .shapes.cloud import _known_normals, _rebuild_like
 
     idx = np.flatnonzero(keep)
     if idx.size <= cloud.k:
@@ -75,7 +75,7 @@ def gaussian_noise(cloud, sigma: float, rng=None, *, relative: bool = False, kee
         keep_normals: keep the clean normals (e.g. as ground truth); by default the noisy cloud
             re-estimates them.
     """
-    from .shapes import _known_normals, _rebuild_like
+    from .shapes.cloud import _known_normals, _rebuild_like
 
     cloud = _require_cloud(cloud, "gaussian_noise")
     s = check_nonnegative(sigma, "sigma")
@@ -178,7 +178,7 @@ def voxel_downsample(cloud, voxel: float, *, origin=None):
     centroid). Voxel ``(i, j, k)`` covers ``origin + voxel * [i, i+1) x [j, j+1) x [k, k+1)``,
     ``origin`` defaulting to the cloud's minimum corner.
     """
-    from .shapes import ShapeCloud, _known_normals, _rebuild_like
+    from .shapes.cloud import ShapeCloud, _known_normals, _rebuild_like
 
     cloud = _require_cloud(cloud, "voxel_downsample")
     h = check_positive(voxel, "voxel")
