@@ -124,3 +124,23 @@ def test_so3_series_coefficients_match_closed_forms():
             np.testing.assert_allclose([A, B, C, C2, C3], [1, 1 / 2, 1 / 6, 1 / 24, 1 / 120], rtol=1e-9)
     w = np.array([[0.1, -0.4, 0.7]])
     np.testing.assert_allclose(so3_exp_unchecked(w), so3_exp(w), atol=1e-15)
+
+
+def test_one_capsule_for_primitives_and_robot_links():
+    from heatfields.errors import GeometryError
+    from heatfields.geometry.primitives import Capsule
+    from heatfields.robots import Capsule as RobotCapsule
+
+    assert RobotCapsule is Capsule
+    c = Capsule([0, 0, 0], [0, 0, 0.2], 0.05)
+    x = np.array([[0.0, 0.0, 0.1], [0.1, 0.0, 0.1], [0.0, 0.0, 0.35]])
+    np.testing.assert_allclose(c.signed_distance(x), [-0.05, 0.05, 0.1], atol=1e-15)
+    np.testing.assert_allclose(c.distance(x), [0.05, 0.05, 0.1], atol=1e-15)
+    np.testing.assert_array_equal(c.p0, c.start)
+    seg = Capsule([0, 0, 0], [0.3, 0, 0], 0.0)  # a bare segment (planar-arm links)
+    assert seg.area == pytest.approx(0.3) and seg.volume == 0.0
+    ball = Capsule([0, 0, 0], [0, 0, 0], 0.1)
+    assert ball.volume == pytest.approx(4 / 3 * np.pi * 0.1**3)
+    np.testing.assert_allclose(ball.signed_distance([[0.3, 0.0, 0.0]]), [0.2])
+    with pytest.raises(GeometryError):
+        Capsule([0, 0, 0], [0, 0, 0], 0.0)

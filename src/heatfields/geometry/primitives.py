@@ -59,7 +59,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import as_finite_array, as_points, check_positive
+from .._validation import as_finite_array, as_points, as_rng, check_int, check_nonnegative, check_positive
 from ..errors import GeometryError, InputError
 
 __all__ = ["Primitive", "Plane", "Sphere", "Line", "Capsule", "Box"]
@@ -258,15 +258,15 @@ class _SegmentBase(Primitive):
 
     _radius = 0.0
 
-    def _init_segment(self, start, end):
+    def _init_segment(self, start, end, *, allow_point: bool = False):
         self.start = _frozen(as_finite_array(start, "start", shape=(3,)))
         self.end = _frozen(as_finite_array(end, "end", shape=(3,)))
         v = self.end - self.start
         L = float(np.linalg.norm(v))
-        if L < 1e-12:
+        if L < 1e-12 and not allow_point:
             raise InputError(f"start and end must differ (segment length {L:g} m); use a Sphere for a point")
-        self.length = L
-        self.direction = _frozen(v / L)
+        self.length = L if L >= 1e-12 else 0.0
+        self.direction = _frozen(v / L if L >= 1e-12 else np.array([0.0, 0.0, 1.0]))
         self._secondary = _frozen(_perpendicular(self.direction))
 
     def _closest_signed(self, x):
@@ -323,17 +323,83 @@ class Line(_SegmentBase):
 class Capsule(_SegmentBase):
     """Capsule: all points within ``radius`` [m] of the segment ``start -> end``; signed
     distance ``|x - segment(x)| - radius``. :meth:`frame_at` has x along the segment on the
-    cylinder, along meridians towards +direction on the caps."""
+    cylinder, along meridians towards +direction on the caps.
+
+    The one capsule of heatfields: also the link geometry of :mod:`heatfields.robots` (in link
+    coordinates, where ``p0`` / ``p1`` name ``start`` / ``end``). ``radius = 0`` is a bare
+    segment (zero volume; its "area" is its length); ``start == end`` with ``radius > 0`` is a
+    ball. A point (``start == end`` and ``radius = 0``) raises :class:`GeometryError`.
+    """
 
     _code = _CODE_CAPSULE
 
     def __init__(self, start, end, radius: float):
-        self._init_segment(start, end)
-        self._radius = check_positive(radius, "radius")
+        self._init_segment(start, end, allow_point=True)
+        self._radius = check_nonnegative(radius, "radius")
+        if self._radius == 0 and self.length == 0:
+            raise GeometryError("a capsule with radius 0 needs start != end (a point has no surface)")
 
     @property
     def radius(self) -> float:
         return self._radius
+
+    @property
+    def p0(self) -> np.ndarray:
+        """Alias of :attr:`start` (link-frame name used by :mod:`heatfields.robots`)."""
+        return self.start
+
+    @property
+    def p1(self) -> np.ndarray:
+        """Alias of :attr:`end`."""
+        return self.end
+
+    @property
+    def axis(self) -> np.ndarray:
+        """Unit segment direction (``+z`` for a ball)."""
+        return self.direction
+
+    @property
+    def area(self) -> float:
+        """Surface area [m^2] ``2 pi r L + 4 pi r^2`` (the length [m] for a bare segment)."""
+        if self._radius == 0:
+            return self.length
+        return 2 * np.pi * self._radius * self.length + 4 * np.pi * self._radius**2
+
+    @property
+    def volume(self) -> float:
+        """Volume [m^3] ``pi r^2 L + 4/3 pi r^3`` (0 for a segment)."""
+        return np.pi * self._radius**2 * self.length + 4.0 / 3.0 * np.pi * self._radius**3
+
+    @property
+    def centroid(self) -> np.ndarray:
+        return 0.5 * (self.start + self.end)
+
+    def sample_surface(self, n: int, rng=None) -> np.ndarray:
+        """``(n, 3)`` points uniform (by area) on the surface (on the segment if ``radius = 0``)."""
+        rng = as_rng(rng)
+        n = check_int(n, "n", minimum=0)
+        if self._radius == 0:
+            t = rng.random(n)
+            return self.start + t[:, None] * (self.end - self.start)
+        r, L = self._radius, self.length
+        e3 = self.direction
+        tmp = np.array([1.0, 0.0, 0.0]) if abs(e3[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        e1 = np.cross(e3, tmp)
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(e3, e1)
+        p_cyl = 2 * np.pi * r * L / self.area
+        on_cyl = rng.random(n) < p_cyl
+        out = np.empty((n, 3))
+        m = int(on_cyl.sum())
+        phi = rng.random(m) * 2 * np.pi
+        t = rng.random(m) * L
+        out[on_cyl] = self.start + t[:, None] * e3 + r * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
+        k = n - m
+        u = rng.standard_normal((k, 3))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        up = (u @ e3) >= 0  # the two hemispherical caps together form one sphere's area
+        out[~on_cyl] = np.where(up[:, None], self.end + r * u, self.start + r * u)
+        return out
 
     def __repr__(self) -> str:
         return f"Capsule(start={self.start.tolist()}, end={self.end.tolist()}, radius={self._radius:g})"

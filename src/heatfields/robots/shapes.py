@@ -1,6 +1,6 @@
 """Link shapes approximated by capsules, and Poisson-disk sampling of virtual agents on them.
 
-A :class:`Capsule` is the set of points within ``radius`` of the segment ``p0 p1`` (given in a
+A :class:`~heatfields.geometry.primitives.Capsule` (the one capsule of heatfields) is the set of points within ``radius`` of the segment ``p0 p1`` (given in a
 link's frame [m]); ``radius = 0`` is a bare segment (the links of a planar arm). A
 :class:`LinkGeometry` is a union of capsules with a volume (the sum of the capsule volumes,
 overlaps counted twice; the capsules of the bundled robots barely overlap), a centre of mass
@@ -13,93 +13,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._validation import as_finite_array, as_rng, check_nonnegative, check_positive
-from ..errors import GeometryError, InputError
+from .._validation import as_finite_array, as_rng, check_positive
+from ..errors import InputError
+from ..geometry.primitives import Capsule
 from ..spatial import KDTree
 
 __all__ = ["Capsule", "LinkGeometry", "poisson_disk_sample"]
-
-
-@dataclass(frozen=True)
-class Capsule:
-    """Capsule of ``radius`` [m] around the segment ``p0 -> p1`` (link-frame coordinates [m])."""
-
-    p0: np.ndarray
-    p1: np.ndarray
-    radius: float
-
-    def __post_init__(self):
-        p0 = as_finite_array(self.p0, "p0", shape=(3,)).copy()
-        p1 = as_finite_array(self.p1, "p1", shape=(3,)).copy()
-        r = check_nonnegative(self.radius, "radius")
-        if r == 0 and np.allclose(p0, p1):
-            raise GeometryError("a capsule with radius 0 needs p0 != p1 (a point has no surface)")
-        p0.setflags(write=False)
-        p1.setflags(write=False)
-        object.__setattr__(self, "p0", p0)
-        object.__setattr__(self, "p1", p1)
-        object.__setattr__(self, "radius", r)
-
-    @property
-    def length(self) -> float:
-        return float(np.linalg.norm(self.p1 - self.p0))
-
-    @property
-    def axis(self) -> np.ndarray:
-        L = self.length
-        return (self.p1 - self.p0) / L if L > 0 else np.array([0.0, 0.0, 1.0])
-
-    @property
-    def area(self) -> float:
-        """Surface area [m^2] (the length [m] for a bare segment)."""
-        if self.radius == 0:
-            return self.length
-        return 2 * np.pi * self.radius * self.length + 4 * np.pi * self.radius**2
-
-    @property
-    def volume(self) -> float:
-        """Volume [m^3] ``pi r^2 L + 4/3 pi r^3`` (0 for a segment)."""
-        return np.pi * self.radius**2 * self.length + 4.0 / 3.0 * np.pi * self.radius**3
-
-    @property
-    def centroid(self) -> np.ndarray:
-        return 0.5 * (self.p0 + self.p1)
-
-    def distance(self, points) -> np.ndarray:
-        """Signed distance ``(N,)`` [m] of ``points`` ``(N, 3)`` to the surface (negative inside)."""
-        p = np.atleast_2d(np.asarray(points, dtype=np.float64))
-        v = self.p1 - self.p0
-        L2 = float(v @ v)
-        t = np.zeros(len(p)) if L2 == 0 else np.clip((p - self.p0) @ v / L2, 0.0, 1.0)
-        closest = self.p0 + t[:, None] * v
-        return np.linalg.norm(p - closest, axis=1) - self.radius
-
-    def sample_surface(self, n: int, rng=None) -> np.ndarray:
-        """``(n, 3)`` points uniform (by area) on the surface (on the segment if ``radius = 0``)."""
-        rng = as_rng(rng)
-        n = int(n)
-        if self.radius == 0:
-            t = rng.random(n)
-            return self.p0 + t[:, None] * (self.p1 - self.p0)
-        r, L = self.radius, self.length
-        e3 = self.axis
-        tmp = np.array([1.0, 0.0, 0.0]) if abs(e3[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-        e1 = np.cross(e3, tmp)
-        e1 /= np.linalg.norm(e1)
-        e2 = np.cross(e3, e1)
-        p_cyl = 2 * np.pi * r * L / self.area
-        on_cyl = rng.random(n) < p_cyl
-        out = np.empty((n, 3))
-        m = int(on_cyl.sum())
-        phi = rng.random(m) * 2 * np.pi
-        t = rng.random(m) * L
-        out[on_cyl] = self.p0 + t[:, None] * e3 + r * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
-        k = n - m
-        u = rng.standard_normal((k, 3))
-        u /= np.linalg.norm(u, axis=1, keepdims=True)
-        up = (u @ e3) >= 0  # the two hemispherical caps together form one sphere's area
-        out[~on_cyl] = np.where(up[:, None], self.p1 + r * u, self.p0 + r * u)
-        return out
 
 
 def poisson_disk_sample(capsules, spacing: float, rng=None, oversample: int = 30, max_candidates: int = 400_000) -> np.ndarray:
@@ -130,7 +49,7 @@ def poisson_disk_sample(capsules, spacing: float, rng=None, oversample: int = 30
         for i, c in enumerate(caps):
             if c.radius == 0:
                 continue
-            inside |= c.distance(P) < -1e-9
+            inside |= c.signed_distance(P) < -1e-9
         P = P[~inside]
     order = rng.permutation(len(P))
     P = P[order]
@@ -201,4 +120,4 @@ class LinkGeometry:
 
     def distance(self, points) -> np.ndarray:
         """Signed distance ``(N,)`` [m] of link-frame points to the union surface."""
-        return np.min(np.stack([c.distance(points) for c in self.capsules]), axis=0)
+        return np.min(np.stack([c.signed_distance(points) for c in self.capsules]), axis=0)
