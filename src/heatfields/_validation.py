@@ -13,6 +13,7 @@ __all__ = [
     "as_finite_array",
     "as_index_array",
     "as_rng",
+    "raise_first",
     "check_positive",
     "check_nonnegative",
     "check_int",
@@ -126,3 +127,11 @@ def as_rng(rng: Any = None) -> np.random.Generator:
     if rng is None or isinstance(rng, (int, np.integer)):
         return np.random.default_rng(rng)
     raise InputError(f"rng must be a numpy.random.Generator, an int seed or None, got {type(rng).__name__}")
+
+
+def raise_first(mask: Any, make_error) -> None:
+    """If the bool ``mask`` has a True entry, raise ``make_error(i, count)``: ``i`` the first
+    True index, ``count`` the number of True entries (the one pattern of "N bad items, e.g. #i")."""
+    m = np.asarray(mask, dtype=bool).ravel()
+    if m.any():
+        raise make_error(int(np.flatnonzero(m)[0]), int(m.sum()))

@@ -38,6 +38,18 @@ def nearest_frame_baseline(field, x) -> np.ndarray:
     return field.nearest_frames(x)
 
 
+
+def _queries(field, x, normals, keypoint_positions, keypoint_values):
+    """Query points ``X`` (default the cloud), their normals (default: of the nearest surface
+    point) and the keypoint positions / values of the field (or the overrides)."""
+    X = field.cloud.points if x is None else as_points(x, "x")
+    if normals is None:
+        _, i = field.cloud.nearest(X)
+        normals = field.cloud.normals[i]
+    n = as_finite_array(normals, "normals", shape=(X.shape[0], 3))
+    P, v = _kp(field, keypoint_positions, keypoint_values)
+    return X, n, P, v
+
 def _kp(field, keypoint_positions, keypoint_values):
     if keypoint_positions is None:
         P = field.cloud.points[field.keypoints.indices]
@@ -73,12 +85,7 @@ def vector_projection_frames(field, x=None, normals=None, *, keypoint_positions=
     Returns:
         ``(frames (Q, 3, 3), singular (Q,))``.
     """
-    X = field.cloud.points if x is None else as_points(x, "x")
-    if normals is None:
-        _, i = field.cloud.nearest(X)
-        normals = field.cloud.normals[i]
-    n = as_finite_array(normals, "normals", shape=(X.shape[0], 3))
-    P, v = _kp(field, keypoint_positions, keypoint_values)
+    X, n, P, v = _queries(field, x, normals, keypoint_positions, keypoint_values)
     D = vector_projection_directions(X, P, v)
     return frames_from_directions(D, n, X)
 
@@ -113,12 +120,7 @@ def euclidean_diffusion_frames(field, x=None, normals=None, *, tau: float | None
     Returns:
         ``(frames (Q, 3, 3), singular (Q,))``.
     """
-    X = field.cloud.points if x is None else as_points(x, "x")
-    if normals is None:
-        _, i = field.cloud.nearest(X)
-        normals = field.cloud.normals[i]
-    n = as_finite_array(normals, "normals", shape=(X.shape[0], 3))
-    P, v = _kp(field, keypoint_positions, keypoint_values)
+    X, n, P, v = _queries(field, x, normals, keypoint_positions, keypoint_values)
     if P.shape[0] == 0:
         raise InputError("the Euclidean baseline needs at least one keypoint")
     D = euclidean_diffusion_directions(X, P, v, field.tau if tau is None else tau)

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .._validation import as_finite_array
+from .._validation import as_finite_array, raise_first
 from ..errors import GeometryError, InputError
 
 __all__ = [
@@ -140,14 +140,11 @@ def snap_to_surface(points: np.ndarray, tree, spec, n: int, *, tolerance: float,
     d, i = tree.query(pos, k=1)
     d = np.atleast_1d(d)
     i = np.atleast_1d(i)
-    far = d > tolerance
-    if np.any(far):
-        j = int(np.flatnonzero(far)[0])
-        raise InputError(
-            f"{name} position {np.round(pos[j], 6).tolist()} is {d[j]:.4g} m from the nearest surface point "
-            f"(tolerance {tolerance:.3g} m): keypoints must lie on the surface. Check units and frames, or "
-            "pass a larger snap_tolerance"
-        )
+    raise_first(d > tolerance, lambda j, _: InputError(
+        f"{name} position {np.round(pos[j], 6).tolist()} is {d[j]:.4g} m from the nearest surface point "
+        f"(tolerance {tolerance:.3g} m): keypoints must lie on the surface. Check units and frames, or "
+        "pass a larger snap_tolerance"
+    ))
     return np.asarray(i, dtype=np.int64)
 
 

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validation import as_finite_array, as_points, as_rng, check_int, check_positive
+from .._validation import as_finite_array, as_points, as_rng, check_int, check_positive, raise_first
 from ..errors import GeometryError, InputError
 
 __all__ = ["FieldScene", "FieldQuery", "numba_threads"]
@@ -256,24 +256,17 @@ class FieldScene:
     def _check_queries(self, X: np.ndarray) -> None:
         c = self.wos.center
         rho = np.linalg.norm(X - c, axis=1)
-        far = rho > self.max_distance
-        if np.any(far):
-            i = int(np.flatnonzero(far)[0])
-            raise InputError(
-                f"{int(far.sum())} query point(s) are far outside the scene (e.g. {X[i].tolist()} is {rho[i]:.4g} m from its "
-                f"centre; max_distance = {self.max_distance:.4g} m, scene radius {self.wos.radius:.4g} m). Check units "
-                "(metres) and frames, or pass a larger max_distance"
-            )
+        raise_first(rho > self.max_distance, lambda i, n: InputError(
+            f"{n} query point(s) are far outside the scene (e.g. {X[i].tolist()} is {rho[i]:.4g} m from its "
+            f"centre; max_distance = {self.max_distance:.4g} m, scene radius {self.wos.radius:.4g} m). Check units "
+            "(metres) and frames, or pass a larger max_distance"
+        ))
         if self.enclosing is not None:
             prim = self.enclosing if not isinstance(self.enclosing, tuple) else self.enclosing[0]
-            sd = prim.signed_distance(X)
-            out = sd > 0
-            if np.any(out):
-                i = int(np.flatnonzero(out)[0])
-                raise InputError(
-                    f"{int(out.sum())} query point(s) lie outside the enclosing {type(prim).__name__} (e.g. {X[i].tolist()}); "
-                    "the workspace ends there"
-                )
+            raise_first(prim.signed_distance(X) > 0, lambda i, n: InputError(
+                f"{n} query point(s) lie outside the enclosing {type(prim).__name__} (e.g. {X[i].tolist()}); "
+                "the workspace ends there"
+            ))
 
     def query(self, x, n_walks: int = 256, rng=None, *, inside: str = "allow", min_terminated: int = 8,
               max_walks: int | None = None) -> FieldQuery:
@@ -300,12 +293,11 @@ class FieldScene:
         is_inside = np.zeros(X.shape[0], dtype=bool)
         ok = which >= 0
         is_inside[ok] = sd[ok] < -eps[which[ok]]
-        if inside == "raise" and np.any(is_inside):
-            i = int(np.flatnonzero(is_inside)[0])
-            raise GeometryError(
-                f"{int(is_inside.sum())} query point(s) lie inside an object (e.g. {X[i].tolist()}, signed distance "
+        if inside == "raise":
+            raise_first(is_inside, lambda i, n: GeometryError(
+                f"{n} query point(s) lie inside an object (e.g. {X[i].tolist()}, signed distance "
                 f"{sd[i]:.4g} m); pass inside='allow' to evaluate the interior Laplace problem there"
-            )
+            ))
         gen = as_rng(rng)
         walks = self._walk(X, W, gen)
         n_term = (walks["status"] == TERMINATED).sum(axis=1)

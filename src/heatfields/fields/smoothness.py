@@ -41,6 +41,17 @@ class SmoothnessStats:
         return {"mean_deg": self.mean, "std_deg": self.std, "max_deg": self.max, "n_pairs": self.n_pairs}
 
 
+
+def _grid_axes(frames, mask, axis: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``axis`` column ``(H, W, 3)`` of grid ``frames`` ``(H, W, 3, 3)`` and the mask
+    ``(H, W)`` (all True when None)."""
+    F = as_finite_array(frames, "frames")
+    if F.ndim != 4 or F.shape[2:] != (3, 3):
+        raise InputError(f"frames must have shape (H, W, 3, 3), got {F.shape}")
+    X = F[:, :, :, axis]
+    m = np.ones(X.shape[:2], dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+    return X, m
+
 def _stats(a: np.ndarray) -> SmoothnessStats:
     a = np.asarray(a, dtype=np.float64)
     if a.size == 0:
@@ -80,12 +91,8 @@ def grid_smoothness(frames, mask=None, *, plane: tuple | None = None, axis: int 
     ``arccos(x_i . x_j)`` is used. ``mask`` ``(H, W)`` bool excludes points (e.g. inside
     the object); pairs with a masked end are skipped.
     """
-    F = as_finite_array(frames, "frames")
-    if F.ndim != 4 or F.shape[2:] != (3, 3):
-        raise InputError(f"frames must have shape (H, W, 3, 3), got {F.shape}")
-    X = F[:, :, :, axis]
+    X, m = _grid_axes(frames, mask, axis)
     H, W = X.shape[:2]
-    m = np.ones((H, W), dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
     if m.shape != (H, W):
         raise InputError(f"mask must have shape {(H, W)}, got {m.shape}")
     if plane is not None:
@@ -258,12 +265,8 @@ def find_singularities(
 def grid_deviation_map(frames, mask=None, *, plane: tuple | None = None, axis: int = 0) -> np.ndarray:
     """``(H, W)`` mean angle [deg] between each grid point's x-axis and its valid
     4-neighbours' (NaN where masked or isolated): the heat maps of Fig. B.5 ii."""
-    F = as_finite_array(frames, "frames")
-    if F.ndim != 4 or F.shape[2:] != (3, 3):
-        raise InputError(f"frames must have shape (H, W, 3, 3), got {F.shape}")
-    X = F[:, :, :, axis]
+    X, m = _grid_axes(frames, mask, axis)
     H, W = X.shape[:2]
-    m = np.ones((H, W), dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
     if plane is not None:
         e1 = as_finite_array(plane[0], "plane[0]", shape=(3,))
         e2 = as_finite_array(plane[1], "plane[1]", shape=(3,))

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import as_finite_array, check_positive
+from .._validation import as_finite_array, check_positive, raise_first
 from ..errors import GeometryError, InputError
 from ..geometry.pointcloud import PointCloud
 from ..geometry.primitives import Primitive
@@ -325,12 +325,9 @@ class Scene:
         """Raise :class:`GeometryError` for queries strictly inside a solid primitive."""
         for b in self.boundaries:
             if b.solid:
-                inside = b.shape.signed_distance(x) < 0
-                if np.any(inside):
-                    i = int(np.flatnonzero(inside)[0])
-                    raise GeometryError(
-                        f"{int(inside.sum())} query point(s) lie inside the solid boundary {b.name} (e.g. index "
-                        f"{i}, {x[i].tolist()}); the field is not defined there. Move the queries or add it with "
-                        "solid=False to solve on both sides"
-                    )
+                raise_first(b.shape.signed_distance(x) < 0, lambda i, n: GeometryError(
+                    f"{n} query point(s) lie inside the solid boundary {b.name} (e.g. index "
+                    f"{i}, {x[i].tolist()}); the field is not defined there. Move the queries or add it with "
+                    "solid=False to solve on both sides"
+                ))
 
