@@ -20,7 +20,6 @@ are clamped to it (constant extension); use :meth:`Grid.contains` to test member
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 
 from .._numba import njit
 from .._validation import as_finite_array, check_positive
