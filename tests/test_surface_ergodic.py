@@ -11,13 +11,13 @@ from heatfields.ergodic.metrics import normalized_ergodicity
 from heatfields.ergodic.surface import (
     SurfaceErgodicController,
     SurfaceIndex,
-    _poly_design,
-    _wls_gradient,
     fit_tangent_plane,
     gaussian_footprint,
     polynomial_gradient,
     tangent_coordinates,
 )
+from heatfields.ergodic.surface._kernels import _wls_gradient
+from heatfields.ergodic.surface._numpy_path import _poly_design
 from heatfields.errors import HeatfieldsError, InputError
 from heatfields.geometry import PointCloud, shapes
 

@@ -26,13 +26,12 @@ for the metric is the same 3-D Gaussian footprint on the cloud.
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 
 from .._validation import as_finite_array, check_int, check_nonnegative, check_positive
 from ..errors import InputError
-from .surface import SurfaceErgodicController, SurfaceRun, _as_cloud, _count_within, _metric, validate_target
+from .surface import SurfaceController, SurfaceErgodicConfig, SurfaceErgodicController, array_readout, as_cloud
 
 __all__ = ["EigenSMCController", "UVSMCController", "pca_uv_map", "laplacian_smc_weights"]
 
@@ -62,7 +61,7 @@ class EigenSMCController(SurfaceErgodicController):
     """SMC in the Laplacian eigenbasis of a point cloud (see the module docstring).
 
     Args:
-        cloud, target, basis, n_eigs: as for :class:`SurfaceErgodicController`.
+        cloud, target, config, basis, n_eigs: as for :class:`SurfaceErgodicController`.
         weighting: "poly" or "exp" (see :func:`laplacian_smc_weights`).
         gamma: rate of the "exp" weighting.
         footprint_radius: default as PC-HEDAC's default (``sqrt(tau / 2)`` for the automatic
@@ -72,14 +71,15 @@ class EigenSMCController(SurfaceErgodicController):
             ``gain``, ``damping``, ``normalize``, ``max_offset``, ``start``, ``start_tolerance``).
     """
 
-    def __init__(self, cloud, target, *, basis=None, n_eigs: int = 200, weighting: str = "poly", gamma: float = 0.3,
-                 **kwargs):
+    def __init__(self, cloud, target, config: SurfaceErgodicConfig | None = None, *, basis=None,
+                 weighting: str = "poly", gamma: float = 0.3, **kwargs):
+        default = SurfaceErgodicConfig()
         for bad in ("beta", "method", "resync_tol", "far_field", "far_time"):
-            if bad in kwargs:
+            if bad in kwargs or (config is not None and getattr(config, bad) != getattr(default, bad)):
                 raise InputError(f"EigenSMCController does not take {bad!r} (it has no diffusion time)")
         self.weighting = weighting
         self.gamma = float(gamma)
-        super().__init__(cloud, target, basis=basis, n_eigs=n_eigs, **kwargs)
+        super().__init__(cloud, target, config, basis=basis, **kwargs)
         self.area = float(np.sum(self._mass))
         self._decay[:] = laplacian_smc_weights(self.basis.eigenvalues, self.area, weighting, gamma)
         self._mode = 2
@@ -87,10 +87,7 @@ class EigenSMCController(SurfaceErgodicController):
         self.resync()
 
     def set_target(self, target) -> None:
-        q = validate_target(target, self.cloud.n_points)
-        self._q[:] = q / q.max()
-        qm = self._q * self._mass
-        self._qbar[:] = qm / float(np.sum(qm))
+        self._store_target(target)
         self._tcoef[:] = self._Phi.T @ self._qbar
         self.resync()
 
@@ -132,7 +129,7 @@ def pca_uv_map(points) -> tuple[np.ndarray, np.ndarray, float]:
     return np.clip(uv, 0.0, 1.0), axes, scale
 
 
-class UVSMCController:
+class UVSMCController(SurfaceController):
     """Classical SMC in a PCA UV map of the cloud, lifted back to 3-D (module docstring).
 
     Args:
@@ -153,9 +150,7 @@ class UVSMCController:
                  max_speed: float | None = None, damping: float = 1.0, gain: float | None = None, start=None):
         from scipy.spatial import cKDTree
 
-        from .surface import SurfaceIndex
-
-        self.cloud = _as_cloud(cloud)
+        self.cloud = as_cloud(cloud)
         N = self.cloud.n_points
         P = np.ascontiguousarray(self.cloud.points)
         self.h = float(self.cloud.h)
@@ -170,11 +165,8 @@ class UVSMCController:
         self.max_speed = 0.5 * self.h / self.dt if max_speed is None else check_positive(max_speed, "max_speed")
         self.damping = check_nonnegative(damping, "damping")
         self.gain = 2.0 * max(self.damping, 1e-12) * self.max_speed if gain is None else check_positive(gain, "gain")
-        self.footprint_radius = 3.0 * self.h if footprint_radius is None else check_positive(footprint_radius, "footprint_radius")
-        kf = _count_within(self.cloud, 2.0 * self.footprint_radius) if footprint_neighbors is None else footprint_neighbors
-        self.footprint_neighbors = check_int(kf, "footprint_neighbors", minimum=1, maximum=N)
-        self.coverage_rate = check_nonnegative(coverage_rate, "coverage_rate")
-        self._index = SurfaceIndex(P, self.footprint_neighbors, tree=self.cloud.tree)
+        self._init_footprint(footprint_radius, footprint_neighbors, coverage_rate, default_radius=3.0 * self.h)
+        self._index = self._footprint_index()
         self._mass = np.asarray(self.cloud.laplacian().mass)
         self._P = P
         self._p = np.zeros(N)
@@ -196,10 +188,7 @@ class UVSMCController:
         return f, g
 
     def set_target(self, target) -> None:
-        q = validate_target(target, self.cloud.n_points)
-        self._q[:] = q / q.max()
-        qm = self._q * self._mass
-        self._qbar[:] = qm / float(np.sum(qm))
+        self._store_target(target)
         f, _ = self._basis(self.uv)
         self._tcoef = f.T @ self._qbar
 
@@ -227,73 +216,39 @@ class UVSMCController:
         return (w[:, None] * self._P[i]).sum(axis=0) / w.sum()
 
     # ---------------------------------------------------------------- read-outs
-    @property
-    def time(self) -> float:
-        return self.n_steps * self.dt
-
-    @property
-    def position(self) -> np.ndarray:
-        return self._x.copy()
-
-    @property
-    def coverage(self) -> np.ndarray:
-        return self._p.copy()
-
-    @property
-    def target(self) -> np.ndarray:
-        return self._q.copy()
-
-    def metric(self) -> float:
-        return float(_metric(self._qbar, self._p, self._mass))
+    position = array_readout("_x", "Agent position ``(3,)`` [m], lifted from the UV map.")
 
     def spectral_metric(self) -> float:
         c = self._ck / max(self.n_steps, 1)
         return float(np.sum(self.weights * (c - self._tcoef) ** 2))
 
     # ---------------------------------------------------------------- stepping
-    def step(self) -> np.ndarray:
-        return self.run(1).positions[0]
-
-    def run(self, n_steps: int, metric_every: int = 0) -> SurfaceRun:
-        n = check_int(n_steps, "n_steps", minimum=0)
-        me = check_int(metric_every, "metric_every", minimum=0)
-        traj = np.zeros((n, 3))
-        nrm = np.zeros((n, 3))
-        grad = np.zeros((n, 3))
-        met = np.zeros(n // me if me else 0)
-        t0 = time.perf_counter()
+    def _step(self, traj_row, nrm_row, grad_row) -> int:
+        """One step; ``grad_row[:2]`` records the UV ascent direction ``B``."""
+        x = self._x
+        idx, _ = self._deposit(x)
+        f, g = self._basis(self.z)
+        self._ck += f  # c_k(t) = (1 / t) sum_{tau <= t} f_k(z_tau), t = n_steps + 1
+        t = self.n_steps + 1
+        B = ((self.weights * (self._ck / t - self._tcoef))[:, None] * g).sum(axis=0)
+        traj_row[:] = x
+        nrm_row[:] = self.cloud.normals[idx[0]]
+        nb = np.linalg.norm(B)
         vmax_uv = self.max_speed / self.scale
-        gain_uv = self.gain / self.scale
-        r2 = self.footprint_radius**2
-        for i in range(n):
-            x = self._x
-            idx, d = self._index.query(x)
-            self._p[idx] += self.coverage_rate * np.exp(-(d * d) / r2)
-            f, g = self._basis(self.z)
-            self._ck += f  # c_k(t) = (1 / t) sum_{tau <= t} f_k(z_tau), t = n_steps + 1
-            t = self.n_steps + 1
-            B = ((self.weights * (self._ck / t - self._tcoef))[:, None] * g).sum(axis=0)
-            traj[i] = x
-            nrm[i] = self.cloud.normals[idx[0]]
-            nb = np.linalg.norm(B)
-            a = -gain_uv * B / nb if nb > 0 else np.zeros(2)
-            self.w = self.w + self.dt * (a - self.damping * self.w)
-            sp = np.linalg.norm(self.w)
-            if sp > vmax_uv:
-                self.w *= vmax_uv / sp
-            z = self.z + self.dt * self.w
-            for ax in range(2):  # reflect at the UV square
-                if z[ax] < 0.0:
-                    z[ax] = -z[ax]
-                    self.w[ax] = -self.w[ax]
-                elif z[ax] > 1.0:
-                    z[ax] = 2.0 - z[ax]
-                    self.w[ax] = -self.w[ax]
-            self.z = np.clip(z, 0.0, 1.0)
-            self._x = self._lift(self.z)
-            self.n_steps += 1
-            grad[i, :2] = B
-            if me and (i + 1) % me == 0:
-                met[(i + 1) // me - 1] = self.metric()
-        steps = (self.n_steps - n) + me * np.arange(1, met.size + 1) if me else np.zeros(0, dtype=np.int64)
-        return SurfaceRun(traj, nrm, grad, met, steps, 0, time.perf_counter() - t0)
+        a = -(self.gain / self.scale) * B / nb if nb > 0 else np.zeros(2)
+        self.w = self.w + self.dt * (a - self.damping * self.w)
+        sp = np.linalg.norm(self.w)
+        if sp > vmax_uv:
+            self.w *= vmax_uv / sp
+        z = self.z + self.dt * self.w
+        for ax in range(2):  # reflect at the UV square
+            if z[ax] < 0.0:
+                z[ax] = -z[ax]
+                self.w[ax] = -self.w[ax]
+            elif z[ax] > 1.0:
+                z[ax] = 2.0 - z[ax]
+                self.w[ax] = -self.w[ax]
+        self.z = np.clip(z, 0.0, 1.0)
+        self._x = self._lift(self.z)
+        grad_row[:2] = B
+        return 0

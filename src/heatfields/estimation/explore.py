@@ -189,11 +189,9 @@ def make_controller(method: str, cloud, basis, target, cfg: ExplorationConfig, s
     # the baselines use PC-HEDAC's footprint so that coverage and metric mean the same thing
     ref_fp = cfg.footprint_radius
     if ref_fp is None:
-        from ..diffusion.heat import diffusion_time
-        from ..ergodic.surface import _AUTO_DECAY
+        from ..ergodic.surface import default_footprint_radius
 
-        beta = cfg.beta if cfg.beta is not None else _AUTO_DECAY / (float(basis.eigenvalues[-1]) * cloud.h**2)
-        ref_fp = math.sqrt(diffusion_time(cloud, beta) / 2.0)
+        ref_fp = default_footprint_radius(cloud, basis, cfg.beta)
     if method in ("smc_poly", "smc_exp"):
         return EigenSMCController(cloud, target, basis=basis, weighting=method[4:], gamma=cfg.smc_gamma,
                                   n_neighbors=cfg.n_neighbors, footprint_radius=ref_fp, **common)

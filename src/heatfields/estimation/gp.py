@@ -35,6 +35,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from .._validation import as_finite_array, as_index_array, check_int, check_nonnegative, check_positive
+from ..ergodic.surface.base import array_readout
 from ..errors import InputError, SolverError
 
 __all__ = ["HeatKernelGP", "heat_kernel_features", "expected_information_density", "rmse"]
@@ -201,14 +202,8 @@ class HeatKernelGP:
     def n_samples(self) -> int:
         return int(self._X.size)
 
-    @property
-    def indices(self) -> np.ndarray:
-        """Cloud indices of the observations so far."""
-        return self._X.copy()
-
-    @property
-    def values(self) -> np.ndarray:
-        return self._y.copy()
+    indices = array_readout("_X", "Cloud indices of the observations so far.")
+    values = array_readout("_y", "Observed values so far (one per index).")
 
     @property
     def prior_mean(self) -> float:

@@ -1,0 +1,173 @@
+"""Pure-numpy reference of the surface ergodic step (k-d tree, ``lstsq``, full diffusion).
+
+The public helpers (footprint, tangent plane, tangent coordinates, polynomial gradient) are
+the documented equations of Sec. 4.3; :func:`numpy_step` chains them into one control step of
+:class:`~heatfields.ergodic.surface.SurfaceErgodicController` (``method="numpy"``), the twin the
+compiled kernel (:mod:`._kernels`) is tested against.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..._validation import as_finite_array, as_points, check_positive
+from ...errors import GeometryError, InputError
+from ._kernels import _INTERIOR
+
+__all__ = ["gaussian_footprint", "fit_tangent_plane", "tangent_coordinates", "polynomial_gradient", "numpy_step"]
+
+
+def gaussian_footprint(distance, footprint_radius: float) -> np.ndarray:
+    """Coverage footprint ``k = exp(-d^2 / r_a)`` with ``r_a = footprint_radius**2`` (Eq. 4.20).
+
+    Args:
+        distance: Euclidean distances ``d`` [m] (any shape), not squared.
+        footprint_radius: ``sqrt(r_a)`` [m]; ``k = exp(-1)`` at this distance, ``exp(-4)`` at twice it.
+    """
+    d = as_finite_array(distance, "distance")
+    r = check_positive(footprint_radius, "footprint_radius")
+    return np.exp(-(d * d) / (r * r))
+
+
+def fit_tangent_plane(points, reference_normal=None) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares plane of ``(K, 3)`` points: ``(x_r (3,), n (3,))``.
+
+    ``x_r`` is the centroid, ``n`` the unit eigenvector of the smallest covariance eigenvalue,
+    flipped to agree with ``reference_normal`` when given.
+    """
+    P = as_points(points, "points", min_points=3)
+    c = P.mean(axis=0)
+    X = P - c
+    _, V = np.linalg.eigh(X.T @ X)
+    n = V[:, 0]
+    if reference_normal is not None and float(np.dot(n, np.asarray(reference_normal, dtype=float))) < 0:
+        n = -n
+    return c, n / np.linalg.norm(n)
+
+
+def _tangent_basis_np(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    a = np.zeros(3)
+    a[int(np.argmin(np.abs(n)))] = 1.0
+    t1 = a - np.dot(a, n) * n
+    t1 /= np.linalg.norm(t1)
+    t2 = np.cross(n, t1)
+    return t1, t2
+
+
+def tangent_coordinates(x, neighbours, x_r, normal) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Project ``x`` onto the plane ``(x_r, normal)`` (Eq. 4.18) and give the neighbours' 2-D
+    tangent coordinates relative to the projected point (Eq. 4.19).
+
+    Returns ``(x_par (3,), xi (K, 2), T (3, 2))`` with ``T`` the columns ``t1, t2``.
+    """
+    x = as_finite_array(x, "x", shape=(3,))
+    V = as_points(neighbours, "neighbours")
+    n = as_finite_array(normal, "normal", shape=(3,))
+    n = n / np.linalg.norm(n)
+    x_par = x - np.dot(x - np.asarray(x_r, dtype=float), n) * n
+    t1, t2 = _tangent_basis_np(n)
+    T = np.stack([t1, t2], axis=1)
+    return x_par, (V - x_par) @ T, T
+
+
+def _poly_design(xi: np.ndarray) -> np.ndarray:
+    x, y = xi[:, 0], xi[:, 1]
+    return np.stack([np.ones_like(x), x, y, x * x, x * y, y * y, x**3, x * x * y, x * y * y, y**3], axis=1)
+
+
+def _evaluation_point(xi_scaled: np.ndarray) -> np.ndarray:
+    """Scaled tangent point where the gradient is evaluated: the agent (origin), or, if it is
+    farther than ``_INTERIOR`` from the neighbours' centroid, the point at that distance."""
+    c = xi_scaled.mean(axis=0)
+    e = -c
+    de = float(np.linalg.norm(e))
+    if de > _INTERIOR:
+        return c + e * (_INTERIOR / de)
+    return np.zeros(2)
+
+
+def polynomial_gradient(xi, values, at=None) -> np.ndarray:
+    """Gradient of the weighted cubic least-squares fit (Eq. 4.28-4.29) of ``values`` over ``xi``.
+
+    Args:
+        xi: ``(K, 2)`` tangent coordinates [m] relative to the agent (K >= 10, not collinear).
+        values: ``(K,)`` heights ``u_j``.
+        at: ``(2,)`` tangent point [m] where to evaluate; default the agent (the origin) while
+            it lies inside its neighbourhood, i.e. within ``0.25 rho`` (``rho = max |xi|``) of the
+            neighbours' centroid. An agent outside it (past an open boundary) would make the
+            cubic extrapolate, whose slope there is unreliable and tends to point outwards and
+            pin the agent to the rim; the gradient is then taken at the nearest point of that
+            inner disc.
+
+    Returns ``(2,)`` = ``(dP/dxi1, dP/dxi2)``; weights ``w_j = exp(-|xi_j|^2 / max_k |xi_k|^2)``.
+    """
+    xi = as_finite_array(xi, "xi")
+    u = as_finite_array(values, "values")
+    if xi.ndim != 2 or xi.shape[1] != 2 or u.shape != (xi.shape[0],):
+        raise InputError(f"xi must be (K, 2) and values (K,), got {xi.shape} and {u.shape}")
+    if xi.shape[0] < 10:
+        raise InputError(f"a cubic fit has 10 coefficients and needs >= 10 neighbours, got {xi.shape[0]}")
+    r2 = np.sum(xi * xi, axis=1)
+    rho2 = float(r2.max())
+    if rho2 <= 0:
+        raise GeometryError("all neighbours coincide with the agent: no tangent spread to fit a gradient")
+    rho = math.sqrt(rho2)
+    w = np.exp(-r2 / rho2)
+    xs = xi / rho
+    A = _poly_design(xs) * np.sqrt(w)[:, None]
+    a = np.linalg.lstsq(A, u * np.sqrt(w), rcond=None)[0]
+    x, y = (_evaluation_point(xs) if at is None else as_finite_array(at, "at", shape=(2,)) / rho)
+    gx = a[1] + 2 * a[3] * x + a[4] * y + 3 * a[6] * x * x + 2 * a[7] * x * y + a[8] * y * y
+    gy = a[2] + a[4] * x + 2 * a[5] * y + a[7] * x * x + 2 * a[8] * x * y + 3 * a[9] * y * y
+    return np.array([gx, gy]) / rho
+
+
+def numpy_step(ctrl, traj_row, nrm_row, grad_row) -> int:
+    """Pure-numpy twin of one compiled step of ``ctrl`` (a SurfaceErgodicController) with a full
+    spectral diffusion; fills the record rows and returns 1 if the boundary guard acted."""
+    a = ctrl.agent
+    P = a._P
+    d, idx = a.cloud.tree.query(a.x[None, :], k=a.K_search)
+    idx = np.asarray(idx).reshape(-1)
+    kg = idx[: a.K]
+    xr, n = fit_tangent_plane(P[kg], reference_normal=a._normals[kg].sum(axis=0))
+    x_par = a.x - np.dot(a.x - xr, n) * n
+    d2 = np.sum((P[idx] - x_par) ** 2, axis=1)
+    guarded = 0
+    j = int(np.argmin(d2))
+    if d2[j] > a.max_offset**2:
+        dist = math.sqrt(d2[j])
+        u = (x_par - P[idx[j]]) / dist
+        x_par = P[idx[j]] + (x_par - P[idx[j]]) * (a.max_offset / dist)
+        vu = float(np.dot(a.v, u))
+        if vu > 0:
+            a.v -= vu * u
+        d2 = np.sum((P[idx] - x_par) ** 2, axis=1)
+        guarded = 1
+    kf = ctrl.footprint_neighbors
+    ctrl._p[idx[:kf]] += ctrl.coverage_rate * np.exp(-d2[:kf] / ctrl.footprint_radius**2)
+    ctrl._s[:] = ctrl._q * np.exp(-ctrl._p)
+    ctrl._c[:] = ctrl.basis.project(ctrl._s)
+    u_all = ctrl.basis.reconstruct(ctrl._decay * ctrl._c)
+    t1, t2 = _tangent_basis_np(n)
+    dv = P[kg] - x_par
+    xi = np.stack([dv @ t1, dv @ t2], axis=1)
+    g2 = polynomial_gradient(xi, u_all[kg])
+    g = g2[0] * t1 + g2[1] * t2
+    traj_row[:] = x_par
+    nrm_row[:] = n
+    grad_row[:] = g
+    if guarded and float(np.dot(g, u)) > 0:
+        g = g - float(np.dot(g, u)) * u
+    if ctrl.normalize and np.linalg.norm(g) > 0:
+        g = g / np.linalg.norm(g)
+    v = a.v + a.dt * (ctrl.gain * g - a.damping * a.v)
+    v -= np.dot(v, n) * n
+    sp = np.linalg.norm(v)
+    if sp > a.max_speed:
+        v *= a.max_speed / sp
+    a.v[:] = v
+    a.x[:] = x_par + a.dt * v
+    return guarded
