@@ -38,7 +38,7 @@ def patch():
 
 def test_footprint_has_gaussian_values_at_known_distances():
     r = 0.004
-    k = gaussian_footprint([0.0, r, 2 * r, 0.5 * r], r)
+    k = gaussian_footprint([0.0, r, 2 * r, 0.5 * r], r / math.sqrt(2))
     np.testing.assert_allclose(k, [1.0, math.exp(-1), math.exp(-4), math.exp(-0.25)], rtol=1e-14)
 
 
@@ -46,7 +46,7 @@ def test_controller_footprint_is_the_gaussian_of_the_euclidean_distance(patch):
     """After one step the coverage is exp(-d^2 / r^2) on the footprint points and 0 elsewhere
     (not a flat disk: the public reference squared an already squared distance)."""
     cloud, basis, q = patch
-    c = SurfaceErgodicController(cloud, q, basis=basis, footprint_radius=0.006, start=100)
+    c = SurfaceErgodicController(cloud, q, basis=basis, footprint_sigma=0.006 / math.sqrt(2), start=100)
     x0 = c.position
     nb = c.agent.neighbors[: c.footprint_neighbors]
     c.step()
@@ -69,7 +69,7 @@ def test_spectral_field_equals_dense_exponential_on_a_small_cloud():
     basis = SpectralBasis(L, N - 2)
     q = np.linspace(0.1, 1.0, N)
     beta = 30.0
-    c = SurfaceErgodicController(cloud, q, basis=basis, beta=beta, n_neighbors=16, footprint_radius=0.004)
+    c = SurfaceErgodicController(cloud, q, basis=basis, beta=beta, n_neighbors=16, footprint_sigma=0.004 / math.sqrt(2))
     m = L.mass
     A = L.C.toarray() / m[:, None]  # -Delta = M^-1 C
     heat = sla.expm(-c.tau * A) @ c.source
@@ -77,7 +77,7 @@ def test_spectral_field_equals_dense_exponential_on_a_small_cloud():
     # the two omitted modes are damped by exp(-lam tau) < 1e-12 here (checked)
     assert math.exp(-basis.eigenvalues[-1] * c.tau) < 1e-12
     np.testing.assert_allclose(c.field(), heat + c.far_field * far, rtol=0, atol=1e-10 * np.abs(heat).max())
-    pure = SurfaceErgodicController(cloud, q, basis=basis, beta=beta, n_neighbors=16, footprint_radius=0.004,
+    pure = SurfaceErgodicController(cloud, q, basis=basis, beta=beta, n_neighbors=16, footprint_sigma=0.004 / math.sqrt(2),
                                     far_field=0.0)
     np.testing.assert_allclose(pure.field(), heat, rtol=0, atol=1e-10 * np.abs(heat).max())
 

@@ -60,7 +60,7 @@ def test_uv_map_is_a_similarity_into_the_unit_square(patch):
 
 def test_uv_smc_time_average_and_metric(patch):
     cloud, basis, q = patch
-    u = UVSMCController(cloud, q, footprint_radius=0.006, start=0)
+    u = UVSMCController(cloud, q, footprint_sigma=0.006 / math.sqrt(2), start=0)
     f0, _ = u._basis(u.z)
     u.run(1)
     # the time average after one step is the basis at the first UV point (no off-by-one)

@@ -16,6 +16,7 @@ __all__ = [
     "StabilityError",
     "FileFormatError",
     "MissingDependencyError",
+    "RenamedArgumentError",
     "HeatfieldsWarning",
 ]
 
@@ -51,3 +52,7 @@ class MissingDependencyError(HeatfieldsError, ImportError):
 
 class HeatfieldsWarning(UserWarning):
     """Warnings emitted by heatfields (e.g. a degenerate but recoverable input)."""
+
+
+class RenamedArgumentError(InputError, TypeError):
+    """An argument was renamed: the message names the new one and how to convert the value."""

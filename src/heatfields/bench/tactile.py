@@ -78,8 +78,8 @@ def _hedac_records(name, pc, q, n_eigs, quick) -> list[BenchRecord]:
         basis = SpectralBasis(pc.laplacian(), n_eigs)
     N = pc.n_points
     ours = SurfaceErgodicController(pc, q, basis=basis)
-    naive = SurfaceErgodicController(pc, q, basis=basis, method="naive", footprint_radius=ours.footprint_radius)
-    ref = SurfaceErgodicController(pc, q, basis=basis, method="numpy", footprint_radius=ours.footprint_radius)
+    naive = SurfaceErgodicController(pc, q, basis=basis, method="naive", footprint_sigma=ours.footprint_sigma)
+    ref = SurfaceErgodicController(pc, q, basis=basis, method="numpy", footprint_sigma=ours.footprint_sigma)
     for c in (ours, naive):  # compile / warm up
         c.run(5)
     n500 = 500

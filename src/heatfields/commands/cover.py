@@ -123,7 +123,7 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
     summary = {
         "cloud": str(cloud_path), "n_points": N, "h": cloud.h, "target_source": source,
         "target_points": int(np.count_nonzero(q > 0)), "steps": steps, "dt": ctrl.dt,
-        "n_eigs": basis.k, "beta": ctrl.beta, "tau": ctrl.tau, "footprint_radius": ctrl.footprint_radius,
+        "n_eigs": basis.k, "beta": ctrl.beta, "tau": ctrl.tau, "footprint_sigma": ctrl.footprint_sigma,
         "footprint_neighbors": ctrl.footprint_neighbors, "n_neighbors": ctrl.agent.K,
         "max_speed": ctrl.agent.max_speed, "metric_initial": m0, "metric_final": float(metric[-1]),
         "metric_min": float(metric.min()), "guard_activations": run.guard_count,

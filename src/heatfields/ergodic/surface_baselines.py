@@ -31,7 +31,7 @@ import numpy as np
 
 from .._validation import as_finite_array, check_int, check_nonnegative, check_positive
 from ..errors import InputError
-from .surface import SurfaceController, SurfaceErgodicConfig, SurfaceErgodicController, array_readout, as_cloud
+from .surface import SurfaceController, SurfaceErgodicConfig, SurfaceErgodicController, array_readout, as_cloud, reject_renamed
 
 __all__ = ["EigenSMCController", "UVSMCController", "pca_uv_map", "laplacian_smc_weights"]
 
@@ -64,7 +64,7 @@ class EigenSMCController(SurfaceErgodicController):
         cloud, target, config, basis, n_eigs: as for :class:`SurfaceErgodicController`.
         weighting: "poly" or "exp" (see :func:`laplacian_smc_weights`).
         gamma: rate of the "exp" weighting.
-        footprint_radius: default as PC-HEDAC's default (``sqrt(tau / 2)`` for the automatic
+        footprint_sigma: default as PC-HEDAC's default (``sqrt(tau) / 2`` for the automatic
             ``beta``), so both see the same footprint.
         **kwargs: the agent and footprint options of :class:`SurfaceErgodicController`
             (``n_neighbors``, ``footprint_neighbors``, ``coverage_rate``, ``dt``, ``max_speed``,
@@ -136,18 +136,20 @@ class UVSMCController(SurfaceController):
         cloud: a :class:`~heatfields.PointCloud` (or ``(N, 3)`` points [m]).
         target: ``(N,)`` target ``q >= 0``.
         n_modes: cosine modes per axis (``n_modes^2`` basis functions).
-        footprint_radius, footprint_neighbors, coverage_rate: the 3-D footprint used for the
-            coverage (the metric), as for :class:`SurfaceErgodicController` (default radius
-            ``3 h``).
+        footprint_sigma, footprint_neighbors, coverage_rate: the 3-D footprint used for the
+            coverage (the metric), as for :class:`SurfaceErgodicController` (default
+            ``sigma = 3 h / sqrt(2)``, i.e. ``exp(-1)`` at ``3 h``).
         dt: control period [s]; max_speed: speed limit [m/s] on the surface scale (UV speed
             ``max_speed / scale``), default ``0.5 h / dt``; damping [1/s]; gain: acceleration
             [m/s^2] along ``-B / |B|`` (default ``2 damping max_speed``).
         start: start point index or position (default: the point nearest the centroid).
     """
 
-    def __init__(self, cloud, target, *, n_modes: int = 10, footprint_radius: float | None = None,
+    def __init__(self, cloud, target, *, n_modes: int = 10, footprint_sigma: float | None = None,
                  footprint_neighbors: int | None = None, coverage_rate: float = 1.0, dt: float = 0.1,
-                 max_speed: float | None = None, damping: float = 1.0, gain: float | None = None, start=None):
+                 max_speed: float | None = None, damping: float = 1.0, gain: float | None = None, start=None,
+                 **renamed):
+        reject_renamed(renamed, "UVSMCController")
         from scipy.spatial import cKDTree
 
         self.cloud = as_cloud(cloud)
@@ -165,7 +167,7 @@ class UVSMCController(SurfaceController):
         self.max_speed = 0.5 * self.h / self.dt if max_speed is None else check_positive(max_speed, "max_speed")
         self.damping = check_nonnegative(damping, "damping")
         self.gain = 2.0 * max(self.damping, 1e-12) * self.max_speed if gain is None else check_positive(gain, "gain")
-        self._init_footprint(footprint_radius, footprint_neighbors, coverage_rate, default_radius=3.0 * self.h)
+        self._init_footprint(footprint_sigma, footprint_neighbors, coverage_rate, default_sigma=3.0 * self.h / math.sqrt(2.0))
         self._index = self._footprint_index()
         self._mass = np.asarray(self.cloud.laplacian().mass)
         self._P = P

@@ -10,10 +10,12 @@ path there), drives to it along the surface and samples continuously on the way.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .._validation import as_finite_array, check_int, check_nonnegative, check_positive
-from ..ergodic.surface import SurfaceAgent, SurfaceController, as_cloud, validate_target
+from ..ergodic.surface import SurfaceAgent, SurfaceController, as_cloud, reject_renamed, validate_target
 
 __all__ = ["LocalBOController", "ucb_acquisition"]
 
@@ -31,8 +33,9 @@ class LocalBOController(SurfaceController):
     Args:
         cloud: the :class:`~heatfields.PointCloud`.
         radius: goals are chosen among points within this distance [m] (default ``10 h``).
-        footprint_radius, footprint_neighbors, coverage_rate: the coverage footprint (as
-            PC-HEDAC); points inside ``footprint_radius`` count as visited.
+        footprint_sigma, footprint_neighbors, coverage_rate: the coverage footprint (as
+            PC-HEDAC; default ``sigma = 3 h / sqrt(2)``); points within ``sqrt(2) sigma`` (where the
+            footprint is ``exp(-1)``) count as visited.
         dt, max_speed, damping, gain, n_neighbors, max_offset, start: the agent (as PC-HEDAC;
             ``gain`` defaults to ``2 damping max_speed``).
 
@@ -40,17 +43,18 @@ class LocalBOController(SurfaceController):
     :meth:`set_metric_target` sets the distribution the ergodic metric compares with.
     """
 
-    def __init__(self, cloud, *, radius: float | None = None, footprint_radius: float | None = None,
+    def __init__(self, cloud, *, radius: float | None = None, footprint_sigma: float | None = None,
                  footprint_neighbors: int | None = None, coverage_rate: float = 1.0, dt: float = 0.1,
                  max_speed: float | None = None, damping: float = 1.0, gain: float | None = None,
-                 n_neighbors: int = 32, max_offset: float | None = None, start=None):
+                 n_neighbors: int = 32, max_offset: float | None = None, start=None, **renamed):
+        reject_renamed(renamed, "LocalBOController")
         self.cloud = as_cloud(cloud)
         N = self.cloud.n_points
         self.agent = SurfaceAgent(self.cloud, start, n_neighbors=n_neighbors, dt=dt, max_speed=max_speed,
                                   damping=damping, max_offset=max_offset)
         self.h = self.agent.h
         self.radius = 10.0 * self.h if radius is None else check_positive(radius, "radius")
-        self._init_footprint(footprint_radius, footprint_neighbors, coverage_rate, default_radius=3.0 * self.h)
+        self._init_footprint(footprint_sigma, footprint_neighbors, coverage_rate, default_sigma=3.0 * self.h / math.sqrt(2.0))
         self.gain = 2.0 * max(self.agent.damping, 1e-12) * self.agent.max_speed if gain is None else check_positive(gain, "gain")
         self._index = self._footprint_index()
         self._mass = np.asarray(self.cloud.laplacian().mass)
@@ -95,7 +99,7 @@ class LocalBOController(SurfaceController):
         a = self.agent
         x = a.position
         idx, d = self._deposit(x)
-        self._visited[idx[d <= self.footprint_radius]] = True
+        self._visited[idx[d <= math.sqrt(2.0) * self.footprint_sigma]] = True
         if self.goal is None or self._visited[self.goal]:
             self.goal = self._choose_goal()
         dirn = self._P[self.goal] - x

@@ -29,7 +29,7 @@ UV-map SMC) and "bo" (local BO). All use the same agent, speed limit, footprint,
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import InitVar, asdict, dataclass, field
 
 import numpy as np
 
@@ -78,7 +78,8 @@ class ExplorationConfig:
         lengthscale [m], signal_variance [kPa^2], noise_variance [kPa^2] (None: ``noise_std^2``),
         prior_mean, mean_offset, gp_form: the GP (Table A.2 lengthscale, prior mean rule).
         n_eigs: eigenpairs of the basis when none is given.
-        beta, footprint_radius, coverage_rate, n_neighbors: the controller (None: defaults).
+        beta, footprint_sigma, coverage_rate, n_neighbors: the controller (None: defaults;
+            ``footprint_sigma`` is the Gaussian footprint's standard deviation [m]).
         bo_kappa, bo_radius: UCB weight and local radius [m] of the BO baseline.
         smc_gamma: rate of the exponential SMC weighting.
         reference: "asymptotic" or "truth" (the map the RMSE is measured against).
@@ -105,13 +106,21 @@ class ExplorationConfig:
     gp_form: str = "lowrank"
     n_eigs: int = 300
     beta: float | None = None
-    footprint_radius: float | None = None
+    footprint_sigma: float | None = None
     coverage_rate: float = 0.2
     n_neighbors: int = 32
     bo_kappa: float = 2.0
     bo_radius: float | None = None
     smc_gamma: float = 0.3
     reference: str = "asymptotic"
+    #: renamed (``footprint_sigma = footprint_radius / sqrt(2)``): giving it raises
+    footprint_radius: InitVar[float | None] = None
+
+    def __post_init__(self, footprint_radius) -> None:
+        if footprint_radius is not None:
+            from ..ergodic.surface import reject_renamed
+
+            reject_renamed({"footprint_radius": footprint_radius}, "ExplorationConfig")
 
     def validate(self) -> "ExplorationConfig":
         if self.method not in METHODS:
@@ -185,20 +194,20 @@ def make_controller(method: str, cloud, basis, target, cfg: ExplorationConfig, s
     common = dict(dt=cfg.dt, max_speed=cfg.max_speed, coverage_rate=cfg.coverage_rate, start=start)
     if method == "hedac":
         return SurfaceErgodicController(cloud, target, basis=basis, beta=cfg.beta, n_neighbors=cfg.n_neighbors,
-                                        footprint_radius=cfg.footprint_radius, **common)
+                                        footprint_sigma=cfg.footprint_sigma, **common)
     # the baselines use PC-HEDAC's footprint so that coverage and metric mean the same thing
-    ref_fp = cfg.footprint_radius
+    ref_fp = cfg.footprint_sigma
     if ref_fp is None:
-        from ..ergodic.surface import default_footprint_radius
+        from ..ergodic.surface import default_footprint_sigma
 
-        ref_fp = default_footprint_radius(cloud, basis, cfg.beta)
+        ref_fp = default_footprint_sigma(cloud, basis, cfg.beta)
     if method in ("smc_poly", "smc_exp"):
         return EigenSMCController(cloud, target, basis=basis, weighting=method[4:], gamma=cfg.smc_gamma,
-                                  n_neighbors=cfg.n_neighbors, footprint_radius=ref_fp, **common)
+                                  n_neighbors=cfg.n_neighbors, footprint_sigma=ref_fp, **common)
     if method == "uv_smc":
-        return UVSMCController(cloud, target, footprint_radius=ref_fp, **common)
+        return UVSMCController(cloud, target, footprint_sigma=ref_fp, **common)
     if method == "bo":
-        return LocalBOController(cloud, radius=cfg.bo_radius, footprint_radius=ref_fp, n_neighbors=cfg.n_neighbors,
+        return LocalBOController(cloud, radius=cfg.bo_radius, footprint_sigma=ref_fp, n_neighbors=cfg.n_neighbors,
                                  **common)
     raise InputError(f"method must be one of {METHODS}, got {method!r}")
 

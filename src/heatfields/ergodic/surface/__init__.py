@@ -10,8 +10,9 @@ One control step of :class:`SurfaceErgodicController`:
    (Eq. 4.19);
 3. coverage from a **Gaussian** footprint on the ``footprint_neighbors`` nearest points,
    ``p_j += exp(-|x^par - v_j|^2 / r_a)`` (Eq. 4.20-4.21) with ``d`` the Euclidean distance [m]
-   and ``r_a = footprint_radius**2`` [m^2]: a point one footprint radius away receives
-   ``exp(-1)``. (The public reference code squared an already squared distance, which gives a
+   and ``r_a = 2 footprint_sigma**2`` [m^2] (``footprint_sigma`` is the Gaussian's standard
+   deviation, the parameterisation of the grids' footprints too): a point ``sqrt(2) sigma``
+   away receives ``exp(-1)``. (The public reference code squared an already squared distance, which gives a
    flat disk.);
 4. the source ``s = q exp(-p)`` (Eq. 2.27) diffused in the spectral domain for
    ``tau = beta h^2`` (Eq. 4.22-4.26): ``u = Phi diag(exp(-lam tau)) Phi^T M s``;
@@ -62,7 +63,7 @@ the diffusion length ``sqrt(2 tau)``: a much smaller footprint barely dents the 
 and the agent circles the field's maximum. The default is ``sqrt(tau / 2)``.
 """
 
-from ._numpy_path import fit_tangent_plane, gaussian_footprint, polynomial_gradient, tangent_coordinates
+from ._numpy_path import fit_tangent_plane, polynomial_gradient, tangent_coordinates
 from .agent import SurfaceAgent, SurfaceIndex
 from .base import (
     SurfaceController,
@@ -70,6 +71,8 @@ from .base import (
     array_readout,
     as_cloud,
     coverage_ergodicity,
+    gaussian_footprint,
+    reject_renamed,
     typical_neighbor_count,
     validate_target,
 )
@@ -78,7 +81,7 @@ from .controller import (
     SurfaceErgodicConfig,
     SurfaceErgodicController,
     default_beta,
-    default_footprint_radius,
+    default_footprint_sigma,
 )
 
 __all__ = [
@@ -97,7 +100,8 @@ __all__ = [
     "typical_neighbor_count",
     "coverage_ergodicity",
     "array_readout",
+    "reject_renamed",
     "default_beta",
-    "default_footprint_radius",
+    "default_footprint_sigma",
     "AUTO_DECAY",
 ]

@@ -12,23 +12,11 @@ import math
 
 import numpy as np
 
-from ..._validation import as_finite_array, as_points, check_positive
+from ..._validation import as_finite_array, as_points
 from ...errors import GeometryError, InputError
 from ._kernels import _INTERIOR
 
-__all__ = ["gaussian_footprint", "fit_tangent_plane", "tangent_coordinates", "polynomial_gradient", "numpy_step"]
-
-
-def gaussian_footprint(distance, footprint_radius: float) -> np.ndarray:
-    """Coverage footprint ``k = exp(-d^2 / r_a)`` with ``r_a = footprint_radius**2`` (Eq. 4.20).
-
-    Args:
-        distance: Euclidean distances ``d`` [m] (any shape), not squared.
-        footprint_radius: ``sqrt(r_a)`` [m]; ``k = exp(-1)`` at this distance, ``exp(-4)`` at twice it.
-    """
-    d = as_finite_array(distance, "distance")
-    r = check_positive(footprint_radius, "footprint_radius")
-    return np.exp(-(d * d) / (r * r))
+__all__ = ["fit_tangent_plane", "tangent_coordinates", "polynomial_gradient", "numpy_step"]
 
 
 def fit_tangent_plane(points, reference_normal=None) -> tuple[np.ndarray, np.ndarray]:
@@ -147,7 +135,7 @@ def numpy_step(ctrl, traj_row, nrm_row, grad_row) -> int:
         d2 = np.sum((P[idx] - x_par) ** 2, axis=1)
         guarded = 1
     kf = ctrl.footprint_neighbors
-    ctrl._p[idx[:kf]] += ctrl.coverage_rate * np.exp(-d2[:kf] / ctrl.footprint_radius**2)
+    ctrl._p[idx[:kf]] += ctrl.coverage_rate * np.exp(-d2[:kf] / (2.0 * ctrl.footprint_sigma**2))
     ctrl._s[:] = ctrl._q * np.exp(-ctrl._p)
     ctrl._c[:] = ctrl.basis.project(ctrl._s)
     u_all = ctrl.basis.reconstruct(ctrl._decay * ctrl._c)

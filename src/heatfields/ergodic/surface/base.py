@@ -12,13 +12,14 @@ estimation layer) build on: :func:`as_cloud`, :func:`validate_target`,
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..._validation import as_finite_array, as_points, check_int, check_nonnegative, check_positive
-from ...errors import InputError
+from ...errors import InputError, RenamedArgumentError
 
 __all__ = [
     "SurfaceController",
@@ -28,7 +29,41 @@ __all__ = [
     "typical_neighbor_count",
     "coverage_ergodicity",
     "array_readout",
+    "gaussian_footprint",
+    "reject_renamed",
 ]
+
+#: renamed keyword arguments of the surface controllers: old name -> what to pass instead
+RENAMED_ARGUMENTS = {
+    "footprint_radius": (
+        "footprint_sigma", "footprint_sigma is the Gaussian's standard deviation, k = exp(-d^2 / (2 sigma^2)), as "
+        "on grids (HEDAC, SMCAgents, GridCoverage); the old radius r (k = exp(-d^2 / r^2)) is sigma = r / sqrt(2)"),
+}
+
+
+def reject_renamed(options: dict, owner: str) -> None:
+    """Raise :class:`~heatfields.errors.RenamedArgumentError` naming the new argument for any
+    renamed one in ``options`` (see :data:`RENAMED_ARGUMENTS`), ``TypeError`` for any other."""
+    for name in options:
+        if name in RENAMED_ARGUMENTS:
+            new, how = RENAMED_ARGUMENTS[name]
+            raise RenamedArgumentError(f"{owner}: {name!r} was renamed {new!r}; {how}")
+    if options:
+        raise TypeError(f"{owner}() got unexpected keyword argument(s) {sorted(options)}")
+
+
+def gaussian_footprint(distance, footprint_sigma: float) -> np.ndarray:
+    """Coverage footprint ``k = exp(-d^2 / (2 sigma^2))`` (Eq. 4.20 with ``r_a = 2 sigma^2``).
+
+    Args:
+        distance: Euclidean distances ``d`` [m] (any shape), not squared.
+        footprint_sigma: the Gaussian's standard deviation ``sigma`` [m] (the same
+            parameterisation as the grids' ``footprint_sigma``); ``k = exp(-1/2)`` at
+            ``d = sigma``, ``exp(-1)`` at ``sqrt(2) sigma``.
+    """
+    d = as_finite_array(distance, "distance")
+    s = check_positive(footprint_sigma, "footprint_sigma")
+    return np.exp(-(d * d) / (2.0 * s * s))
 
 
 def array_readout(attr: str, doc: str) -> property:
@@ -150,12 +185,13 @@ class SurfaceController:
         self._q[:] = q / q.max()
         self._set_target_masses(self._q)
 
-    def _init_footprint(self, footprint_radius, footprint_neighbors, coverage_rate, default_radius: float) -> None:
-        """Footprint radius [m] (``default_radius`` when None), neighbours (default: the typical
-        count within twice the radius, where the Gaussian has fallen to ``exp(-4)``) and rate."""
-        self.footprint_radius = default_radius if footprint_radius is None else check_positive(footprint_radius, "footprint_radius")
+    def _init_footprint(self, footprint_sigma, footprint_neighbors, coverage_rate, default_sigma: float) -> None:
+        """Footprint standard deviation [m] (``default_sigma`` when None), neighbours (default: the
+        typical count within ``2 sqrt(2) sigma``, where the Gaussian has fallen to ``exp(-4)``)
+        and rate."""
+        self.footprint_sigma = default_sigma if footprint_sigma is None else check_positive(footprint_sigma, "footprint_sigma")
         if footprint_neighbors is None:
-            footprint_neighbors = typical_neighbor_count(self.cloud, 2.0 * self.footprint_radius)
+            footprint_neighbors = typical_neighbor_count(self.cloud, 2.0 * math.sqrt(2.0) * self.footprint_sigma)
         self.footprint_neighbors = check_int(footprint_neighbors, "footprint_neighbors", minimum=1, maximum=self.cloud.n_points)
         self.coverage_rate = check_nonnegative(coverage_rate, "coverage_rate")
 
@@ -169,7 +205,7 @@ class SurfaceController:
         """Add the Gaussian footprint at ``x`` to the coverage; returns ``(idx, dist [m])`` of the
         footprint points (needs ``self._index`` from :meth:`_footprint_index`)."""
         idx, d = self._index.query(x)
-        self._p[idx] += self.coverage_rate * np.exp(-(d * d) / self.footprint_radius**2)
+        self._p[idx] += self.coverage_rate * np.exp(-(d * d) / (2.0 * self.footprint_sigma**2))
         return idx, d
 
     # -------------------------------------------------------------- stepping

@@ -15,10 +15,10 @@ from ...errors import HeatfieldsWarning, InputError
 from ._kernels import _hedac_run
 from ._numpy_path import numpy_step
 from .agent import SurfaceAgent
-from .base import SurfaceController, array_readout, as_cloud, validate_target
+from .base import RENAMED_ARGUMENTS, SurfaceController, array_readout, as_cloud, reject_renamed, validate_target
 
 __all__ = ["SurfaceErgodicController", "SurfaceErgodicConfig", "AUTO_DECAY", "default_beta",
-           "default_footprint_radius"]
+           "default_footprint_sigma"]
 
 #: default ``lam_max * tau`` (the highest kept mode decays to exp(-10) ~ 4.5e-5)
 AUTO_DECAY = 10.0
@@ -34,13 +34,14 @@ def default_beta(basis, h: float) -> float:
     return AUTO_DECAY / (lam_max * h * h)
 
 
-def default_footprint_radius(cloud, basis, beta: float | None = None) -> float:
-    """PC-HEDAC's default footprint radius [m], ``sqrt(tau / 2)`` with ``tau = beta h^2``
-    (``beta`` default :func:`default_beta`); the baselines use it to share PC-HEDAC's footprint."""
+def default_footprint_sigma(cloud, basis, beta: float | None = None) -> float:
+    """PC-HEDAC's default footprint standard deviation [m], ``sqrt(tau) / 2`` with
+    ``tau = beta h^2`` (``beta`` default :func:`default_beta`): ``r_a = 2 sigma^2 = tau / 2``.
+    The baselines use it to share PC-HEDAC's footprint."""
     from ...diffusion.heat import diffusion_time
 
     b = default_beta(basis, float(cloud.h)) if beta is None else check_positive(beta, "beta")
-    return math.sqrt(diffusion_time(cloud, b) / 2.0)
+    return math.sqrt(diffusion_time(cloud, b)) / 2.0
 
 
 @dataclass(frozen=True)
@@ -54,7 +55,7 @@ class SurfaceErgodicConfig:
     n_eigs: int = 200
     beta: float | None = None
     n_neighbors: int = 32
-    footprint_radius: float | None = None
+    footprint_sigma: float | None = None
     footprint_neighbors: int | None = None
     coverage_rate: float = 1.0
     dt: float = 0.1
@@ -68,10 +69,18 @@ class SurfaceErgodicConfig:
     start_tolerance: float | None = None
     method: str = "incremental"
     resync_tol: float = 1e-12
+    #: renamed (``footprint_sigma = footprint_radius / sqrt(2)``): giving it raises
+    footprint_radius: dataclasses.InitVar[float | None] = None
+
+    def __post_init__(self, footprint_radius) -> None:
+        if footprint_radius is not None:
+            reject_renamed({"footprint_radius": footprint_radius}, "SurfaceErgodicConfig")
 
     def replace(self, **options) -> "SurfaceErgodicConfig":
-        """A copy with ``options`` (field names) changed; an unknown name raises InputError."""
+        """A copy with ``options`` (field names) changed; a renamed one raises
+        :class:`~heatfields.errors.RenamedArgumentError`, an unknown one InputError."""
         names = {f.name for f in dataclasses.fields(self)}
+        reject_renamed({k: v for k, v in options.items() if k in RENAMED_ARGUMENTS}, "SurfaceErgodicController")
         bad = sorted(set(options) - names)
         if bad:
             raise InputError(f"unknown SurfaceErgodicController option(s) {bad}; the options are the fields of "
@@ -108,12 +117,15 @@ class SurfaceErgodicController(SurfaceController):
             (the highest kept mode decays to ``exp(-10)``); a shorter one warns, because the
             truncated series rings and its spurious maxima trap the agent.
         n_neighbors: neighbourhood ``K`` of the tangent plane and the gradient fit (>= 10).
-        footprint_radius: ``sqrt(r_a)`` [m] of the Gaussian footprint (default ``sqrt(tau / 2)``,
-            half the diffusion length ``sqrt(2 tau)``). The footprint must be comparable to the
-            smallest feature the diffused field resolves, or covering a spot barely dents the
-            field and the agent circles around the field's maximum.
+        footprint_sigma: standard deviation ``sigma`` [m] of the Gaussian footprint,
+            ``exp(-d^2 / (2 sigma^2))``, i.e. ``r_a = 2 sigma^2`` (default ``sqrt(tau) / 2``, so
+            that ``sqrt(r_a) = sqrt(tau / 2)`` is half the diffusion length ``sqrt(2 tau)``).
+            The footprint must be comparable to the smallest feature the diffused field
+            resolves, or covering a spot barely dents the field and the agent circles around
+            the field's maximum. Renamed from ``footprint_radius`` (``= sqrt(2)
+            footprint_sigma``); the old name raises :class:`~heatfields.errors.RenamedArgumentError`.
         footprint_neighbors: the footprint is applied to this many nearest points (default:
-            the typical number of points within ``2 footprint_radius``, where the Gaussian has
+            the typical number of points within ``2 sqrt(2) footprint_sigma``, where the Gaussian has
             fallen to ``exp(-4)``).
         coverage_rate: coverage added per step at the footprint centre (Eq. 4.21 uses 1).
         dt, max_speed, damping, max_offset, start_tolerance: see :class:`SurfaceAgent`.
@@ -186,8 +198,8 @@ class SurfaceErgodicController(SurfaceController):
                 HeatfieldsWarning,
                 stacklevel=2,
             )
-        self._init_footprint(cfg.footprint_radius, cfg.footprint_neighbors, cfg.coverage_rate,
-                             default_radius=math.sqrt(self.tau / 2.0))
+        self._init_footprint(cfg.footprint_sigma, cfg.footprint_neighbors, cfg.coverage_rate,
+                             default_sigma=math.sqrt(self.tau) / 2.0)
         self.agent = SurfaceAgent(self.cloud, start, n_neighbors=cfg.n_neighbors, dt=cfg.dt, max_speed=cfg.max_speed,
                                   damping=cfg.damping, max_offset=cfg.max_offset, start_tolerance=cfg.start_tolerance,
                                   search_neighbors=self.footprint_neighbors)
@@ -224,7 +236,7 @@ class SurfaceErgodicController(SurfaceController):
     @property
     def _fparams(self) -> np.ndarray:
         a = self.agent
-        return np.array([self.footprint_radius**2, a.dt, self.gain, a.damping, a.max_speed, a.max_offset,
+        return np.array([2.0 * self.footprint_sigma**2, a.dt, self.gain, a.damping, a.max_speed, a.max_offset,
                          self.coverage_rate, 1.0 if self.normalize else 0.0,
                          self.resync_tol / np.finfo(float).eps], dtype=np.float64)
 
