@@ -11,7 +11,7 @@ from heatfields.errors import GeometryError, InputError
 from heatfields.experiments.wholebody import PlanarConfig, planar_setup, planar_targets, run_planar
 from heatfields.geometry.grid import Grid
 from heatfields.robots.robot import franka_panda, planar_arm
-from heatfields.robots.wholebody import TipExplorer, WholeBodyExplorer
+from heatfields.ergodic.wholebody import TipExplorer, WholeBodyExplorer
 
 
 def _planar(q0=(0.4, 0.8, -0.6), **kw):

@@ -28,7 +28,8 @@ from .diffusion.grid import ExplicitDiffusion, ScreenedPoisson, max_stable_dt  #
 from .ergodic.hedac import HEDAC, HEDACAgents  # noqa: E402
 from .ergodic.smc import SMC, SMCAgents  # noqa: E402
 from .ergodic.metrics import fourier_ergodic_metric, normalized_ergodicity  # noqa: E402
-from .robots import Robot, SerialChain, WholeBodyExplorer, franka_panda, manipulability, planar_arm  # noqa: E402
+from .ergodic.wholebody import WholeBodyExplorer  # noqa: E402
+from .robots import Robot, SerialChain, franka_panda, manipulability, planar_arm  # noqa: E402
 from . import imitation, lie  # noqa: E402
 from .ergodic.surface import SurfaceErgodicController  # noqa: E402
 from .estimation import ExplorationConfig, HeatKernelGP, expected_information_density, explore  # noqa: E402

@@ -80,7 +80,7 @@ def _hedac_records(quick: bool) -> list[BenchRecord]:
 
 
 def _franka_records(quick: bool) -> list[BenchRecord]:
-    from ..experiments.wholebody import FrankaConfig, _franka_explorer, franka_setup, sample_franka_configurations
+    from ..experiments.wholebody import FrankaConfig, franka_config_explorer, franka_setup, sample_franka_configurations
 
     cfg = FrankaConfig()
     grid, robot, agents = franka_setup(cfg)
@@ -89,9 +89,9 @@ def _franka_records(quick: bool) -> list[BenchRecord]:
     recs = []
     n = 100 if quick else 400
     for k, active in ((1, ["link7"]), (2, ["link7", "link6"]), (3, ["link7", "link6", "link5"])):
-        ex = _franka_explorer(cfg, grid, robot, agents, q0, active)
+        ex = franka_config_explorer(cfg, grid, robot, agents, q0, active)
         rate = _rate(ex.step, n, warmup=5)
-        exb = _franka_explorer(cfg, grid, robot, agents, q0, active)
+        exb = franka_config_explorer(cfg, grid, robot, agents, q0, active)
         exb.hedac._stepper.backend = "numpy"  # baseline: vectorised-numpy stencil, rest identical
         rate_b = _rate(exb.step, max(n // 4, 10), warmup=2)
         recs.append(BenchRecord(SUITE, f"franka_50cube_Nk3_{k}link_rate", n_agents, rate, "Hz", baseline=rate_b,

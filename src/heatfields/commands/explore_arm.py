@@ -39,10 +39,9 @@ def _run(args) -> int:
     from .._io import save_figure, save_npz, write_json, write_text
     from ..errors import FileFormatError, InputError
     from ..ergodic.hedac import HEDAC
-    from ..experiments.wholebody import sample_franka_configurations
+    from ..ergodic.wholebody import WholeBodyExplorer
     from ..geometry.grid import Grid
-    from ..robots.robot import FRANKA_FLANGE, franka_panda, planar_arm
-    from ..robots.wholebody import WholeBodyExplorer
+    from ..robots.robot import FRANKA_FLANGE, franka_panda, planar_arm, sample_franka_configurations
 
     if not args.target.is_file():
         raise FileFormatError(f"target file {args.target} not found; give a .npy array saved with numpy.save")

@@ -1,4 +1,5 @@
-"""Ergodic control: metrics (Eq. 3.14, Fourier), grid coverage, HEDAC (2D/3D) and SMC.
+"""Ergodic control: metrics (Eq. 3.14, Fourier), grid coverage, HEDAC (2D/3D), SMC, whole-body
+exploration with robot links (Ch. 3) and tactile coverage on point clouds (Ch. 4).
 
 Coverage convention: metrics compare *normalised* coverage with the target (both as
 probability masses, see :mod:`heatfields.ergodic.metrics`); the HEDAC source uses the
@@ -24,4 +25,5 @@ __all__ = [
 ]
 from .surface import *  # noqa: E402,F401,F403  tactile ergodic control on point clouds (Ch. 4)
 from .surface_baselines import *  # noqa: E402,F401,F403
-__all__ += surface.__all__ + surface_baselines.__all__  # noqa: F405
+from .wholebody import *  # noqa: E402,F401,F403
+__all__ += surface.__all__ + surface_baselines.__all__ + wholebody.__all__  # noqa: F405

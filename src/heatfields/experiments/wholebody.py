@@ -8,7 +8,7 @@ raster search from two start poses.
 
 Unit conventions: the planar domain is the unit square [m] with 75 cells of 1/75 m; the HEDAC
 smoothing coefficients are given in cell^2 and converted; lengths of Eq. 3.7-3.8 are measured in
-units of the sensing links' size (see :mod:`heatfields.robots.wholebody`). The tuned values (coverage gain 0.2, alpha 16 and
+units of the sensing links' size (see :mod:`heatfields.ergodic.wholebody`). The tuned values (coverage gain 0.2, alpha 16 and
 400 cell^2) were chosen on four initial configurations that are not among the experiment's seeds.
 """
 
@@ -24,13 +24,13 @@ from ..ergodic.hedac import HEDAC
 from ..ergodic.smc import SMC
 from ..geometry.grid import Grid
 from ..robots.chain import damped_pinv
-from ..robots.robot import FRANKA_FLANGE, franka_panda, planar_arm
-from ..robots.wholebody import TipExplorer, WholeBodyExplorer
+from ..ergodic.wholebody import TipExplorer, WholeBodyExplorer, franka_explorer
+from ..robots.robot import FRANKA_FLANGE, franka_panda, franka_sensing_agents, planar_arm, sample_franka_configurations
 from . import RunContext
 
 __all__ = [
     "PlanarConfig", "planar_setup", "planar_targets", "run_planar", "FrankaConfig", "franka_setup",
-    "sample_franka_configurations", "run_franka", "first_contact", "raster_waypoints", "track_path",
+    "sample_franka_configurations", "franka_config_explorer", "run_franka", "first_contact", "raster_waypoints", "track_path",
     "EXPERIMENTS",
 ]
 
@@ -278,27 +278,14 @@ def franka_setup(cfg: FrankaConfig):
     """``(grid, robot, agents)``: the cube grid, the Panda and the agents on links 5-7."""
     grid = Grid((cfg.n_cells,) * 3, cfg.dx, origin=cfg.origin)
     robot = franka_panda()
-    agents = robot.sample_agents(["link5", "link6", "link7"], cfg.agent_spacing, rng=0)
+    agents = franka_sensing_agents(robot, cfg.agent_spacing, rng=0)
     return grid, robot, agents
 
 
-def sample_franka_configurations(robot, grid, n: int, rng, margin: float = 0.05) -> np.ndarray:
-    """``(n, 7)`` random configurations (within limits, 0.2 rad margin) whose flange lies in the
-    grid shrunk by ``margin`` [m] (rejection sampling)."""
-    out = []
-    while len(out) < n:
-        qs = robot.chain.random_configurations(256, rng, margin=0.2)
-        F = robot.chain.fk(qs)
-        flange = F[:, 7, :3, 3] + FRANKA_FLANGE * F[:, 7, :3, 2]
-        ok = grid.contains(flange, margin=margin) & (F[:, 5, 2, 3] > 0.1)
-        out.extend(qs[ok][: n - len(out)])
-    return np.asarray(out)
-
-
-def _franka_explorer(cfg, grid, robot, agents, q0, active, manip="task"):
-    h = HEDAC(grid, np.ones(grid.shape), alpha=cfg.alpha * grid.dx**2, n_k=cfg.n_k, coverage_gain=cfg.coverage_gain)
-    return WholeBodyExplorer(robot, h, q0, active_links=active, coverage_links=["link5", "link6", "link7"], agents=agents,
-                             dt=cfg.dt, speed=cfg.speed, reach="allow", manipulability=manip)
+def franka_config_explorer(cfg: FrankaConfig, grid, robot, agents, q0, active, manip="task"):
+    """:func:`heatfields.ergodic.wholebody.franka_explorer` with the settings of ``cfg``."""
+    return franka_explorer(grid, robot, agents, q0, active, alpha_cells=cfg.alpha, n_k=cfg.n_k,
+                           coverage_gain=cfg.coverage_gain, dt=cfg.dt, speed=cfg.speed, manipulability=manip)
 
 
 SETTINGS = {
@@ -314,7 +301,7 @@ def run_franka(setting: str, q0, cfg: FrankaConfig | None = None, *, keep_path: 
     cfg = cfg or FrankaConfig()
     grid, robot, agents = franka_setup(cfg)
     active, manip = SETTINGS[setting]
-    ex = _franka_explorer(cfg, grid, robot, agents, np.asarray(q0, dtype=float), active, manip)
+    ex = franka_config_explorer(cfg, grid, robot, agents, np.asarray(q0, dtype=float), active, manip)
     steps, vals, qs, weights = [], [], [ex.q.copy()], []
     t_ctrl = 0.0
     for t in range(1, cfg.n_steps + 1):
@@ -520,7 +507,7 @@ def fig3_5(ctx: RunContext) -> dict:
     results, paths = {}, {}
     for pname, q0 in (("pose 1", pose1), ("pose 2", pose2)):
         def _erg(q0=q0):
-            ex = _franka_explorer(cfg, grid, robot, agents, q0, ["link7", "link6", "link5"])
+            ex = franka_config_explorer(cfg, grid, robot, agents, q0, ["link7", "link6", "link5"])
             qs = [ex.q.copy()]
             for _ in range(cfg.contact_steps):
                 ex.step()

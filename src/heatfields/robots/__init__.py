@@ -1,9 +1,20 @@
-"""Robots as tactile sensors: DH chains, link shapes, virtual agents, whole-body exploration (Ch. 3)."""
+"""Robots as tactile sensors: DH chains, link shapes and virtual agents (Ch. 3); the whole-body
+ergodic controllers that drive them are :mod:`heatfields.ergodic.wholebody`."""
 
 from .chain import SerialChain, damped_pinv, manipulability
-from .robot import FRANKA_LOWER, FRANKA_MDH, FRANKA_UPPER, FRANKA_VELOCITY, Robot, franka_panda, planar_arm
+from .robot import (
+    FRANKA_LOWER,
+    FRANKA_MDH,
+    FRANKA_SENSING_LINKS,
+    FRANKA_UPPER,
+    FRANKA_VELOCITY,
+    Robot,
+    franka_panda,
+    franka_sensing_agents,
+    planar_arm,
+    sample_franka_configurations,
+)
 from .shapes import Capsule, LinkGeometry, poisson_disk_sample
-from .wholebody import TipExplorer, WholeBodyExplorer
 
 __all__ = [
     "SerialChain",
@@ -19,6 +30,7 @@ __all__ = [
     "Capsule",
     "LinkGeometry",
     "poisson_disk_sample",
-    "WholeBodyExplorer",
-    "TipExplorer",
+    "FRANKA_SENSING_LINKS",
+    "franka_sensing_agents",
+    "sample_franka_configurations",
 ]

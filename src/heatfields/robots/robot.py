@@ -167,3 +167,27 @@ def franka_panda(base=None) -> Robot:
         "link7": LinkGeometry([C([0.0, 0.0, -0.01], [0.0, 0.0, 0.085], 0.045)]),
     }
     return Robot(chain, links, name="franka_panda", planar=False)
+
+
+#: the Panda's links whose virtual agents sense in the whole-body experiments (thesis Fig. 3.4)
+FRANKA_SENSING_LINKS = ("link5", "link6", "link7")
+
+
+def franka_sensing_agents(robot: Robot, spacing: float = 0.02, rng=0) -> dict[str, np.ndarray]:
+    """Virtual agents on the Panda's :data:`FRANKA_SENSING_LINKS`, ``spacing`` [m] apart
+    (Poisson-disk on the link shapes; ``rng`` 0 gives the experiments' fixed sample)."""
+    return robot.sample_agents(list(FRANKA_SENSING_LINKS), spacing, rng=rng)
+
+
+def sample_franka_configurations(robot: Robot, grid, n: int, rng, margin: float = 0.05) -> np.ndarray:
+    """``(n, 7)`` random Panda configurations (within limits, 0.2 rad margin) whose flange lies
+    in ``grid`` (a :class:`~heatfields.geometry.grid.Grid`) shrunk by ``margin`` [m] and whose
+    wrist (frame 5) is above ``z = 0.1`` m (rejection sampling)."""
+    out = []
+    while len(out) < n:
+        qs = robot.chain.random_configurations(256, rng, margin=0.2)
+        F = robot.chain.fk(qs)
+        flange = F[:, 7, :3, 3] + FRANKA_FLANGE * F[:, 7, :3, 2]
+        ok = grid.contains(flange, margin=margin) & (F[:, 5, 2, 3] > 0.1)
+        out.extend(qs[ok][: n - len(out)])
+    return np.asarray(out)

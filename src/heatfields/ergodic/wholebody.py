@@ -49,15 +49,15 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import as_finite_array, check_positive
-from ..ergodic.coverage import GridCoverage
-from ..ergodic.hedac import HEDAC
-from ..ergodic.metrics import normalized_ergodicity
-from ..ergodic.smc import SMC
 from ..errors import GeometryError, InputError
-from .chain import damped_pinv, manipulability
-from .robot import Robot
+from ..robots.chain import damped_pinv, manipulability
+from ..robots.robot import FRANKA_SENSING_LINKS, Robot
+from .coverage import GridCoverage
+from .hedac import HEDAC
+from .metrics import normalized_ergodicity
+from .smc import SMC
 
-__all__ = ["WholeBodyExplorer", "TipExplorer"]
+__all__ = ["WholeBodyExplorer", "TipExplorer", "franka_explorer"]
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -355,3 +355,20 @@ class TipExplorer(_ArmBase):
     def ergodicity(self) -> float:
         target = self.driver.target
         return normalized_ergodicity(target, self.coverage.raw)
+
+
+def franka_explorer(grid, robot: Robot, agents, q0, active_links, *, alpha_cells: float = 4.0, n_k: int = 3,
+                    coverage_gain: float = 0.2, dt: float = 0.05, speed: float = 0.5,
+                    manipulability: str = "task") -> WholeBodyExplorer:
+    """The Franka whole-body explorer of thesis Fig. 3.4-3.5: uniform target on ``grid``,
+    non-stationary HEDAC with ``alpha = alpha_cells dx^2`` and ``n_k`` explicit steps, coverage
+    by the agents on :data:`~heatfields.robots.FRANKA_SENSING_LINKS` (links 5-7), the given
+    ``active_links`` driving, agents allowed to leave the grid (``reach="allow"``).
+
+    The defaults are the tuned values of the experiments (coverage gain 0.2, ``alpha`` 4 cell^2,
+    ``n_k`` 3, ``dt`` 0.05 s, half the joint-velocity limits); ``agents`` as from
+    :func:`heatfields.robots.franka_sensing_agents`.
+    """
+    h = HEDAC(grid, np.ones(grid.shape), alpha=alpha_cells * grid.dx**2, n_k=n_k, coverage_gain=coverage_gain)
+    return WholeBodyExplorer(robot, h, q0, active_links=active_links, coverage_links=list(FRANKA_SENSING_LINKS),
+                             agents=agents, dt=dt, speed=speed, reach="allow", manipulability=manipulability)
