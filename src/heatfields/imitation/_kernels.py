@@ -14,29 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._numba import njit
-from ..lie.so3 import _A, _B, _C, _C2, _C3
-
-_SERIES_BELOW = 1.0
-
-
-@njit
-def _horner(t2, c):
-    out = c[c.shape[0] - 1]
-    for i in range(c.shape[0] - 2, -1, -1):
-        out = out * t2 + c[i]
-    return out
-
-
-@njit
-def _coefs(theta):
-    """A = sin t/t, B = (1 - cos t)/t^2, C = (t - sin t)/t^3, c2, c3 (see lie.so3 / lie.se3)."""
-    if theta < _SERIES_BELOW:
-        t2 = theta * theta
-        return _horner(t2, _A), _horner(t2, _B), _horner(t2, _C), _horner(t2, _C2), _horner(t2, _C3)
-    s, c = np.sin(theta), np.cos(theta)
-    t2 = theta * theta
-    return (s / theta, 2.0 * np.sin(0.5 * theta) ** 2 / t2, (theta - s) / (t2 * theta),
-            (t2 + 2.0 * c - 2.0) / (2.0 * t2 * t2), (2.0 * theta - 3.0 * s + theta * c) / (2.0 * t2 * t2 * theta))
+from ..lie.so3 import so3_series_coefficients
 
 
 @njit
@@ -67,7 +45,7 @@ def se3_exp_parts(xi, R, p):
     """Exp of the twist ``xi = (v, w)``: rotation into ``R`` (3, 3), translation into ``p`` (3,)."""
     w = xi[3:]
     theta = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-    A, B, C, _, _ = _coefs(theta)
+    A, B, C, _, _ = so3_series_coefficients(theta)
     K = np.empty((3, 3))
     _hat(w, K)
     K2 = _mm3(K, K)
@@ -87,7 +65,7 @@ def se3_right_jacobian(xi, out):
     v = -xi[:3]
     w = -xi[3:]
     theta = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-    _, B, C, c2, c3 = _coefs(theta)
+    _, B, C, c2, c3 = so3_series_coefficients(theta)
     W = np.empty((3, 3))
     V = np.empty((3, 3))
     _hat(w, W)
@@ -162,6 +140,35 @@ def _so3_eval(c, tab):
 
 
 @njit(inline="always")
+def _relative_rotation(R1, i, R2, j):
+    """``(c, w0, w1, w2)`` of ``R12 = R1[i]^T R2[j]``: ``c = (tr R12 - 1) / 2`` (the cosine of the
+    relative angle, argument of the SO(3) kernel) and the axial vector of ``R12 - R12^T``,
+    ``(a21 - a12, a02 - a20, a10 - a01)`` (its derivative direction, body frame of ``R1[i]``)."""
+    tr = 0.0
+    a01 = 0.0
+    a10 = 0.0
+    a02 = 0.0
+    a20 = 0.0
+    a12 = 0.0
+    a21 = 0.0
+    for k in range(3):
+        x0 = R1[i, k, 0]
+        x1 = R1[i, k, 1]
+        x2 = R1[i, k, 2]
+        y0 = R2[j, k, 0]
+        y1 = R2[j, k, 1]
+        y2 = R2[j, k, 2]
+        tr += x0 * y0 + x1 * y1 + x2 * y2
+        a01 += x0 * y1
+        a10 += x1 * y0
+        a02 += x0 * y2
+        a20 += x2 * y0
+        a12 += x1 * y2
+        a21 += x2 * y1
+    return 0.5 * (tr - 1.0), a21 - a12, a02 - a20, a10 - a01
+
+
+@njit(inline="always")
 def _pair(P1, R1, i, P2, R2, j, inv4tau, tab, use_rot, G, gi, scale):
     """Kernel value ``k(X1_i, X2_j)``; adds ``scale * d k / d xi`` (body twist of ``X1_i``) into
     ``G[gi, :]`` when ``scale != 0``. Poses are rows ``P[i]`` (positions) and ``R[i]`` (rotations)."""
@@ -169,32 +176,14 @@ def _pair(P1, R1, i, P2, R2, j, inv4tau, tab, use_rot, G, gi, scale):
     d1 = P1[i, 1] - P2[j, 1]
     d2 = P1[i, 2] - P2[j, 2]
     kt = np.exp(-(d0 * d0 + d1 * d1 + d2 * d2) * inv4tau)
-    a01 = 0.0
-    a10 = 0.0
-    a02 = 0.0
-    a20 = 0.0
-    a12 = 0.0
-    a21 = 0.0
+    w0 = 0.0
+    w1 = 0.0
+    w2 = 0.0
     kr = 1.0
     dkr = 0.0
     if use_rot:
-        # R12 = R1^T R2
-        tr = 0.0
-        for k in range(3):
-            x0 = R1[i, k, 0]
-            x1 = R1[i, k, 1]
-            x2 = R1[i, k, 2]
-            y0 = R2[j, k, 0]
-            y1 = R2[j, k, 1]
-            y2 = R2[j, k, 2]
-            tr += x0 * y0 + x1 * y1 + x2 * y2
-            a01 += x0 * y1
-            a10 += x1 * y0
-            a02 += x0 * y2
-            a20 += x2 * y0
-            a12 += x1 * y2
-            a21 += x2 * y1
-        kr, dkr = _so3_eval(0.5 * (tr - 1.0), tab)
+        c, w0, w1, w2 = _relative_rotation(R1, i, R2, j)
+        kr, dkr = _so3_eval(c, tab)
     k = kt * kr
     if scale != 0.0:
         s = -2.0 * inv4tau * k * scale  # d/dp1 = -k (p1 - p2) / (2 tau)
@@ -207,9 +196,9 @@ def _pair(P1, R1, i, P2, R2, j, inv4tau, tab, use_rot, G, gi, scale):
         G[gi, 2] += R1[i, 0, 2] * gx + R1[i, 1, 2] * gy + R1[i, 2, 2] * gz
         if use_rot:
             r = 0.5 * kt * dkr * scale
-            G[gi, 3] += r * (a21 - a12)
-            G[gi, 4] += r * (a02 - a20)
-            G[gi, 5] += r * (a10 - a01)
+            G[gi, 3] += r * w0
+            G[gi, 4] += r * w1
+            G[gi, 5] += r * w2
     return k
 
 
@@ -246,37 +235,17 @@ def _sum_pairs(P, R, h, Bp, BR, bw, n, inv4tau, tab, use_rot, G, scale):
             kt = bw[j] * np.exp(-(d0 * d0 + d1 * d1 + d2 * d2) * inv4tau)
             if kt < 1e-300:
                 continue
-            tr = 0.0
-            a01 = 0.0
-            a10 = 0.0
-            a02 = 0.0
-            a20 = 0.0
-            a12 = 0.0
-            a21 = 0.0
-            for q in range(3):
-                x0 = R[h, q, 0]
-                x1 = R[h, q, 1]
-                x2 = R[h, q, 2]
-                y0 = BR[j, q, 0]
-                y1 = BR[j, q, 1]
-                y2 = BR[j, q, 2]
-                tr += x0 * y0 + x1 * y1 + x2 * y2
-                a01 += x0 * y1
-                a10 += x1 * y0
-                a02 += x0 * y2
-                a20 += x2 * y0
-                a12 += x1 * y2
-                a21 += x2 * y1
-            kr, dkr = _so3_eval(0.5 * (tr - 1.0), tab)
+            c, w0, w1, w2 = _relative_rotation(R, h, BR, j)
+            kr, dkr = _so3_eval(c, tab)
             k = kt * kr
             total += k
             gx += k * d0
             gy += k * d1
             gz += k * d2
             r = 0.5 * kt * dkr
-            r0 += r * (a21 - a12)
-            r1 += r * (a02 - a20)
-            r2 += r * (a10 - a01)
+            r0 += r * w0
+            r1 += r * w1
+            r2 += r * w2
     if scale != 0.0:
         c = -2.0 * inv4tau * scale
         gx *= c
@@ -436,45 +405,21 @@ def score_and_projection(Qp, QR, Cp, CR, inv4tau, tab, use_rot, score, nearest):
                 ib = c
         nearest[j] = ib
         wsum = 0.0
-        gx = 0.0
-        gy = 0.0
-        gz = 0.0
-        r0 = 0.0
-        r1 = 0.0
-        r2 = 0.0
+        gx = gy = gz = 0.0  # world-frame translational score
+        r0 = r1 = r2 = 0.0  # body-frame rotational score
         for c in range(C):
             kt = np.exp(-(d2[c] - best) * inv4tau)
             kr = 1.0
             if use_rot and kt > 1e-300:
-                tr = 0.0
-                a01 = 0.0
-                a10 = 0.0
-                a02 = 0.0
-                a20 = 0.0
-                a12 = 0.0
-                a21 = 0.0
-                for k in range(3):
-                    x0 = QR[j, k, 0]
-                    x1 = QR[j, k, 1]
-                    x2 = QR[j, k, 2]
-                    y0 = CR[c, k, 0]
-                    y1 = CR[c, k, 1]
-                    y2 = CR[c, k, 2]
-                    tr += x0 * y0 + x1 * y1 + x2 * y2
-                    a01 += x0 * y1
-                    a10 += x1 * y0
-                    a02 += x0 * y2
-                    a20 += x2 * y0
-                    a12 += x1 * y2
-                    a21 += x2 * y1
-                kr, dkr = _so3_eval(0.5 * (tr - 1.0), tab)
+                cosang, w0, w1, w2 = _relative_rotation(QR, j, CR, c)
+                kr, dkr = _so3_eval(cosang, tab)
                 if kr < 0.0:
                     kr = 0.0
                     dkr = 0.0
                 r = 0.5 * kt * dkr
-                r0 += r * (a21 - a12)
-                r1 += r * (a02 - a20)
-                r2 += r * (a10 - a01)
+                r0 += r * w0
+                r1 += r * w1
+                r2 += r * w2
             w = kt * kr
             wsum += w
             gx -= w * (Qp[j, 0] - Cp[c, 0])

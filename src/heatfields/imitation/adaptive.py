@@ -25,7 +25,7 @@ import numpy as np
 from .._validation import as_rng, check_int, check_nonnegative
 from ..errors import InputError
 from ..lie import SE3HeatKernel
-from ..lie._checks import as_poses
+from ..lie import as_poses
 from .controller import ControllerConfig, MMDErgodicController, Plan
 from .dataset import DemonstrationSet, Retrieval, RetrievalPolicy
 from .phase import DiffusionModulator, PhaseEstimator, PhaseState

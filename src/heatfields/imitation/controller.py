@@ -38,7 +38,7 @@ import numpy as np
 from .._validation import check_int, check_nonnegative, check_positive
 from ..errors import InputError
 from ..lie import SE3HeatKernel, se3_adjoint, se3_exp, se3_inverse, se3_right_jacobian
-from ..lie._checks import as_poses, as_vectors
+from ..lie import as_poses, as_vectors
 from . import _kernels as nb
 
 __all__ = ["ControllerConfig", "CoverageMemory", "Plan", "MMDErgodicController", "integrate_twists", "DOF_NAMES"]

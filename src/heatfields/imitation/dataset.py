@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 
 from .._validation import as_finite_array, check_int
 from ..errors import InputError
-from ..lie._checks import as_poses
+from ..lie import as_poses
 
 __all__ = ["DemonstrationSet", "Retrieval", "RetrievalPolicy"]
 

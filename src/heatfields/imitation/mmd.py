@@ -14,7 +14,7 @@ import numpy as np
 from .._validation import as_finite_array
 from ..errors import InputError
 from ..lie import SE3HeatKernel
-from ..lie._checks import as_poses
+from ..lie import as_poses
 
 __all__ = ["mmd2", "mmd2_grad"]
 

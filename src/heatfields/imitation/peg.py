@@ -32,7 +32,7 @@ import numpy as np
 from .._validation import as_rng, check_int, check_nonnegative, check_positive
 from ..errors import InputError, MissingDependencyError
 from ..lie import make_pose, se3_exp, se3_inverse, so3_exp
-from ..lie._checks import as_poses
+from ..lie import as_poses
 from .dataset import DemonstrationSet
 
 __all__ = ["PegConfig", "KinematicPegInHole", "MujocoPegInHole", "peg_demonstrations", "mismatched_hole"]

@@ -38,8 +38,8 @@ import numpy as np
 from .._validation import as_rng, check_int, check_nonnegative, check_positive
 from ..errors import InputError
 from ..lie import SE3HeatKernel
-from ..lie._checks import as_poses
-from ..lie.so3 import _exp as _so3_exp_unchecked
+from ..lie import as_poses
+from ..lie.so3 import so3_exp_unchecked as _so3_exp_unchecked
 from . import _kernels as nb
 
 __all__ = ["DiffusionConfig", "TargetParticles", "AnisotropicDiffusion", "heat_kernel_score",

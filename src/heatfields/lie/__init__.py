@@ -6,6 +6,7 @@ quaternions ``(*, 4)`` in scipy's (x, y, z, w) order. Everything is batched over
 and validated at the boundary (:class:`heatfields.errors.InputError`).
 """
 
+from ._checks import as_poses, as_quaternions, as_rotations, as_vectors
 from .kernels import SE3HeatKernel, SO3HeatKernel, euclidean_heat_kernel, euclidean_heat_kernel_grad, so3_character
 from .quaternion import (
     QuaternionMean,
@@ -34,12 +35,14 @@ from .so3 import (
     project_to_so3,
     rotation_angle,
     so3_exp,
+    so3_exp_unchecked,
     so3_hat,
     so3_left_jacobian,
     so3_left_jacobian_inv,
     so3_log,
     so3_right_jacobian,
     so3_right_jacobian_inv,
+    so3_series_coefficients,
     so3_vee,
 )
 
@@ -78,4 +81,10 @@ __all__ = [
     "so3_character",
     "SO3HeatKernel",
     "SE3HeatKernel",
+    "so3_exp_unchecked",
+    "so3_series_coefficients",
+    "as_vectors",
+    "as_rotations",
+    "as_poses",
+    "as_quaternions",
 ]

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from .._numba import njit
 from ..errors import InputError
 from ._checks import as_rotations, as_vectors
 
@@ -38,6 +39,8 @@ __all__ = [
     "so3_right_jacobian_inv",
     "project_to_so3",
     "rotation_angle",
+    "so3_exp_unchecked",
+    "so3_series_coefficients",
 ]
 
 # Below this angle [rad] the coefficient functions use their Taylor series.
@@ -59,6 +62,32 @@ _C3 = _coeffs(lambda n: (-1) ** n * (n + 1) / factorial(2 * n + 5))  # (2t - 3 s
 _BERNOULLI = [1 / 6, -1 / 30, 1 / 42, -1 / 30, 5 / 66, -691 / 2730, 7 / 6, -3617 / 510, 43867 / 798,
               -174611 / 330, 854513 / 138, -236364091 / 2730]
 _D = np.array([(-1) ** n * _BERNOULLI[n] / factorial(2 * n + 2) for n in range(_NTERMS)])
+
+
+@njit
+def _horner_scalar(t2, c):
+    out = c[c.shape[0] - 1]
+    for i in range(c.shape[0] - 2, -1, -1):
+        out = out * t2 + c[i]
+    return out
+
+
+@njit
+def so3_series_coefficients(theta):
+    """The five SO(3)/SE(3) coefficient functions of one angle ``theta >= 0`` [rad], callable
+    from numba kernels: ``(A, B, C, c2, c3)`` with ``A = sin t / t``, ``B = (1 - cos t) / t^2``,
+    ``C = (t - sin t) / t^3`` (Rodrigues' formula and the SO(3) Jacobians),
+    ``c2 = (t^2 + 2 cos t - 2) / (2 t^4)`` and ``c3 = (2 t - 3 sin t + t cos t) / (2 t^5)`` (the
+    ``Q`` block of the SE(3) Jacobians, :mod:`heatfields.lie.se3`). Below 1 rad their Taylor
+    series (12 terms) are used, so they are exact to round-off at and near ``theta = 0``."""
+    if theta < _SERIES_BELOW:
+        t2 = theta * theta
+        return (_horner_scalar(t2, _A), _horner_scalar(t2, _B), _horner_scalar(t2, _C), _horner_scalar(t2, _C2),
+                _horner_scalar(t2, _C3))
+    s, c = np.sin(theta), np.cos(theta)
+    t2 = theta * theta
+    return (s / theta, 2.0 * np.sin(0.5 * theta) ** 2 / t2, (theta - s) / (t2 * theta),
+            (t2 + 2.0 * c - 2.0) / (2.0 * t2 * t2), (2.0 * theta - 3.0 * s + theta * c) / (2.0 * t2 * t2 * theta))
 
 
 def _horner(t2: np.ndarray, c: np.ndarray) -> np.ndarray:
@@ -118,6 +147,12 @@ def _exp(w: np.ndarray) -> np.ndarray:
     K = _hat(w)
     K2 = K @ K
     return np.eye(3) + _coef_A(theta)[..., None, None] * K + _coef_B(theta)[..., None, None] * K2
+
+
+def so3_exp_unchecked(omega: np.ndarray) -> np.ndarray:
+    """:func:`so3_exp` without input validation, for hot loops whose input is already a float
+    array of shape ``(*, 3)``."""
+    return _exp(omega)
 
 
 def _log(R: np.ndarray) -> np.ndarray:
