@@ -102,8 +102,7 @@ def run(quick: bool = False, data_dir: Path | None = None) -> list[BenchRecord]:
     records.append(BenchRecord("imitation", f"target_generation_M{M}_K5_C155", M, t * 1e3, "ms"))
     records.append(BenchRecord("imitation", f"score_eq5.5_M{M}_C155", M, ts * 1e3, "ms", baseline=tsb * 1e3))
     # full pipeline step in the maze (retrieval + phase + theta + particles + plan)
-    from ..experiments.imitation import maze_policy
-    from ..imitation import MazeLayout, maze_demonstrations
+    from ..imitation import MazeLayout, maze_demonstrations, maze_policy
 
     ds = maze_demonstrations(MazeLayout(), 5, rng=0)
     pol = maze_policy(ds)

@@ -24,8 +24,9 @@ def _run(args) -> int:
 
     from .._io import save_figure, write_json
     from .._validation import check_int
-    from ..experiments.imitation import DT, V_MAX, maze_policy
-    from ..imitation import Maze, MazeLayout, ReplayPolicy, SMCPolicy, maze_demonstrations, run_maze_episode
+    from ..imitation import Maze, MazeLayout, ReplayPolicy, SMCPolicy, maze_demonstrations, maze_policy, run_maze_episode
+    from ..imitation.maze import MAZE_DT as DT
+    from ..imitation.maze import MAZE_V_MAX as V_MAX
 
     steps = check_int(args.steps, "--steps", minimum=1)
     nominal = MazeLayout()

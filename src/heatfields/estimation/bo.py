@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from .._validation import as_finite_array, check_int, check_nonnegative, check_positive
+from .._validation import as_finite_array, check_nonnegative, check_positive
 from ..ergodic.surface import SurfaceAgent, SurfaceController, as_cloud, reject_renamed, validate_target
 
 __all__ = ["LocalBOController", "ucb_acquisition"]

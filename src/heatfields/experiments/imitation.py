@@ -34,14 +34,14 @@ from ..imitation import (
     run_maze_episode,
     sample_layouts,
 )
-from ..imitation.maze import PLANAR_AXES, PLANAR_MASK
+from ..imitation.maze import MAZE_DT, MAZE_TAU, MAZE_V_MAX, PLANAR_AXES, PLANAR_MASK, maze_policy
 from ..lie import SE3HeatKernel, make_pose
 
 __all__ = ["EXPERIMENTS", "maze_policy", "peg_policy", "PEG_KERNEL_TAU", "PEG_CONFIG"]
 
-TAU = 0.01
-DT = 0.1
-V_MAX = 0.15
+TAU = MAZE_TAU
+DT = MAZE_DT
+V_MAX = MAZE_V_MAX
 
 
 def _plt():
@@ -51,18 +51,6 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def maze_policy(ds: DemonstrationSet, *, fixed_theta: float | None = None, tau: float = TAU,
-                n_particles: int = 200, n_neighbors: int = 5, unique_demos: bool = False) -> AdaptiveErgodicImitation:
-    """The planar adaptive ergodic imitation pipeline used by the 2-D experiments."""
-    return AdaptiveErgodicImitation(
-        ds, SE3HeatKernel(tau),
-        controller=ControllerConfig(horizon=10, dt=DT, v_max=V_MAX, w_ctrl=1e-2, memory_length=100, dof_mask=PLANAR_MASK),
-        diffusion=DiffusionConfig(n_particles=n_particles, translation_axes=PLANAR_AXES, rotation=False),
-        config=ImitationConfig(n_neighbors=n_neighbors, chunk_horizon=30, fixed_theta=fixed_theta,
-                               unique_demos=unique_demos),
-    )
 
 
 #: Translational kernel diffusion time of the insertion task [m^2] (kernel std ~ 7.7 mm).

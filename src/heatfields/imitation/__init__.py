@@ -11,7 +11,7 @@ from .adaptive import AdaptiveErgodicImitation, ImitationConfig, ImitationStep
 from .baselines import ReplayPolicy, SMCPolicy
 from .controller import DOF_NAMES, ControllerConfig, CoverageMemory, MMDErgodicController, Plan, integrate_twists
 from .dataset import DemonstrationSet, Retrieval, RetrievalPolicy
-from .maze import EpisodeResult, Maze, MazeLayout, maze_demonstrations, run_maze_episode, sample_layouts
+from .maze import EpisodeResult, Maze, MazeLayout, maze_demonstrations, maze_policy, run_maze_episode, sample_layouts
 from .mmd import mmd2, mmd2_grad
 from .peg import KinematicPegInHole, MujocoPegInHole, PegConfig, mismatched_hole, peg_demonstrations
 from .phase import DiffusionModulator, PhaseEstimator, PhaseState
@@ -43,6 +43,7 @@ __all__ = [
     "Maze",
     "MazeLayout",
     "maze_demonstrations",
+    "maze_policy",
     "run_maze_episode",
     "sample_layouts",
     "mmd2",

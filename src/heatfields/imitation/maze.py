@@ -21,18 +21,54 @@ import numpy as np
 
 from .._validation import as_finite_array, as_rng, check_int, check_nonnegative, check_positive
 from ..errors import InputError
-from ..lie import make_pose
+from ..lie import SE3HeatKernel, make_pose
+from .adaptive import AdaptiveErgodicImitation, ImitationConfig
+from .controller import ControllerConfig
 from .dataset import DemonstrationSet
+from .target import DiffusionConfig
 
 __all__ = ["MazeLayout", "Maze", "maze_demonstrations", "sample_layouts", "EpisodeResult", "run_maze_episode",
-           "PLANAR_MASK", "PLANAR_AXES"]
+           "PLANAR_MASK", "PLANAR_AXES", "maze_policy", "MAZE_TAU", "MAZE_DT", "MAZE_V_MAX"]
 
 #: Twist mask of planar tasks: (vx, vy) active.
 PLANAR_MASK = (True, True, False, False, False, False)
 #: Translation axes of planar tasks.
 PLANAR_AXES = (True, True, False)
 
+#: SE(3) product-kernel diffusion time of the planar tasks (the thesis value) [m^2]
+MAZE_TAU = 0.01
+#: control period of the planar tasks [s]
+MAZE_DT = 0.1
+#: speed limit of the planar tasks [m/s]
+MAZE_V_MAX = 0.15
+
 _EPS = 1e-9
+
+
+def maze_policy(ds: DemonstrationSet, *, fixed_theta: float | None = None, tau: float = MAZE_TAU,
+                n_particles: int = 200, n_neighbors: int = 5, unique_demos: bool = False) -> AdaptiveErgodicImitation:
+    """The planar adaptive ergodic imitation pipeline of the maze experiments (Sec. 5.4.2):
+    SE(3) heat kernel with diffusion time ``tau``, ``M = n_particles`` target particles diffused
+    in the plane only (no rotation), a receding horizon ``H_p = 10`` with memory ``T_m = 100``,
+    ``dt = MAZE_DT``, speed limit ``MAZE_V_MAX`` and the planar twist mask (vx, vy); retrieval of
+    ``n_neighbors`` demonstration chunks of 30 steps.
+
+    Args:
+        ds: the demonstrations (e.g. :func:`maze_demonstrations`).
+        fixed_theta: a fixed diffusion modulation ``theta`` (None: adapted online, Eq. 5.4).
+        tau: kernel diffusion time [m^2].
+        n_particles: target particles ``M``.
+        n_neighbors: retrieved chunks per step.
+        unique_demos: retrieve at most one chunk per demonstration.
+    """
+    return AdaptiveErgodicImitation(
+        ds, SE3HeatKernel(tau),
+        controller=ControllerConfig(horizon=10, dt=MAZE_DT, v_max=MAZE_V_MAX, w_ctrl=1e-2, memory_length=100,
+                                    dof_mask=PLANAR_MASK),
+        diffusion=DiffusionConfig(n_particles=n_particles, translation_axes=PLANAR_AXES, rotation=False),
+        config=ImitationConfig(n_neighbors=n_neighbors, chunk_horizon=30, fixed_theta=fixed_theta,
+                               unique_demos=unique_demos),
+    )
 
 
 @dataclass(frozen=True)
