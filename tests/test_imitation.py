@@ -487,3 +487,17 @@ def test_compiled_kernels_run_as_plain_python():
     J_nb, g_nb = out2.strip().split(" ", 1)
     assert float(J_py) == pytest.approx(float(J_nb), rel=1e-12)
     np.testing.assert_allclose(eval(g_py), eval(g_nb), rtol=1e-10, atol=1e-14)
+
+
+def test_library_maze_policy_is_the_documented_planar_pipeline(maze_setup):
+    """heatfields.imitation.maze_policy (moved from the experiments) builds the pipeline of the
+    closed-loop tests above: tau 0.01, H_p 10, T_m 100, dt 0.1, 0.15 m/s, planar mask, M 200."""
+    from heatfields.imitation import maze_policy
+
+    _, ds = maze_setup
+    pol, ref = maze_policy(ds), _maze_policy(ds)
+    assert pol.kernel.tau == ref.kernel.tau == 0.01
+    assert pol.controller.config == ref.controller.config
+    assert pol.diffusion.config == ref.diffusion.config and pol.diffusion.config.n_particles == 200
+    assert pol.config == ref.config
+    assert maze_policy(ds, fixed_theta=0.3, unique_demos=True).config.fixed_theta == 0.3

@@ -456,3 +456,25 @@ def test_markley_mean_unchecked_path_matches_validated():
     a, b = markley_mean(q, w), markley_mean(q, w, check=False)
     np.testing.assert_allclose(a.quaternion, b.quaternion, atol=1e-12)
     np.testing.assert_allclose(a.concentration, b.concentration, atol=1e-12)
+
+
+def test_numba_so3_series_coefficients_match_closed_forms():
+    """lie.so3_series_coefficients (numba-callable; used by the imitation kernels) against the
+    closed forms above the series threshold and their limits / Taylor terms below it."""
+    import math
+
+    from heatfields.lie import so3_series_coefficients
+
+    for t in (0.3, 0.999, 1.0, 1.7, 3.0):
+        s, c = math.sin(t), math.cos(t)
+        want = (s / t, (1 - c) / t**2, (t - s) / t**3, (t * t + 2 * c - 2) / (2 * t**4), (2 * t - 3 * s + t * c) / (2 * t**5))
+        np.testing.assert_allclose(so3_series_coefficients(t), want, rtol=1e-9 if t < 1 else 1e-14)
+    # limits at 0: 1, 1/2, 1/6, 1/24, 1/120 (c3 = sum (-1)^n (n+1) t^2n / (2n+5)!)
+    np.testing.assert_allclose(so3_series_coefficients(0.0), (1.0, 0.5, 1 / 6, 1 / 24, 1 / 120), rtol=1e-15)
+
+
+def test_so3_exp_unchecked_is_so3_exp():
+    from heatfields.lie import so3_exp, so3_exp_unchecked
+
+    w = np.random.default_rng(3).normal(size=(5, 3))
+    np.testing.assert_array_equal(so3_exp_unchecked(w), so3_exp(w))
