@@ -62,6 +62,29 @@ def select_smallest(d2, idx, n, K):
             break
 
 
+@njit(inline="always")
+def _scan_box(x, P, cell_start, cell_pts, dims, x0, x1, y0, y1, z0, z1, r2, cand_d2, cand_idx):
+    """Write the points of the cells ``[x0, x1] x [y0, y1] x [z0, z1]`` within squared distance
+    ``r2`` of ``x`` (all of them for ``r2 = inf``) into ``cand_*``; returns their count."""
+    n = 0
+    for ix in range(x0, x1 + 1):
+        for iy in range(y0, y1 + 1):
+            base = (ix * dims[1] + iy) * dims[2]
+            for iz in range(z0, z1 + 1):
+                cell = base + iz
+                for t in range(cell_start[cell], cell_start[cell + 1]):
+                    j = cell_pts[t]
+                    ex = P[j, 0] - x[0]
+                    ey = P[j, 1] - x[1]
+                    ez = P[j, 2] - x[2]
+                    d2 = ex * ex + ey * ey + ez * ez
+                    if d2 <= r2:
+                        cand_d2[n] = d2
+                        cand_idx[n] = j
+                        n += 1
+    return n
+
+
 @njit
 def voxel_knn(x, K, Kp, P, cell_start, cell_pts, origin, cs, dims, cand_d2, cand_idx, out_idx, out_d2, warm):
     """Exact ``K`` nearest neighbours of ``x`` from a voxel grid.
@@ -89,47 +112,20 @@ def voxel_knn(x, K, Kp, P, cell_start, cell_pts, origin, cs, dims, cand_d2, cand
         y1 = min(int(math.floor((x[1] + r - origin[1]) / cs)), dims[1] - 1)
         z0 = max(int(math.floor((x[2] - r - origin[2]) / cs)), 0)
         z1 = min(int(math.floor((x[2] + r - origin[2]) / cs)), dims[2] - 1)
-        for ix in range(x0, x1 + 1):
-            for iy in range(y0, y1 + 1):
-                base = (ix * dims[1] + iy) * dims[2]
-                for iz in range(z0, z1 + 1):
-                    cell = base + iz
-                    for t in range(cell_start[cell], cell_start[cell + 1]):
-                        j = cell_pts[t]
-                        ex = P[j, 0] - x[0]
-                        ey = P[j, 1] - x[1]
-                        ez = P[j, 2] - x[2]
-                        d2 = ex * ex + ey * ey + ez * ez
-                        if d2 <= r2:
-                            cand_d2[n] = d2
-                            cand_idx[n] = j
-                            n += 1
+        n = _scan_box(x, P, cell_start, cell_pts, dims, x0, x1, y0, y1, z0, z1, r2, cand_d2, cand_idx)
     if n < K:  # cold start (or a bound lost to round-off): growing rings
         cx = int(math.floor((x[0] - origin[0]) / cs))
         cy = int(math.floor((x[1] - origin[1]) / cs))
         cz = int(math.floor((x[2] - origin[2]) / cs))
         R = 1
         while True:
-            n = 0
             x0 = max(cx - R, 0)
             x1 = min(cx + R, dims[0] - 1)
             y0 = max(cy - R, 0)
             y1 = min(cy + R, dims[1] - 1)
             z0 = max(cz - R, 0)
             z1 = min(cz + R, dims[2] - 1)
-            for ix in range(x0, x1 + 1):
-                for iy in range(y0, y1 + 1):
-                    base = (ix * dims[1] + iy) * dims[2]
-                    for iz in range(z0, z1 + 1):
-                        cell = base + iz
-                        for t in range(cell_start[cell], cell_start[cell + 1]):
-                            j = cell_pts[t]
-                            ex = P[j, 0] - x[0]
-                            ey = P[j, 1] - x[1]
-                            ez = P[j, 2] - x[2]
-                            cand_d2[n] = ex * ex + ey * ey + ez * ez
-                            cand_idx[n] = j
-                            n += 1
+            n = _scan_box(x, P, cell_start, cell_pts, dims, x0, x1, y0, y1, z0, z1, np.inf, cand_d2, cand_idx)
             covers_all = (cx - R <= 0) and (cy - R <= 0) and (cz - R <= 0) and (
                 cx + R >= dims[0] - 1) and (cy + R >= dims[1] - 1) and (cz + R >= dims[2] - 1)
             if n >= K:
