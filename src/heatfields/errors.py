@@ -56,3 +56,4 @@ class MissingDependencyError(HeatfieldsError, ImportError):
 
 class HeatfieldsWarning(UserWarning):
     """Warnings emitted by heatfields (e.g. a degenerate but recoverable input)."""
+

@@ -19,7 +19,7 @@ import numpy as np
 from .._validation import as_finite_array, check_int
 from ..errors import InputError
 from ..spatial import KDTree
-from ..lie.validation import as_poses
+from ..lie import as_poses
 
 __all__ = ["DemonstrationSet", "Retrieval", "RetrievalPolicy"]
 

@@ -4,7 +4,9 @@
   :data:`SMALL_BATCH`), always returning ``(dist, idx)``;
 * :class:`KDForest` / :func:`kd_nearest`: a static numba k-d forest (one tree per cloud in flat
   arrays) for nearest-sample queries inside compiled walkers;
-* :class:`TriangleBVH` / :func:`closest_points_on_triangles`: exact closest points on triangles.
+* :class:`TriangleBVH` / :func:`closest_points_on_triangles`: exact closest points on triangles;
+* :class:`VoxelIndex` / :func:`voxel_knn`: exact voxel-grid k-nearest neighbours callable from
+  numba kernels (the surface controllers' per-step search).
 
 Nothing here imports any other heatfields package but the base layer.
 """
@@ -12,6 +14,7 @@ Nothing here imports any other heatfields package but the base layer.
 from .bvh import TriangleBVH, closest_points_on_triangles
 from .kdforest import STACK, KDForest, kd_nearest
 from .kdtree import SMALL_BATCH, KDTree, kdtree_backend
+from .voxel import VoxelIndex, select_smallest, voxel_knn
 
 __all__ = [
     "KDTree",
@@ -22,5 +25,7 @@ __all__ = [
     "STACK",
     "TriangleBVH",
     "closest_points_on_triangles",
+    "VoxelIndex",
+    "voxel_knn",
+    "select_smallest",
 ]
-# voxel kNN (spatial/voxel.py) is added by the applications refactor; export it here.
