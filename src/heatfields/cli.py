@@ -3,7 +3,9 @@
 Thin by design: each sub-command lives in its own module under ``heatfields.commands``
 and defines ``register(subparsers)``, which adds a parser whose ``func`` attribute is
 called with the parsed arguments and returns an exit code. Modules are discovered
-automatically, so adding a command never edits this file.
+automatically, so adding a command never edits this file. ``register`` must stay cheap:
+a command module imports numerics only inside its run function, so that ``heatfields --help``
+starts fast.
 """
 
 from __future__ import annotations
@@ -13,13 +15,14 @@ import importlib
 import pkgutil
 import sys
 
+from ._version import __version__
 from .errors import HeatfieldsError
 
 __all__ = ["build_parser", "main"]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__, commands
+    from . import commands
 
     parser = argparse.ArgumentParser(
         prog="heatfields",

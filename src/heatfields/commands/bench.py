@@ -16,8 +16,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args) -> int:
-    from ..bench import default_data_dir, format_table, run_suite, suites
     from .._io import write_json
+    from ..bench import default_data_dir, format_table, run_suite, suites
 
     if args.suite == "list":
         for name, desc in sorted(suites().items()):

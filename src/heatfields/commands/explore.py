@@ -19,10 +19,12 @@ import numpy as np
 
 __all__ = ["register", "run_explore"]
 
+# heatfields.estimation.explore.METHODS, spelled out so that register() imports no numerics
+# (tests/test_package.py checks that the two agree)
+METHODS = ("hedac", "smc_poly", "smc_exp", "uv_smc", "bo")
+
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from ..estimation.explore import METHODS
-
     p = sub.add_parser("explore", help="simulated tactile exploration of a stiffness phantom (GP + ergodic control)",
                        description=__doc__.split("\n\n")[0])
     p.add_argument("--phantom", choices=["hemisphere", "dimple"], default="dimple", help="phantom (default dimple)")

@@ -37,8 +37,8 @@ def _run(args) -> int:
     import numpy as np
 
     from .._io import save_figure, save_npz, write_json, write_text
-    from ..errors import FileFormatError, InputError
     from ..ergodic.hedac import HEDAC
+    from ..errors import FileFormatError, InputError
     from ..experiments.wholebody import sample_franka_configurations
     from ..geometry.grid import Grid
     from ..robots.robot import FRANKA_FLANGE, franka_panda, planar_arm

@@ -21,10 +21,10 @@ def _version(dist: str) -> str:
 
 
 def _run(args) -> int:
-    from .. import __version__
     from .._kdtree import kdtree_backend
-    from ..diffusion._factor import cholesky_backend
     from .._numba import numba_status
+    from .._version import __version__
+    from ..diffusion._factor import cholesky_backend
 
     print(f"heatfields {__version__}")
     print(f"python     {platform.python_version()} ({platform.machine()})")
