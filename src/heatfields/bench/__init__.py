@@ -16,12 +16,10 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import pkgutil
-import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
-import numpy as np
+from ..experiments.timing import timeit
 
 __all__ = ["BenchRecord", "timeit", "suites", "run_suite", "default_data_dir", "format_table"]
 
@@ -50,19 +48,6 @@ class BenchRecord:
         d = dataclasses.asdict(self)
         d.pop("higher_is_better")
         return d
-
-
-def timeit(fn: Callable[[], object], repeat: int = 5, number: int = 1, warmup: int = 1) -> float:
-    """Median wall time of ``fn`` in seconds over ``repeat`` runs of ``number`` calls."""
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        for _ in range(number):
-            fn()
-        times.append((time.perf_counter() - t0) / number)
-    return float(np.median(times))
 
 
 def default_data_dir() -> Path | None:

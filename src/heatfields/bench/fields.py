@@ -7,6 +7,7 @@ import warnings
 
 import numpy as np
 
+from ..experiments.timing import banana_points, preprocessing_timings
 from . import BenchRecord, timeit
 
 SUITE = "fields"
@@ -15,13 +16,6 @@ SUITE = "fields"
 TARGET_PREPROCESSING_MS = 600.0
 TARGET_QUERY_MS = 0.5
 TARGET_PEEL_HZ = 200.0
-
-
-def bench_points(n: int, seed: int = 0) -> np.ndarray:
-    """A banana-like cloud of ``n`` points (the procedural shape, jittered samples)."""
-    from ..geometry import shapes
-
-    return np.asarray(shapes.banana(n, rng=seed).points)
 
 
 def naive_two_stage_keypoints(L, tau: float, cloud) -> tuple[int, int]:
@@ -52,29 +46,6 @@ def _pca_ends(P: np.ndarray) -> tuple[int, int]:
     return int(np.argmin(s)), int(np.argmax(s))
 
 
-def _preprocessing(P: np.ndarray, keypoints="auto"):
-    """One full preprocessing pass from raw points, stage by stage [s]."""
-    from ..fields import OrientationField
-    from ..geometry.pointcloud import PointCloud
-
-    t = {}
-    t0 = time.perf_counter()
-    cloud = PointCloud(P)
-    cloud.knn
-    t["cloud"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    cloud.normals
-    t["normals"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    cloud.boundary
-    t["boundary"] = time.perf_counter() - t0
-    field = OrientationField(cloud, keypoints=keypoints, beta=1000.0, disconnected="keypoint_piece")
-    field.progress  # geodesic progress (the primitives' phase signal), computed lazily
-    for k in ("laplacian", "factorisation", "keypoints", "diffusion", "surface_frames", "progress"):
-        t[k] = field.timings.get(k, 0.0)
-    return t, field
-
-
 def _records(name: str, P: np.ndarray, quick: bool, keypoints="auto") -> list[BenchRecord]:
     from ..bench.core import naive_boundary_loop
     from ..fields import FieldScene
@@ -88,7 +59,7 @@ def _records(name: str, P: np.ndarray, quick: bool, keypoints="auto") -> list[Be
         recs.append(BenchRecord(SUITE, *a, **k))
 
     rep = 2 if quick else 5
-    runs = [_preprocessing(P, keypoints) for _ in range(rep)]
+    runs = [preprocessing_timings(P, keypoints) for _ in range(rep)]
     stages = list(runs[0][0])
     med = {k: float(np.median([r[0][k] for r in runs])) for k in stages}
     field = runs[-1][1]
@@ -151,14 +122,13 @@ def run(quick: bool = False, data_dir=None) -> list[BenchRecord]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for n in sizes:
-            recs += _records(f"banana{n // 1000}k", bench_points(n), quick)
+            recs += _records(f"banana{n // 1000}k", banana_points(n), quick)
         if data_dir is not None and not quick:
             from pathlib import Path
 
             f = Path(data_dir) / "bun270_X.ply"
             if f.exists():
                 from ..geometry.io import load
-
                 from ..geometry.pointcloud import PointCloud
 
                 P = np.asarray(load(f, as_cloud=True, on_duplicates="merge").points)

@@ -57,7 +57,7 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
     from ..ergodic.surface import SurfaceErgodicController, validate_target
     from ..errors import FileFormatError, HeatfieldsWarning, InputError
     from ..geometry import load, target_weights
-    from ..viz.figures import _plt
+    from ..viz.figures import pyplot
     from ..viz.html import SceneView, write_viewer
 
     out = Path(out_dir)
@@ -94,7 +94,7 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
     out.mkdir(parents=True, exist_ok=True)
     times = np.r_[0.0, run.metric_steps * ctrl.dt]
     metric = np.r_[m0, run.metric]
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ax.plot(times, metric, color="#1f77b4")
     ax.set_xlabel("time [s]")

@@ -68,7 +68,7 @@ def run_explore(phantom: str = "dimple", *, method: str = "hedac", alpha: float 
     from ..estimation.explore import ExplorationConfig, explore
     from ..estimation.gp import HeatKernelGP
     from ..experiments.tactile import phantom_setup
-    from ..viz.figures import _plt
+    from ..viz.figures import pyplot
     from ..viz.html import SceneView, write_viewer
 
     t0 = time.perf_counter()
@@ -84,7 +84,7 @@ def run_explore(phantom: str = "dimple", *, method: str = "hedac", alpha: float 
     res = explore(cloud, truth, cfg, basis=basis, rng=seed)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
     ax[0].plot(res.times, res.rmse, label="vs asymptotic reconstruction")
     ax[0].plot(res.times, res.rmse_truth, label="vs raw phantom map", ls="--")

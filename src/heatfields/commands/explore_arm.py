@@ -102,10 +102,9 @@ def _run(args) -> int:
     write_json(out / "summary.json", summary)
     save_npz(out / "run.npz", q=qs, coverage=h.coverage.raw, target=h.target, steps=np.asarray(steps), ergodicity=np.asarray(metric))
 
-    import matplotlib
+    from ..viz.figures import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axs = plt.subplots(1, 2, figsize=(10, 4.5))
     F = robot.chain.fk(qs)

@@ -44,10 +44,9 @@ def _run(args) -> int:
                "max_theta": float(res.theta.max()) if len(res.theta) else None}
     write_json(out / "summary.json", summary)
 
-    import matplotlib
+    from ..viz.figures import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, ax = plt.subplots(figsize=(5, 5))
     for x0, x1, y0, y1 in layout.rectangles():

@@ -320,13 +320,12 @@ def tableB_1(ctx: RunContext) -> dict:
 def tableB_3(ctx: RunContext) -> dict:
     """Table B.3: computation times at 3k / 6k / 12k points (Laplacian, factorisation, surface
     diffusion, WoS per query at 256 walks), on this machine."""
-    from ..bench import timeit
-    from ..bench.fields import _preprocessing, bench_points
+    from .timing import banana_points, preprocessing_timings, timeit
 
     rows = {}
     for n in ((3000, 6000) if ctx.quick else (3000, 6000, 12000)):
-        P = bench_points(n)
-        t, field = _preprocessing(P)
+        P = banana_points(n)
+        t, field = preprocessing_timings(P)
         u0 = field.keypoints.initial_condition(field.n_points)
         solve = timeit(lambda: field.solver.solve(u0), repeat=20)
         rng = np.random.default_rng(0)

@@ -36,21 +36,13 @@ from ..imitation import (
 )
 from ..imitation.maze import PLANAR_AXES, PLANAR_MASK
 from ..lie import SE3HeatKernel, make_pose
+from ..viz.figures import pyplot
 
 __all__ = ["EXPERIMENTS", "maze_policy", "peg_policy", "PEG_KERNEL_TAU", "PEG_CONFIG"]
 
 TAU = 0.01
 DT = 0.1
 V_MAX = 0.15
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def maze_policy(ds: DemonstrationSet, *, fixed_theta: float | None = None, tau: float = TAU,
@@ -151,7 +143,7 @@ def fig5_3(ctx) -> dict:
         rows.append({"tau": tau, "sampling_error_M200": float(np.mean(noise)),
                      "mass_within_0.05_of_reference": _tube_mass(ref, X, Y, curve, 0.05)})
     ctx.save_text("fig5_3_tau.csv", _table(rows))
-    plt = _plt()
+    plt = pyplot()
     show = taus if len(taus) <= 4 else [taus[0], taus[2], taus[3], taus[-1]]
     fig, ax = plt.subplots(1, len(show) + 1, figsize=(3.2 * (len(show) + 1), 3.2))
     P = _particles(0.5, 200, ctx.rng(0, 0))
@@ -189,7 +181,7 @@ def fig5_4(ctx) -> dict:
         rows.append({"M": M, "relative_L2_error": float(np.mean(err)), "error_std": float(np.std(err)),
                      "objective_eval_ms": (time.perf_counter() - t0) / 50 * 1e3})
     ctx.save_text("fig5_4_particles.csv", _table(rows))
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(1, len(Ms) + 1, figsize=(3.0 * (len(Ms) + 1), 3.0))
     for a, M in zip(ax[:-1], Ms):
         a.imshow(_density(_particles(0.5, M, ctx.rng(1, 0)), TAU, X, Y), origin="lower", extent=(0, 1, 0, 1))
@@ -238,7 +230,7 @@ def fig5_5(ctx) -> dict:
         rows.append({"theta": th, "particle_distance_to_reference_mean": float(pdev.mean()),
                      "path_deviation_mean": float(dev.mean()), "path_deviation_max": float(dev.max())})
     ctx.save_text("fig5_5_theta.csv", _table(rows))
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(len(thetas), 3, figsize=(9, 3 * len(thetas)))
     for row, th in zip(ax, thetas):
         r = runs[th]
@@ -293,7 +285,7 @@ def fig5_7(ctx) -> dict:
                     "fraction_plans_lower": float(np.mean(ends[:, 1] < start[1])),
                     "particles_upper": float(np.mean(parts[name][:, 1] > start[1]))})
     ctx.save_text("fig5_7_modes.csv", _table(out))
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(1, 2, figsize=(8, 4))
     for a, (name, ds) in zip(ax, (("unimodal", uni), ("multimodal", multi))):
         for D in ds.demos:
@@ -356,7 +348,7 @@ def fig5_9(ctx) -> dict:
                    **{f"{m}_steps": results[m][i]["steps"] for m in methods}} for i in range(n_layouts)]
     ctx.save_text("fig5_9_layouts.csv", _table(per_layout))
     ctx.save_npz("fig5_9_layouts.npz", gap_centers=np.array([lay.gap_centers for lay in layouts]), displacement=disp)
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(1, 3, figsize=(15, 4.2))
     mids = [0.5 * (lo + min(hi, 0.4)) for lo, hi in zip(edges[:-1], edges[1:])]
     used = [mids[k] for k, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])) if np.any((disp >= lo) & (disp < hi))]
@@ -431,7 +423,7 @@ def fig5_10(ctx) -> dict:
              "ours_success": res["ours"][i]["success"], "ours_steps": res["ours"][i]["steps"],
              "replay_success": res["replay"][i]["success"]} for i, (o, t) in enumerate(trials)]
     ctx.save_text("fig5_10_insertion.csv", _table(rows))
-    plt = _plt()
+    plt = pyplot()
     fig = plt.figure(figsize=(11, 4))
     k = next((i for i, r in enumerate(res["ours"]) if r["success"]), 0)
     tr = np.array(res["ours"][k]["trace"])

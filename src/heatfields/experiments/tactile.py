@@ -105,7 +105,7 @@ def _progress(ctx: RunContext, items, desc: str):
 # ------------------------------------------------------------------------------ table 4.1
 def table41(ctx: RunContext) -> dict:
     """Table 4.1: alpha sweep (ergodic metric, RMSE, convergence time), stop at RMSE < 2 kPa or 400 s."""
-    from ..viz.figures import _plt
+    from ..viz.figures import pyplot
 
     sc = _scale(ctx.quick)
     setup = phantom_setup("gaussian_dimple", sc["n_points"], sc["n_eigs"])
@@ -130,7 +130,7 @@ def table41(ctx: RunContext) -> dict:
                      f"{r['converged']:.0%} | {r['rmse_truth_mean']:.2f} |")
     ctx.save_text("table4.1.md", "\n".join(lines) + "\n")
     ctx.save_json("table4.1.json", rows)
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(1, 3, figsize=(13, 3.6))
     A = np.array([r["alpha"] for r in rows])
     for axi, (k, lab) in zip(ax, [("time", "convergence time [s]"), ("rmse", "RMSE [kPa]"), ("metric", "ergodic metric")]):
@@ -149,7 +149,7 @@ def table41(ctx: RunContext) -> dict:
 # ------------------------------------------------------------------------------ fig 4.5
 def fig45(ctx: RunContext) -> dict:
     """Fig. 4.5: update interval vs ergodic metric and RMSE at the end of a fixed exploration time."""
-    from ..viz.figures import _plt
+    from ..viz.figures import pyplot
 
     sc = _scale(ctx.quick)
     setup = phantom_setup("gaussian_dimple", sc["n_points"], sc["n_eigs"])
@@ -163,7 +163,7 @@ def fig45(ctx: RunContext) -> dict:
                       max_time=math.ceil(t_end / steps) * steps)
         res = [_one(ctx, f"fig45_u{ui}_r{r}", cfg, setup, (45, ii, r), ref) for r in range(sc["runs"])]
         out[ui] = {"metric": [r["final_metric"] for r in res], "rmse": [r["final_rmse"] for r in res]}
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
     for axi, k, lab in [(ax[0], "metric", "ergodic metric"), (ax[1], "rmse", "RMSE [kPa]")]:
         axi.boxplot([out[u][k] for u in intervals], tick_labels=[str(u) for u in intervals])
@@ -185,7 +185,7 @@ _FIG46_ALPHA = {"hedac": 0.2, "bo": 0.2, "smc_poly": 0.2, "smc_exp": 0.2, "uv_sm
 
 def fig46(ctx: RunContext) -> dict:
     """Fig. 4.6: PC-HEDAC vs local BO and SMC baselines (Laplacian poly/exp weights, UV map): RMSE over time."""
-    from ..viz.figures import _plt
+    from ..viz.figures import pyplot
 
     sc = _scale(ctx.quick)
     setup = phantom_setup("gaussian_dimple", sc["n_points"], sc["n_eigs"])
@@ -202,7 +202,7 @@ def fig46(ctx: RunContext) -> dict:
         finals[m] = [r["final_rmse"] for r in res]
         tstops[m] = [float(T[np.argmax(np.asarray(r["rmse"]) < 2.0)]) if np.any(np.asarray(r["rmse"]) < 2.0) else float("inf")
                      for r in res]
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
     for m in methods:
         T, R = curves[m]

@@ -1,15 +1,15 @@
 """Matplotlib figures for orientation fields and their experiments (PNG through
 :func:`heatfields._io.save_figure`). The non-interactive Agg backend is selected on import of
-a figure function, so they work without a display."""
+a figure function (:func:`pyplot`), so they work without a display."""
 
 from __future__ import annotations
 
 import numpy as np
 
 __all__ = [
+    "pyplot",
     "field_figure",
     "deviation_maps_figure",
-    "bar_figure",
     "errorbar_figure",
     "action_stats_figure",
 ]
@@ -17,7 +17,10 @@ __all__ = [
 _AXIS = ("#d62728", "#2ca02c", "#1f77b4")
 
 
-def _plt():
+def pyplot():
+    """``matplotlib.pyplot``, with the non-interactive Agg backend selected when pyplot was not
+    imported yet (a running session keeps its backend), so figures work without a display.
+    Every figure in heatfields gets pyplot through this function."""
     import sys
 
     import matplotlib
@@ -44,7 +47,7 @@ def field_figure(points, frames=None, origins=None, *, color=None, keypoints=Non
     2 = z blue) of ``frames`` ``(F, 3, 3)`` drawn at ``origins`` ``(F, 3)`` (default: frames
     are per cloud point, ``max_frames`` of them evenly subsampled) and trajectories
     ``[(name, (T, 3)), ...]``."""
-    plt = _plt()
+    plt = pyplot()
     P = np.asarray(points, dtype=np.float64)
     fig = plt.figure(figsize=(6.4, 5.6))
     ax = fig.add_subplot(111, projection="3d")
@@ -86,7 +89,7 @@ def field_figure(points, frames=None, origins=None, *, color=None, keypoints=Non
 
 def deviation_maps_figure(maps: dict, extent=None, title: str = "", vmax: float | None = None):
     """Side-by-side heat maps of per-grid-point neighbour deviation [deg] (Fig. B.5 ii)."""
-    plt = _plt()
+    plt = pyplot()
     n = len(maps)
     fig, axs = plt.subplots(1, n, figsize=(3.6 * n, 3.4), squeeze=False)
     vals = [np.asarray(v, dtype=float) for v in maps.values()]
@@ -104,24 +107,9 @@ def deviation_maps_figure(maps: dict, extent=None, title: str = "", vmax: float 
     return fig
 
 
-def bar_figure(values: dict, errors: dict | None = None, ylabel: str = "", title: str = ""):
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.0, 3.4))
-    names = list(values)
-    ax.bar(range(len(names)), [values[k] for k in names],
-           yerr=None if errors is None else [errors.get(k, 0.0) for k in names], color="#4c72b0", capsize=3)
-    ax.set_xticks(range(len(names)))
-    ax.set_xticklabels(names, rotation=20, ha="right", fontsize=8)
-    ax.set_ylabel(ylabel)
-    if title:
-        ax.set_title(title)
-    fig.tight_layout()
-    return fig
-
-
 def errorbar_figure(x, series: dict, xlabel: str = "", ylabel: str = "", title: str = "", logx: bool = True):
     """``series``: name -> (mean (K,), std (K,)) over the x values (Fig. 6.5 C-E i)."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5.2, 3.4))
     for name, (m, s) in series.items():
         ax.errorbar(x, m, yerr=s, marker="o", capsize=3, label=name)
@@ -139,7 +127,7 @@ def errorbar_figure(x, series: dict, xlabel: str = "", ylabel: str = "", title: 
 def action_stats_figure(t, stats: dict, title: str = ""):
     """Mean +- std of action components over time per representation (Fig. 6.3 C/D):
     ``stats``: name -> (mean (T, 3), std (T, 3))."""
-    plt = _plt()
+    plt = pyplot()
     n = len(stats)
     fig, axs = plt.subplots(3, n, figsize=(2.6 * n, 5.6), sharex=True, squeeze=False)
     for j, (name, (m, s)) in enumerate(stats.items()):
