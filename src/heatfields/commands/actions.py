@@ -54,13 +54,14 @@ def _common(p):
 
 
 def _run(args) -> int:
-    from ..tasks import Cover, Peel, Slice, rollout, start_position, trajectory_stats
+    from ..tasks import Cover, LocalPrimitive, Peel, Slice, rollout, start_position, trajectory_stats
 
     cloud = load_cloud(args)
     field = build_field(args, cloud)
     D = cloud.bbox_diagonal
     step = args.step or D / 150.0
     rng = np.random.default_rng(args.seed)
+    pol: LocalPrimitive
     if args.primitive == "peel":
         s0, s1 = args.start if args.start is not None else 0.1, args.end if args.end is not None else 0.9
         lift = args.lift or D / 20.0

@@ -76,7 +76,7 @@ def run_demo(out_dir="heatfields-out/demo", *, seed: int = 0, n_points: int = 30
     from .._io import save_figure, write_json
     from ..errors import InputError
     from ..fields import OrientationField, compare_on_slice, orthonormal_check, surface_smoothness
-    from ..tasks import Cover, Peel, Slice, rollout, start_position, trajectory_stats
+    from ..tasks import Cover, LocalPrimitive, Peel, Slice, rollout, start_position, trajectory_stats
     from ..viz import SceneView, write_viewer
     from ..viz.figures import deviation_maps_figure, field_figure
 
@@ -120,6 +120,7 @@ def run_demo(out_dir="heatfields-out/demo", *, seed: int = 0, n_points: int = 30
         trajs = []
         side = 0.012 if ends is None else 0.25 * float(np.linalg.norm(ends[0] - ends[1])) / max(n_peels, 1)
         for task in tasks:
+            pol: LocalPrimitive
             if task == "peel":
                 pol = Peel(n_peels, bidirectional=True, start=0.15, end=0.82, distance=0.0, lift_height=0.008,
                            side_step=min(0.012, side))

@@ -80,18 +80,18 @@ def _run(args) -> int:
         active = args.active or ["link7", "link6", "link5"]
         ex = WholeBodyExplorer(robot, h, q0, active_links=active, coverage_links=["link5", "link6", "link7"],
                                agent_spacing=max(2 * grid.dx, 0.01), dt=args.dt or 0.02, speed=args.speed, reach="allow", rng=rng)
-    qs = [ex.q.copy()]
+    q_list = [ex.q.copy()]
     steps, metric = [], []
     every = max(args.steps // 40, 1)
     t0 = time.perf_counter()
     for t in range(1, args.steps + 1):
         ex.step()
-        qs.append(ex.q.copy())
+        q_list.append(ex.q.copy())
         if t % every == 0 or t == args.steps:
             steps.append(t)
             metric.append(ex.ergodicity())
     wall = time.perf_counter() - t0
-    qs = np.asarray(qs)
+    qs = np.asarray(q_list)
     out = args.out
     summary = {
         "target": str(args.target), "grid_shape": list(grid.shape), "dx": grid.dx, "origin": grid.origin.tolist(),

@@ -25,9 +25,18 @@ def _run(args) -> int:
     from .._io import save_figure, write_json
     from .._validation import check_int
     from ..experiments.imitation import DT, V_MAX, maze_policy
-    from ..imitation import Maze, MazeLayout, ReplayPolicy, SMCPolicy, maze_demonstrations, run_maze_episode
+    from ..imitation import (
+        AdaptiveErgodicImitation,
+        Maze,
+        MazeLayout,
+        ReplayPolicy,
+        SMCPolicy,
+        maze_demonstrations,
+        run_maze_episode,
+    )
 
     steps = check_int(args.steps, "--steps", minimum=1)
+    pol: AdaptiveErgodicImitation | ReplayPolicy | SMCPolicy
     nominal = MazeLayout()
     layout = nominal.shifted(args.shift)
     ds = maze_demonstrations(nominal, check_int(args.demos, "--demos", minimum=1), rng=args.seed)

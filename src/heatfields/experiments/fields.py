@@ -92,9 +92,9 @@ def fig6_3(ctx: RunContext) -> dict:
     Ks = (1, 2, 5, 10, 20) if ctx.quick else (1, 2, 5, 10, 20, 50)
     T_len = 300
     base = shapes.pear(n_pts)
-    reps = {"cartesian": [], "cylindrical": [], "spherical": [], "local (ours)": []}
-    kreps = {(mode, K): [] for mode in ("nearest", "softmax") for K in Ks}
-    strokes = {k: [] for k in reps}
+    reps: dict[str, list] = {"cartesian": [], "cylindrical": [], "spherical": [], "local (ours)": []}
+    kreps: dict[tuple[str, int], list] = {(mode, K): [] for mode in ("nearest", "softmax") for K in Ks}
+    strokes: dict[str, list] = {k: [] for k in reps}
     done = 0
     t0 = time.perf_counter()
     for i in range(n_obj):
@@ -177,8 +177,8 @@ def fig6_5(ctx: RunContext) -> dict:
     ref = surface_streamline(ref_field, x0, end=0.95, step=0.003)
     axis = (e[1] - e[0]) / np.linalg.norm(e[1] - e[0])
     kinds = ("topological (half + 10 holes)", "holes only (10 x 5 mm)", "geometric (3 mm)", "keypoints (20 mm)")
-    results = {k: {b: [] for b in betas} for k in kinds}
-    angles = {b: [] for b in betas}
+    results: dict[str, dict[float, list]] = {k: {b: [] for b in betas} for k in kinds}
+    angles: dict[float, list] = {b: [] for b in betas}
     for trial in range(n_trials):
         for kind in kinds:
             rng = ctx.rng(trial, kinds.index(kind))
@@ -339,8 +339,8 @@ def tableB_3(ctx: RunContext) -> dict:
                         "keypoints_ms": 1e3 * t["keypoints"], "surface_frames_ms": 1e3 * t["surface_frames"],
                         "total_preprocessing_ms": 1e3 * sum(t.values())}
     lines = ["points\tLaplacian\tFactorization\tSurface diffusion\tWoS (256 walks)"]
-    for n, r in rows.items():
-        lines.append(f"{n}\t{r['laplacian_ms']:.0f} ms\t{r['factorisation_ms']:.0f} ms\t{r['surface_diffusion_ms']:.2f} ms"
+    for size, r in rows.items():
+        lines.append(f"{size}\t{r['laplacian_ms']:.0f} ms\t{r['factorisation_ms']:.0f} ms\t{r['surface_diffusion_ms']:.2f} ms"
                      f"\t{r['wos_ms_per_query']:.2f} ms")
     ctx.save_text("tableB_3.tsv", "\n".join(lines) + "\n")
     return {"rows": rows, "thesis": {"3000": [58, 10, 0.3, 4], "6000": [133, 27, 0.6, 7], "12000": [244, 44, 1.1, 26]}}

@@ -271,12 +271,12 @@ def fig5_7(ctx) -> dict:
     for name, ds in (("unimodal", uni), ("multimodal", multi)):
         pol = maze_policy(ds, fixed_theta=0.3, n_neighbors=2, unique_demos=True)
         X0 = make_pose(p=[start[0], start[1], 0.0])
-        plans = []
+        plan_list = []
         for i in range(n_plans):  # independent planning steps from the same state, same target
             pol.reset()
             step = pol.step(X0, ctx.rng(3, i))
-            plans.append(step.plan.poses[:, :2, 3])
-        plans = np.array(plans)
+            plan_list.append(step.plan.poses[:, :2, 3])
+        plans = np.array(plan_list)
         parts[name] = step.target.poses[:, :2, 3]
         plans_all[name] = plans
         ends = plans[:, -1]

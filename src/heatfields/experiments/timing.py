@@ -9,8 +9,12 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from ..fields import OrientationField
 
 __all__ = ["timeit", "banana_points", "preprocessing_timings"]
 
@@ -36,7 +40,7 @@ def banana_points(n: int, seed: int = 0) -> np.ndarray:
     return np.asarray(shapes.banana(n, rng=seed).points)
 
 
-def preprocessing_timings(P: np.ndarray, keypoints="auto") -> tuple[dict[str, float], object]:
+def preprocessing_timings(P: np.ndarray, keypoints="auto") -> tuple[dict[str, float], OrientationField]:
     """One full preprocessing pass from raw points ``P`` ``(N, 3)``: returns the wall time of
     each stage [s] (``cloud`` (k-d tree + kNN), ``normals``, ``boundary``, then the
     orientation field's ``laplacian``, ``factorisation``, ``keypoints``, ``diffusion``,
@@ -45,7 +49,7 @@ def preprocessing_timings(P: np.ndarray, keypoints="auto") -> tuple[dict[str, fl
     from ..fields import OrientationField
     from ..geometry.pointcloud import PointCloud
 
-    t = {}
+    t: dict[str, float] = {}
     t0 = time.perf_counter()
     cloud = PointCloud(P)
     cloud.knn  # noqa: B018 (lazy property: builds the k-d tree and the neighbour lists)

@@ -181,8 +181,8 @@ def viewer_html(views: list[SceneView], title: str = "heatfields", header: str =
                f'<script type="text/javascript">Plotly.newPlot("view{i}", {payload}, {lay}, {json.dumps(config)});</script>')
         info = "".join(f"<li><b>{html.escape(str(k))}</b>: {html.escape(_show(val))}</li>" for k, val in v.info.items())
         parts.append(f'<section><h2>{html.escape(v.name)}</h2>{div}<ul class="info">{info}</ul></section>')
-    data = json.dumps(to_jsonable({"title": title, "views": [v.data() for v in views]}))
-    data = data.replace("</", "<\\/")
+    page_data = json.dumps(to_jsonable({"title": title, "views": [v.data() for v in views]}))
+    page_data = page_data.replace("</", "<\\/")
     js = _neutralise_bundle(get_plotlyjs())
     page = (
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
@@ -193,7 +193,7 @@ def viewer_html(views: list[SceneView], title: str = "heatfields", header: str =
         f"<script type=\"text/javascript\">{js}</script></head><body>"
         f"<h1>{html.escape(title)}</h1>{header}"
         + "".join(parts)
-        + f'<script type="application/json" id="heatfields-data">{data}</script>'
+        + f'<script type="application/json" id="heatfields-data">{page_data}</script>'
         "</body></html>\n"
     )
     return _escape_urls(page)
