@@ -89,7 +89,8 @@ def _cloud_records(name: str, P: np.ndarray, quick: bool) -> list[BenchRecord]:
         return recs
     rng = np.random.default_rng(1)
     res = benchmark_wos(cloud, n_queries=32 if quick else 200, n_walks=256, rng=rng)
-    add(f"wos_ms_per_query_256walks[{name}]", n, float(res["ms_per_query"]), "ms", baseline=res.get("baseline_ms_per_query"))
+    add(f"wos_ms_per_query_256walks[{name}]", n, float(res["ms_per_query"]), "ms",
+        baseline=res.get("baseline_ms_per_query"))
     # every walk must finish: in the epsilon-shell or by an exact escape to infinity (must be 1.0)
     add(f"wos_fraction_finished[{name}]", n, float(res["fraction_finished"]), "fraction", higher_is_better=True)
     add(f"wos_fraction_terminated_on_surface[{name}]", n, float(res["fraction_terminated"]), "fraction",
@@ -133,7 +134,6 @@ def run(quick: bool = False, data_dir: Path | None = None) -> list[BenchRecord]:
         records += _cloud_records(f"bumpy_ellipsoid_{n // 1000}k", bench_cloud_points(n), quick)
     if data_dir is not None and (Path(data_dir) / "bun270_X.ply").exists() and not quick:
         from ..geometry.io import load
-
         from ..geometry.shapes import farthest_point_sampling
 
         bunny = load(Path(data_dir) / "bun270_X.ply")

@@ -73,7 +73,8 @@ def _records(name: str, P: np.ndarray, quick: bool, keypoints="auto") -> list[Be
         if k == "boundary" and t_naive is not None:
             base = 1e3 * t_naive
         if k == "keypoints" and keypoints == "auto":
-            base = 1e3 * timeit(lambda: naive_two_stage_keypoints(cloud.laplacian(), field.tau, cloud), repeat=1, warmup=0)
+            base = 1e3 * timeit(lambda: naive_two_stage_keypoints(cloud.laplacian(), field.tau, cloud),
+                                repeat=1, warmup=0)
         add(f"preprocessing.{k}[{name}]", n, 1e3 * med[k], "ms", baseline=base)
     total = 1e3 * sum(med.values())
     add(f"preprocessing.total[{name}]", n, total, "ms")

@@ -11,8 +11,10 @@ import numpy as np
 from ..errors import InputError
 
 
-def add_field_arguments(p: argparse.ArgumentParser, *, default_keypoints: str = "auto", default_beta: float = 1000.0) -> None:
-    p.add_argument("--cloud", type=Path, required=True, help="point cloud or mesh file (.ply .obj .pcd .xyz .npy .npz), metres")
+def add_field_arguments(p: argparse.ArgumentParser, *, default_keypoints: str = "auto",
+                        default_beta: float = 1000.0) -> None:
+    p.add_argument("--cloud", type=Path, required=True,
+                   help="point cloud or mesh file (.ply .obj .pcd .xyz .npy .npz), metres")
     p.add_argument("--keypoints", default=default_keypoints,
                    help=f"'i,j' (start and goal point indices), 'auto' (two ends, App. B.1.1) or 'boundary' "
                         f"(open boundary, coverage); default {default_keypoints}")
@@ -23,7 +25,8 @@ def add_field_arguments(p: argparse.ArgumentParser, *, default_keypoints: str = 
     p.add_argument("--merge-duplicates", action="store_true", help="merge coincident points instead of refusing them")
     p.add_argument("--keep-piece", action="store_true",
                    help="if the cloud has disconnected pieces, build the field on the keypoints' piece only")
-    p.add_argument("--out", type=Path, default=None, help="output folder (default heatfields-out/<command>/<file stem>)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output folder (default heatfields-out/<command>/<file stem>)")
     p.add_argument("--seed", type=int, default=0, help="random seed for the walks")
 
 

@@ -35,7 +35,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--depth", type=float, default=None, help="cut depth below the surface [m]")
     p.set_defaults(func=_run, primitive="slice")
 
-    p = sub.add_parser("surface-cover", help="coverage primitive (inward loops from the boundary) on a point-cloud file",
+    p = sub.add_parser("surface-cover",
+                       help="coverage primitive (inward loops from the boundary) on a point-cloud file",
                        description=__doc__)
     add_field_arguments(p, default_keypoints="boundary", default_beta=10.0)
     _common(p)
@@ -75,7 +76,8 @@ def _run(args) -> int:
         x0 = start_position(field, max(s0 - 0.05, 0.0), hover)
     else:
         s0, s1 = args.start if args.start is not None else 0.08, args.end if args.end is not None else 0.85
-        pol = Cover(spacing=args.spacing or D / 20.0, start=s0, end=s1, distance=args.distance, max_loops=args.max_loops)
+        pol = Cover(spacing=args.spacing or D / 20.0, start=s0, end=s1, distance=args.distance,
+                    max_loops=args.max_loops)
         x0 = start_position(field, s0, D / 20.0)
     tr = rollout(field, pol, x0, step=step, max_steps=args.max_steps, n_walks=args.walks, rng=rng)
     stats = trajectory_stats(tr, policy=pol)

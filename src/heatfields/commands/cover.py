@@ -114,7 +114,8 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
     write_viewer(out / "view.html", [view], title="heatfields cover")
     from ..viz.figures import field_figure
 
-    fig = field_figure(cloud.points, color=np.log1p(cov), keypoints=cloud.points[q > 0][:: max(1, int(np.sum(q > 0)) // 300)],
+    target_pts = cloud.points[q > 0][:: max(1, int(np.sum(q > 0)) // 300)]
+    fig = field_figure(cloud.points, color=np.log1p(cov), keypoints=target_pts,
                        trajectories=[("agent", run.positions)], keypoint_label="target",
                        title=f"{Path(cloud_path).name}: coverage log(1 + c) (colour), target (blue), path")
     save_figure(fig, out / "coverage.png")

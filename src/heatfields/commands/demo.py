@@ -3,8 +3,9 @@
 For a banana-like shape, a bent capsule and a pear-like shape with noise and half its
 surface missing (a single-view scan), it finds the end keypoints automatically (App. B.1.1),
 builds the diffused orientation fields (Ch. 6) and runs slicing and peeling in their local
-frames (Sec. 6.2.4); on a bowl it runs coverage from boundary keypoints; it compares workspace diffusion with its alternatives and the
-nearest-frame baseline on a slice (Table B.1, Fig. B.5), and writes ``heatfields-out/demo/``:
+frames (Sec. 6.2.4); on a bowl it runs coverage from boundary keypoints; it compares workspace
+diffusion with its alternatives and the nearest-frame baseline on a slice (Table B.1, Fig. B.5),
+and writes ``heatfields-out/demo/``:
 
 * ``index.html`` -- interactive 3-D views (cloud, keypoints, frames, trajectories), one
   self-contained file with no external URL;
@@ -114,7 +115,8 @@ def run_demo(out_dir="heatfields-out/demo", *, seed: int = 0, n_points: int = 30
             "singular_points": int(field.singular.sum()),
             "frames_orthonormality_error": err,
             "frames_min_det": det,
-            "surface_smoothness_deg": surface_smoothness(cloud.points, field.surface_frames[:, :, 0], cloud.normals).as_dict(),
+            "surface_smoothness_deg": surface_smoothness(cloud.points, field.surface_frames[:, :, 0],
+                                                         cloud.normals).as_dict(),
             "trajectories": {},
         }
         trajs = []

@@ -73,7 +73,8 @@ def run_explore(phantom: str = "dimple", *, method: str = "hedac", alpha: float 
 
     t0 = time.perf_counter()
     kind = "gaussian_dimple" if phantom in ("dimple", "gaussian_dimple") else phantom
-    cloud, truth, basis = phantom_setup(kind, check_int(n_points, "points", minimum=50), check_int(n_eigs, "eigs", minimum=2))
+    cloud, truth, basis = phantom_setup(kind, check_int(n_points, "points", minimum=50),
+                                        check_int(n_eigs, "eigs", minimum=2))
     if lengthscale is None:
         # Table A.2's 5 mm when the truncated kernel resolves it (highest mode weight < 1e-3), else 1 cm
         w = np.exp(-0.5 * 0.005**2 * float(basis.eigenvalues[-1]))

@@ -13,18 +13,24 @@ from pathlib import Path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("explore-arm", help="whole-body ergodic exploration of a target grid (.npy) with a planar arm or a Franka")
+    p = sub.add_parser("explore-arm",
+                       help="whole-body ergodic exploration of a target grid (.npy) with a planar arm or a Franka")
     p.add_argument("target", type=Path, help=".npy file with a non-negative 2D (planar arm) or 3D (Franka) target")
     p.add_argument("--dx", type=float, required=True, help="cell size [m]")
     p.add_argument("--origin", type=float, nargs="+", default=None, help="lower corner of the grid [m] (default 0s)")
     p.add_argument("--steps", type=int, default=1000, help="control steps (default 1000)")
     p.add_argument("--active", nargs="+", default=None, help="active links (default: last link planar, link5-7 Franka)")
-    p.add_argument("--lengths", type=float, nargs="+", default=None, help="planar arm link lengths [m] (default: 3 links filling the grid)")
-    p.add_argument("--base", type=float, nargs=2, default=None, help="planar arm base position [m] (default: grid centre)")
-    p.add_argument("--q0", type=float, nargs="+", default=None, help="initial joint angles [rad] (default: random / Franka ready pose)")
-    p.add_argument("--n-k", type=int, default=None, help="explicit diffusion steps per control step (default 1 planar, 3 Franka)")
+    p.add_argument("--lengths", type=float, nargs="+", default=None,
+                   help="planar arm link lengths [m] (default: 3 links filling the grid)")
+    p.add_argument("--base", type=float, nargs=2, default=None,
+                   help="planar arm base position [m] (default: grid centre)")
+    p.add_argument("--q0", type=float, nargs="+", default=None,
+                   help="initial joint angles [rad] (default: random / Franka ready pose)")
+    p.add_argument("--n-k", type=int, default=None,
+                   help="explicit diffusion steps per control step (default 1 planar, 3 Franka)")
     p.add_argument("--stationary", action="store_true", help="use the stationary screened-Poisson field (Eq. 2.28)")
-    p.add_argument("--alpha", type=float, default=None, help="diffusion coefficient in cell^2 (default 16 planar, 4 Franka)")
+    p.add_argument("--alpha", type=float, default=None,
+                   help="diffusion coefficient in cell^2 (default 16 planar, 4 Franka)")
     p.add_argument("--gain", type=float, default=0.2, help="coverage gain inside exp(-p_s) (default 0.2)")
     p.add_argument("--speed", type=float, default=0.5, help="fraction of the joint velocity limits (default 0.5)")
     p.add_argument("--dt", type=float, default=None, help="control period [s] (default 0.05 planar, 0.02 Franka)")
@@ -67,7 +73,8 @@ def _run(args) -> int:
         robot = planar_arm(lengths, base=base)
         q0 = rng.uniform(-np.pi, np.pi, robot.chain.n_joints) if args.q0 is None else np.asarray(args.q0)
         active = args.active or [robot.chain.link_names[-1]]
-        ex = WholeBodyExplorer(robot, h, q0, active_links=active, coverage_links=active, dt=args.dt or 0.05, speed=args.speed, rng=rng)
+        ex = WholeBodyExplorer(robot, h, q0, active_links=active, coverage_links=active, dt=args.dt or 0.05,
+                               speed=args.speed, rng=rng)
     else:
         robot = franka_panda()
         if args.q0 is not None:
@@ -79,7 +86,8 @@ def _run(args) -> int:
                 q0 = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])
         active = args.active or ["link7", "link6", "link5"]
         ex = WholeBodyExplorer(robot, h, q0, active_links=active, coverage_links=["link5", "link6", "link7"],
-                               agent_spacing=max(2 * grid.dx, 0.01), dt=args.dt or 0.02, speed=args.speed, reach="allow", rng=rng)
+                               agent_spacing=max(2 * grid.dx, 0.01), dt=args.dt or 0.02, speed=args.speed,
+                               reach="allow", rng=rng)
     q_list = [ex.q.copy()]
     steps, metric = [], []
     every = max(args.steps // 40, 1)
@@ -100,7 +108,8 @@ def _run(args) -> int:
         "control_rate_hz": args.steps / wall, "n_agents": int(sum(len(v) for v in ex.agents.values())),
     }
     write_json(out / "summary.json", summary)
-    save_npz(out / "run.npz", q=qs, coverage=h.coverage.raw, target=h.target, steps=np.asarray(steps), ergodicity=np.asarray(metric))
+    save_npz(out / "run.npz", q=qs, coverage=h.coverage.raw, target=h.target, steps=np.asarray(steps),
+             ergodicity=np.asarray(metric))
 
     from ..viz.figures import pyplot
 
@@ -138,7 +147,8 @@ def _run(args) -> int:
                                 marker=dict(size=2, color=c[sel], colorscale="Viridis", opacity=0.4), name="coverage"))
     tsel = h.target > 0.5 * h.target.max()
     tp = centers[tsel][:: max(int(tsel.sum()) // 5000, 1)]
-    figh.add_trace(go.Scatter3d(x=tp[:, 0], y=tp[:, 1], z=tp[:, 2], mode="markers", marker=dict(size=1.5, color="black", opacity=0.15), name="target"))
+    figh.add_trace(go.Scatter3d(x=tp[:, 0], y=tp[:, 1], z=tp[:, 2], mode="markers",
+                                marker=dict(size=1.5, color="black", opacity=0.15), name="target"))
     for idx in np.linspace(0, len(F) - 1, 4).astype(int):
         xs, ys, zs = [], [], []
         for name, geom in robot.links.items():

@@ -200,7 +200,8 @@ def fig6_5(ctx: RunContext) -> dict:
             for b in betas:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
-                    f = OrientationField(cloud, keypoints=kp, beta=b, disconnected="keypoint_piece", snap_tolerance=0.05)
+                    f = OrientationField(cloud, keypoints=kp, beta=b, disconnected="keypoint_piece",
+                                         snap_tolerance=0.05)
                 results[kind][b].append(trajectory_rmse(surface_streamline(f, x0, end=0.95, step=0.003), ref))
                 if kind.startswith("geometric"):
                     x = f.surface_frames[:, :, 0]
@@ -210,11 +211,13 @@ def fig6_5(ctx: RunContext) -> dict:
              for k, r in results.items()}
     trend = {k: bool(np.mean(r[betas[-1]]) < np.mean(r[betas[0]])) for k, r in results.items()}
     ctx.save_figure("fig6_5_rmse.png", errorbar_figure(
-        np.array(betas), {k: (1e3 * np.array([np.mean(r[b]) for b in betas]), 1e3 * np.array([np.std(r[b]) for b in betas]))
+        np.array(betas), {k: (1e3 * np.array([np.mean(r[b]) for b in betas]),
+                              1e3 * np.array([np.std(r[b]) for b in betas]))
                           for k, r in results.items()},
         xlabel="diffusion time beta (tau = beta h^2)", ylabel="trajectory RMSE [mm]",
         title=f"banana, {n_trials} trials per point"))
-    ctx.save_json("fig6_5_table.json", {"rmse": table, "geometric_noise_x_angle_deg": {str(b): float(np.mean(a)) for b, a in angles.items()}})
+    ctx.save_json("fig6_5_table.json", {"rmse": table, "geometric_noise_x_angle_deg":
+                                        {str(b): float(np.mean(a)) for b, a in angles.items()}})
     return {"n_trials": n_trials, "rmse": table, "falls_with_beta": trend,
             "geometric_noise_x_angle_deg": {str(b): float(np.mean(a)) for b, a in angles.items()}}
 
@@ -256,8 +259,10 @@ def figB_6(ctx: RunContext) -> dict:
 
     n = 2500 if ctx.quick else 6000
     cases = {
-        "T-shape (left tip -> bottom tip)": (lambda: shapes.t_shape(n), lambda c: (c.landmarks["tips"][0], c.landmarks["tips"][2])),
-        "bent capsule (curvature 30 /m)": (lambda: shapes.bent_capsule(n, curvature=30.0, rng=1), lambda c: (c.ends[0], c.ends[1])),
+        "T-shape (left tip -> bottom tip)": (lambda: shapes.t_shape(n),
+                                             lambda c: (c.landmarks["tips"][0], c.landmarks["tips"][2])),
+        "bent capsule (curvature 30 /m)": (lambda: shapes.bent_capsule(n, curvature=30.0, rng=1),
+                                           lambda c: (c.ends[0], c.ends[1])),
         "banana": (lambda: shapes.banana(n), lambda c: (c.ends[0], c.ends[1])),
         "pear": (lambda: shapes.pear(n), lambda c: (c.ends[0], c.ends[1])),
     }
@@ -340,8 +345,8 @@ def tableB_3(ctx: RunContext) -> dict:
                         "total_preprocessing_ms": 1e3 * sum(t.values())}
     lines = ["points\tLaplacian\tFactorization\tSurface diffusion\tWoS (256 walks)"]
     for size, r in rows.items():
-        lines.append(f"{size}\t{r['laplacian_ms']:.0f} ms\t{r['factorisation_ms']:.0f} ms\t{r['surface_diffusion_ms']:.2f} ms"
-                     f"\t{r['wos_ms_per_query']:.2f} ms")
+        lines.append(f"{size}\t{r['laplacian_ms']:.0f} ms\t{r['factorisation_ms']:.0f} ms"
+                     f"\t{r['surface_diffusion_ms']:.2f} ms\t{r['wos_ms_per_query']:.2f} ms")
     ctx.save_text("tableB_3.tsv", "\n".join(lines) + "\n")
     return {"rows": rows, "thesis": {"3000": [58, 10, 0.3, 4], "6000": [133, 27, 0.6, 7], "12000": [244, 44, 1.1, 26]}}
 

@@ -50,7 +50,8 @@ def maze_policy(ds: DemonstrationSet, *, fixed_theta: float | None = None, tau: 
     """The planar adaptive ergodic imitation pipeline used by the 2-D experiments."""
     return AdaptiveErgodicImitation(
         ds, SE3HeatKernel(tau),
-        controller=ControllerConfig(horizon=10, dt=DT, v_max=V_MAX, w_ctrl=1e-2, memory_length=100, dof_mask=PLANAR_MASK),
+        controller=ControllerConfig(horizon=10, dt=DT, v_max=V_MAX, w_ctrl=1e-2, memory_length=100,
+                                    dof_mask=PLANAR_MASK),
         diffusion=DiffusionConfig(n_particles=n_particles, translation_axes=PLANAR_AXES, rotation=False),
         config=ImitationConfig(n_neighbors=n_neighbors, chunk_horizon=30, fixed_theta=fixed_theta,
                                unique_demos=unique_demos),
@@ -115,7 +116,8 @@ def _tube_mass(rho: np.ndarray, X: np.ndarray, Y: np.ndarray, curve: np.ndarray,
 
 def _table(rows: list[dict]) -> str:
     keys = list(rows[0])
-    lines = [",".join(keys)] + [",".join(f"{r[k]:.6g}" if isinstance(r[k], float) else str(r[k]) for k in keys) for r in rows]
+    lines = [",".join(keys)] + [",".join(f"{r[k]:.6g}" if isinstance(r[k], float) else str(r[k]) for k in keys)
+                                for r in rows]
     return "\n".join(lines) + "\n"
 
 
@@ -187,7 +189,8 @@ def fig5_4(ctx) -> dict:
         a.imshow(_density(_particles(0.5, M, ctx.rng(1, 0)), TAU, X, Y), origin="lower", extent=(0, 1, 0, 1))
         a.set_title(f"M = {M}")
         a.set_xticks([]), a.set_yticks([])
-    ax[-1].errorbar([r["M"] for r in rows], [r["relative_L2_error"] for r in rows], [r["error_std"] for r in rows], marker="o")
+    ax[-1].errorbar([r["M"] for r in rows], [r["relative_L2_error"] for r in rows], [r["error_std"] for r in rows],
+                    marker="o")
     ax[-1].set_xscale("log")
     ax[-1].set_xlabel("M")
     ax[-1].set_ylabel("rel. L2 error vs M = 5000")
@@ -241,7 +244,8 @@ def fig5_5(ctx) -> dict:
         row[1].imshow(tgt, origin="lower", extent=(0, 1, 0, 1))
         row[1].plot(r["path"][:, 0], r["path"][:, 1], "w-", lw=1)
         cov = _density(np.c_[r["path"], np.zeros(len(r["path"]))], TAU, X, Y)
-        row[2].imshow(tgt / tgt.max() - cov / cov.max(), origin="lower", extent=(0, 1, 0, 1), cmap="coolwarm", vmin=-1, vmax=1)
+        row[2].imshow(tgt / tgt.max() - cov / cov.max(), origin="lower", extent=(0, 1, 0, 1), cmap="coolwarm",
+                      vmin=-1, vmax=1)
         for a in row:
             a.set_xticks([]), a.set_yticks([])
     ax[0, 0].set_title("(a) particles")
@@ -260,7 +264,8 @@ def _two_modes() -> tuple[DemonstrationSet, DemonstrationSet, np.ndarray]:
     bump = np.sin(np.pi * np.clip((t - 0.15) / 0.7, 0, 1))
     up[:, 1] = 0.5 + 0.25 * bump
     down[:, 1] = 0.5 - 0.25 * bump
-    return DemonstrationSet([make_pose(p=up)]), DemonstrationSet([make_pose(p=up), make_pose(p=down)]), np.array([0.45, 0.5])
+    return (DemonstrationSet([make_pose(p=up)]), DemonstrationSet([make_pose(p=up), make_pose(p=down)]),
+            np.array([0.45, 0.5]))
 
 
 def fig5_7(ctx) -> dict:
@@ -326,9 +331,11 @@ def fig5_9(ctx) -> dict:
     disp = np.array([lay.displacement(nominal) for lay in layouts])
     for i, lay in enumerate(layouts):
         for m in methods:
-            r = ctx.cached(f"maze_{m}_{i}", lambda m=m, lay=lay, i=i: _maze_run(m, lay, ds, max_steps, ctx.rng(4, 2, i)))
+            r = ctx.cached(f"maze_{m}_{i}",
+                           lambda m=m, lay=lay, i=i: _maze_run(m, lay, ds, max_steps, ctx.rng(4, 2, i)))
             results[m].append(r)
-    nominal_runs = [ctx.cached(f"maze_ours_nominal_{s}", lambda s=s: _maze_run("ours", nominal, ds, max_steps, ctx.rng(4, 3, s)))
+    nominal_runs = [ctx.cached(f"maze_ours_nominal_{s}",
+                               lambda s=s: _maze_run("ours", nominal, ds, max_steps, ctx.rng(4, 3, s)))
                     for s in range(2 if ctx.quick else 5)]
     edges = np.array([0.0, 0.05, 0.1, 0.15, 0.2, 0.3, np.inf])
     rows = []
@@ -344,7 +351,8 @@ def fig5_9(ctx) -> dict:
             row[f"{m}_steps"] = float(t.mean()) if len(t) else float("nan")
         rows.append(row)
     ctx.save_text("fig5_9_maze.csv", _table(rows))
-    per_layout = [{"layout": i, "displacement": float(disp[i]), **{f"{m}_success": results[m][i]["success"] for m in methods},
+    per_layout = [{"layout": i, "displacement": float(disp[i]),
+                   **{f"{m}_success": results[m][i]["success"] for m in methods},
                    **{f"{m}_steps": results[m][i]["steps"] for m in methods}} for i in range(n_layouts)]
     ctx.save_text("fig5_9_layouts.csv", _table(per_layout))
     ctx.save_npz("fig5_9_layouts.npz", gap_centers=np.array([lay.gap_centers for lay in layouts]), displacement=disp)
@@ -394,7 +402,7 @@ def _peg_run(offset, tilt, method: str, ds, cfg: PegConfig, max_steps: int, rng)
     pol.reset()
     X = env.reset()
     trace = []
-    for s in range(max_steps):
+    for s in range(max_steps):  # noqa: B007 (s is the step count after the loop)
         X = env.step(X, pol.act(X, rng), DT)
         e = env.errors(X)
         trace.append([e["lateral"], e["depth"], e["tilt"], *X[:3, 3]])
@@ -411,13 +419,14 @@ def fig5_10(ctx) -> dict:
     max_steps = 1000
     rng = ctx.rng(5, 1)
     trials = []
-    for i in range(n):
+    for _ in range(n):
         a, b = rng.uniform(0, 2 * np.pi, size=2)
         # beyond the chamfer's capture in position (> 3 mm) and orientation (> 4 deg)
         off = rng.uniform(0.0032, 0.0042) * np.array([np.cos(a), np.sin(a)])
         tilt = np.deg2rad(rng.uniform(4.5, 6.0)) * np.array([np.cos(b), np.sin(b)])
         trials.append((off, tilt))
-    res = {m: [ctx.cached(f"peg_{m}_{i}", lambda m=m, o=o, t=t, i=i: _peg_run(o, t, m, ds, cfg, max_steps, ctx.rng(5, 2, i)))
+    res = {m: [ctx.cached(f"peg_{m}_{i}",
+                          lambda m=m, o=o, t=t, i=i: _peg_run(o, t, m, ds, cfg, max_steps, ctx.rng(5, 2, i)))
                for i, (o, t) in enumerate(trials)] for m in ("ours", "replay")}
     rows = [{"trial": i, "offset_mm": float(np.linalg.norm(o) * 1e3), "tilt_deg": float(np.rad2deg(np.linalg.norm(t))),
              "ours_success": res["ours"][i]["success"], "ours_steps": res["ours"][i]["steps"],

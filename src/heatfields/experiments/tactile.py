@@ -133,7 +133,8 @@ def table41(ctx: RunContext) -> dict:
     plt = pyplot()
     fig, ax = plt.subplots(1, 3, figsize=(13, 3.6))
     A = np.array([r["alpha"] for r in rows])
-    for axi, (k, lab) in zip(ax, [("time", "convergence time [s]"), ("rmse", "RMSE [kPa]"), ("metric", "ergodic metric")]):
+    panels = [("time", "convergence time [s]"), ("rmse", "RMSE [kPa]"), ("metric", "ergodic metric")]
+    for axi, (k, lab) in zip(ax, panels):
         axi.errorbar(A, [r[f"{k}_mean"] for r in rows], yerr=[r[f"{k}_std"] for r in rows], marker="o", capsize=3)
         axi.set_xlabel("alpha (Eq. 4.31)")
         axi.set_ylabel(lab)
@@ -172,10 +173,11 @@ def fig45(ctx: RunContext) -> dict:
         axi.grid(alpha=0.3)
     fig.suptitle(f"Fig. 4.5: update interval (alpha 0.6, {t_end:.0f} s, {sc['runs']} runs each)")
     ctx.save_figure("fig4.5.png", fig)
-    med = {str(u): {"metric_median": float(np.median(out[u]["metric"])), "rmse_median": float(np.median(out[u]["rmse"]))}
+    med = {str(u): {"metric_median": float(np.median(out[u]["metric"])),
+                    "rmse_median": float(np.median(out[u]["rmse"]))}
            for u in intervals}
-    ctx.save_json("fig4.5.json", {"intervals": intervals, "t_end": t_end, "results": {str(u): out[u] for u in intervals},
-                                  "medians": med})
+    ctx.save_json("fig4.5.json", {"intervals": intervals, "t_end": t_end,
+                                  "results": {str(u): out[u] for u in intervals}, "medians": med})
     return {"runs_per_interval": sc["runs"], "t_end_s": t_end, "medians": med}
 
 
@@ -200,8 +202,8 @@ def fig46(ctx: RunContext) -> dict:
         R = np.array([r["rmse"] for r in res])
         curves[m] = (T, R)
         finals[m] = [r["final_rmse"] for r in res]
-        tstops[m] = [float(T[np.argmax(np.asarray(r["rmse"]) < 2.0)]) if np.any(np.asarray(r["rmse"]) < 2.0) else float("inf")
-                     for r in res]
+        tstops[m] = [float(T[np.argmax(np.asarray(r["rmse"]) < 2.0)]) if np.any(np.asarray(r["rmse"]) < 2.0)
+                     else float("inf") for r in res]
     plt = pyplot()
     fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
     for m in methods:

@@ -178,7 +178,8 @@ def viewer_html(views: list[SceneView], title: str = "heatfields", header: str =
         payload = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
         lay = json.dumps(layout, allow_nan=False).replace("</", "<\\/")
         div = (f'<div id="view{i}" class="plotly-graph-div" style="height:640px;width:100%;"></div>'
-               f'<script type="text/javascript">Plotly.newPlot("view{i}", {payload}, {lay}, {json.dumps(config)});</script>')
+               '<script type="text/javascript">'
+               f'Plotly.newPlot("view{i}", {payload}, {lay}, {json.dumps(config)});</script>')
         info = "".join(f"<li><b>{html.escape(str(k))}</b>: {html.escape(_show(val))}</li>" for k, val in v.info.items())
         parts.append(f'<section><h2>{html.escape(v.name)}</h2>{div}<ul class="info">{info}</ul></section>')
     page_data = json.dumps(to_jsonable({"title": title, "views": [v.data() for v in views]}))
