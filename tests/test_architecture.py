@@ -76,11 +76,20 @@ def test_operators_fill_the_geometry_cache():
 
     c = hf.PointCloud(fibonacci_sphere(400))
     L = laplacian(c)
-    assert c.laplacian() is L  # the convenience method reads the same cache entry
-    assert surface_gradient_operator(c) is c.gradient_operator
+    assert laplacian(c) is L  # cached on the cloud
+    assert any(v is L for v in c.operator_cache.values())
+    G = surface_gradient_operator(c)
+    assert surface_gradient_operator(c) is G
     g = hf.geometry.Grid((4, 5), 0.5)
     Lg = grid_laplacian(g)
-    assert g.laplacian() is Lg and laplacian(g) is Lg
+    assert laplacian(g) is Lg
+    # the old convenience methods reached upward into operators; they now say where it moved
+    with pytest.raises(hf.errors.RenamedArgumentError, match=r"heatfields\.laplacian"):
+        c.laplacian()
+    with pytest.raises(hf.errors.RenamedArgumentError, match="surface_gradient_operator"):
+        c.gradient_operator  # noqa: B018
+    with pytest.raises(hf.errors.RenamedArgumentError, match=r"heatfields\.laplacian"):
+        g.laplacian()
     np.testing.assert_allclose(np.asarray(Lg.C.sum(axis=1)).ravel(), 0.0, atol=1e-12)
     with pytest.raises(InputError, match="no options"):
         laplacian(g, n_neighbors=3)

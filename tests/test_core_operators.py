@@ -48,20 +48,20 @@ def test_gradient_of_linear_function_exact_on_plane():
     c = hf.PointCloud(jittered_square(30, jitter=0.3))
     P = c.points
     u = 2.0 * P[:, 0] - 3.0 * P[:, 1] + 0.5
-    g = c.gradient_operator.apply(u)
+    g = hf.surface_gradient_operator(c).apply(u)
     np.testing.assert_allclose(g, np.broadcast_to([2.0, -3.0, 0.0], g.shape), atol=1e-10)
 
 
 def test_gradient_on_sphere_matches_tangent_projection(sphere10k):
     P = sphere10k.points
-    g = sphere10k.gradient_operator.apply(P[:, 2])
+    g = hf.surface_gradient_operator(sphere10k).apply(P[:, 2])
     exact = np.array([0, 0, 1.0]) - P[:, 2:3] * P
     assert np.max(np.linalg.norm(g - exact, axis=1)) < 0.02  # O(h) curvature error, h ~ 0.018
 
 
 def test_divergence_is_negative_adjoint(sphere10k):
     rng = np.random.default_rng(0)
-    G = sphere10k.gradient_operator
+    G = hf.surface_gradient_operator(sphere10k)
     m = hf.laplacian(sphere10k).mass
     u = rng.standard_normal(sphere10k.n_points)
     X = rng.standard_normal((sphere10k.n_points, 3))
@@ -79,7 +79,7 @@ def test_laplacian_is_translation_invariant():
     """Regression: robust_laplacian on raw coordinates changed C by up to 55% under a 0.3 m shift
     of a 10 cm object; PointCloud.laplacian centres the points first."""
     P = 0.05 * fibonacci_sphere(3000) * np.array([2.0, 1.0, 0.8])
-    L1 = hf.PointCloud(P).laplacian()
-    L2 = hf.PointCloud(P + [0.3, -0.2, 1.5]).laplacian()
+    L1 = hf.laplacian(hf.PointCloud(P))
+    L2 = hf.laplacian(hf.PointCloud(P + [0.3, -0.2, 1.5]))
     assert abs(L1.C - L2.C).max() <= 1e-9 * abs(L1.C).max()
     assert abs(L1.M - L2.M).max() <= 1e-9 * L1.M.max()

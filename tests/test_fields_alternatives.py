@@ -110,7 +110,7 @@ def test_euclidean_diffusion_cuts_across_the_concavity():
     Fe, _ = euclidean_diffusion_frames(f)
     _ok(Fe)
     d = hf.GeodesicSolver(c).distance(f.keypoints.goal)
-    g = -c.gradient_operator.apply(d)
+    g = -hf.surface_gradient_operator(c).apply(d)
     g -= np.einsum("ij,ij->i", g, c.normals)[:, None] * c.normals
     g /= np.linalg.norm(g, axis=1, keepdims=True)
     crease = np.linalg.norm(c.points, axis=1) < 0.035

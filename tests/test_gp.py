@@ -1,6 +1,8 @@
 """Heat-kernel GP on point clouds (thesis Eq. 4.10-4.17, 4.31, Table A.2) and the exploration loop."""
 
 import numpy as np
+
+import heatfields as hf
 import pytest
 from scipy.spatial.transform import Rotation
 
@@ -30,7 +32,7 @@ def _bumpy_patch(n_side=20, seed=0):
 @pytest.fixture(scope="module")
 def gp_setup():
     cloud = PointCloud(_bumpy_patch())
-    basis = SpectralBasis(cloud.laplacian(), 90)
+    basis = SpectralBasis(hf.laplacian(cloud), 90)
     P = cloud.points
     truth = 30 + 20 * np.exp(-np.sum((P[:, :2] - [0.01, 0.005]) ** 2, axis=1) / (2 * 0.008**2))
     return cloud, basis, truth
@@ -112,10 +114,10 @@ def test_kernel_unchanged_by_rigid_motion():
     R = Rotation.from_euler("xyz", [0.7, -0.4, 1.9]).as_matrix()
     a = Mesh(P, F)
     b = Mesh(P @ R.T + np.array([0.3, -1.2, 0.5]), F)
-    ka = HeatKernelGP(SpectralBasis(a.laplacian(), 60), form="table", lengthscale=0.006).kernel()
-    kb = HeatKernelGP(SpectralBasis(b.laplacian(), 60), form="table", lengthscale=0.006).kernel()
+    ka = HeatKernelGP(SpectralBasis(hf.laplacian(a), 60), form="table", lengthscale=0.006).kernel()
+    kb = HeatKernelGP(SpectralBasis(hf.laplacian(b), 60), form="table", lengthscale=0.006).kernel()
     np.testing.assert_allclose(kb, ka, rtol=0, atol=1e-8 * np.abs(ka).max())
-    gb = HeatKernelGP(SpectralBasis(b.laplacian(), 60), form="lowrank", lengthscale=0.006)
+    gb = HeatKernelGP(SpectralBasis(hf.laplacian(b), 60), form="lowrank", lengthscale=0.006)
     np.testing.assert_allclose(gb.kernel([0, 5], None), ka[[0, 5]], rtol=0, atol=1e-8 * np.abs(ka).max())
 
 
@@ -156,7 +158,7 @@ def test_gp_bad_inputs(gp_setup):
 @pytest.fixture(scope="module")
 def dimple():
     cloud = shapes.gaussian_dimple(500, rng=0, flip_normals=True)
-    basis = SpectralBasis(cloud.laplacian(), 100)
+    basis = SpectralBasis(hf.laplacian(cloud), 100)
     return cloud, shapes.phantom_stiffness(cloud), basis
 
 

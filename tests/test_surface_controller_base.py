@@ -5,6 +5,8 @@ import dataclasses
 import math
 
 import numpy as np
+
+import heatfields as hf
 import pytest
 
 from heatfields.diffusion.spectral import SpectralBasis
@@ -30,7 +32,7 @@ def patch():
     P = jittered_square(20, size=0.1, jitter=0.3, seed=5)
     P[:, 2] = 0.004 * np.sin(30 * P[:, 0])
     cloud = PointCloud(P)
-    basis = SpectralBasis(cloud.laplacian(), 50)
+    basis = SpectralBasis(hf.laplacian(cloud), 50)
     q = np.exp(-np.sum((P[:, :2] - [0.03, 0.02]) ** 2, axis=1) / (2 * 0.015**2))
     return cloud, basis, q
 
@@ -60,7 +62,7 @@ def test_every_surface_controller_shares_the_run_record_and_metric(patch):
         assert c.n_steps == 15 and c.time == pytest.approx(15 * c.dt)
         assert run.wall_time >= 0 and run.guard_count >= 0
         # the metric is the library's normalised ergodicity (independent implementation)
-        assert c.metric() == pytest.approx(normalized_ergodicity(q, c.coverage, cloud.laplacian().mass), rel=1e-10)
+        assert c.metric() == pytest.approx(normalized_ergodicity(q, c.coverage, hf.laplacian(cloud).mass), rel=1e-10)
         assert run.metric[-1] == pytest.approx(c.metric(), rel=1e-12)
         # read-outs are copies: changing one leaves the controller alone
         cov = c.coverage

@@ -3,6 +3,8 @@
 import math
 
 import numpy as np
+
+import heatfields as hf
 import pytest
 import scipy.linalg as sla
 
@@ -30,7 +32,7 @@ def patch():
     P = jittered_square(24, size=0.1, jitter=0.3, seed=3)
     P[:, 2] = 0.006 * np.sin(40 * P[:, 0]) * np.cos(25 * P[:, 1]) + 0.004 * P[:, 0] / 0.1
     cloud = PointCloud(P)
-    basis = SpectralBasis(cloud.laplacian(), 80)
+    basis = SpectralBasis(hf.laplacian(cloud), 80)
     q = np.exp(-np.sum((P[:, :2] - [0.025, -0.02]) ** 2, axis=1) / (2 * 0.015**2))
     q += 0.7 * np.exp(-np.sum((P[:, :2] - [-0.03, 0.03]) ** 2, axis=1) / (2 * 0.01**2))
     return cloud, basis, q
@@ -64,7 +66,7 @@ def test_spectral_field_equals_dense_exponential_on_a_small_cloud():
     P = jittered_square(11, size=0.05, jitter=0.25, seed=1)
     P[:, 2] = 0.003 * np.sin(60 * P[:, 1])
     cloud = PointCloud(P)
-    L = cloud.laplacian()
+    L = hf.laplacian(cloud)
     N = cloud.n_points
     basis = SpectralBasis(L, N - 2)
     q = np.linspace(0.1, 1.0, N)

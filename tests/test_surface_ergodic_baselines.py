@@ -4,6 +4,8 @@ import json
 import math
 
 import numpy as np
+
+import heatfields as hf
 import pytest
 
 from heatfields.diffusion.spectral import SpectralBasis
@@ -19,7 +21,7 @@ def patch():
     P = jittered_square(22, size=0.1, jitter=0.3, seed=8)
     P[:, 2] = 0.005 * np.sin(35 * P[:, 0])
     cloud = PointCloud(P)
-    basis = SpectralBasis(cloud.laplacian(), 60)
+    basis = SpectralBasis(hf.laplacian(cloud), 60)
     q = np.exp(-np.sum((P[:, :2] - [0.02, 0.02]) ** 2, axis=1) / (2 * 0.012**2))
     return cloud, basis, q
 

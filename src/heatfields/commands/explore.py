@@ -19,10 +19,12 @@ import numpy as np
 
 __all__ = ["register", "run_explore"]
 
+# heatfields.estimation.explore.METHODS, spelled out so that register() imports no numerics
+# (tests/test_package.py checks that the two agree)
+METHODS = ("hedac", "smc_poly", "smc_exp", "uv_smc", "bo")
+
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from ..estimation.explore import METHODS
-
     p = sub.add_parser("explore", help="simulated tactile exploration of a stiffness phantom (GP + ergodic control)",
                        description=__doc__.split("\n\n")[0])
     p.add_argument("--phantom", choices=["hemisphere", "dimple"], default="dimple", help="phantom (default dimple)")
@@ -66,12 +68,13 @@ def run_explore(phantom: str = "dimple", *, method: str = "hedac", alpha: float 
     from ..estimation.explore import ExplorationConfig, explore
     from ..estimation.gp import HeatKernelGP
     from ..experiments.tactile import phantom_setup
-    from ..viz.figures import _plt
+    from ..viz.figures import pyplot
     from ..viz.html import SceneView, write_viewer
 
     t0 = time.perf_counter()
     kind = "gaussian_dimple" if phantom in ("dimple", "gaussian_dimple") else phantom
-    cloud, truth, basis = phantom_setup(kind, check_int(n_points, "points", minimum=50), check_int(n_eigs, "eigs", minimum=2))
+    cloud, truth, basis = phantom_setup(kind, check_int(n_points, "points", minimum=50),
+                                        check_int(n_eigs, "eigs", minimum=2))
     if lengthscale is None:
         # Table A.2's 5 mm when the truncated kernel resolves it (highest mode weight < 1e-3), else 1 cm
         w = np.exp(-0.5 * 0.005**2 * float(basis.eigenvalues[-1]))
@@ -82,7 +85,7 @@ def run_explore(phantom: str = "dimple", *, method: str = "hedac", alpha: float 
     res = explore(cloud, truth, cfg, basis=basis, rng=seed)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
     ax[0].plot(res.times, res.rmse, label="vs asymptotic reconstruction")
     ax[0].plot(res.times, res.rmse_truth, label="vs raw phantom map", ls="--")

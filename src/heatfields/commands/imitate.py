@@ -24,11 +24,21 @@ def _run(args) -> int:
 
     from .._io import save_figure, write_json
     from .._validation import check_int
-    from ..imitation import Maze, MazeLayout, ReplayPolicy, SMCPolicy, maze_demonstrations, maze_policy, run_maze_episode
+    from ..imitation import (
+        AdaptiveErgodicImitation,
+        Maze,
+        MazeLayout,
+        ReplayPolicy,
+        SMCPolicy,
+        maze_demonstrations,
+        maze_policy,
+        run_maze_episode,
+    )
     from ..imitation.maze import MAZE_DT as DT
     from ..imitation.maze import MAZE_V_MAX as V_MAX
 
     steps = check_int(args.steps, "--steps", minimum=1)
+    pol: AdaptiveErgodicImitation | ReplayPolicy | SMCPolicy
     nominal = MazeLayout()
     layout = nominal.shifted(args.shift)
     ds = maze_demonstrations(nominal, check_int(args.demos, "--demos", minimum=1), rng=args.seed)
@@ -45,10 +55,9 @@ def _run(args) -> int:
                "max_theta": float(res.theta.max()) if len(res.theta) else None}
     write_json(out / "summary.json", summary)
 
-    import matplotlib
+    from ..viz.figures import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, ax = plt.subplots(figsize=(5, 5))
     for x0, x1, y0, y1 in layout.rectangles():

@@ -18,6 +18,7 @@ import numpy as np
 
 from .._validation import as_finite_array, as_index_array, check_positive
 from ..errors import InputError, RenamedArgumentError
+from ..operators import laplacian
 from ..operators.gradient import surface_gradient_operator
 from .factor import SPDFactor
 
@@ -49,7 +50,7 @@ class GeodesicSolver:
         if not isinstance(cloud, PointCloud):
             raise InputError(f"GeodesicSolver takes a PointCloud, got {type(cloud).__name__}")
         self.cloud = cloud
-        L = cloud.laplacian()
+        L = laplacian(cloud)
         self.beta = check_positive(beta, "beta")
         self.t = self.beta * cloud.h**2
         self._m = L.mass

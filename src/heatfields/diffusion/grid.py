@@ -42,6 +42,7 @@ from .._numba import njit
 from .._validation import check_nonnegative, check_positive
 from ..errors import HeatfieldsWarning, InputError, SolverError, StabilityError
 from ..geometry.grid import Grid
+from ..operators import laplacian
 
 __all__ = ["max_stable_dt", "ExplicitDiffusion", "ScreenedPoisson"]
 
@@ -259,7 +260,7 @@ class ScreenedPoisson:
             raise InputError(f"backend must be 'auto', 'cholespy', 'splu' or 'dct', got {backend!r}")
         if backend == "auto" and grid.n_cells > self.AUTO_FACTOR_LIMIT:
             backend = "dct"
-        C, M = grid.laplacian()
+        C, M = laplacian(grid)
         # scale rows by 1/dx^d so the system is (k L/dx^2 + decay I) u = mu (same solution)
         A = ((self.k * C + self.decay * M) / grid.cell_volume).tocsr()
         self.A = A

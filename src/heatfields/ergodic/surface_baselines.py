@@ -31,7 +31,15 @@ import numpy as np
 
 from .._validation import as_finite_array, check_int, check_nonnegative, check_positive
 from ..errors import InputError
-from .surface import SurfaceController, SurfaceErgodicConfig, SurfaceErgodicController, array_readout, as_cloud, reject_renamed
+from ..operators import laplacian
+from .surface import (
+    SurfaceController,
+    SurfaceErgodicConfig,
+    SurfaceErgodicController,
+    array_readout,
+    as_cloud,
+    reject_renamed,
+)
 
 __all__ = ["EigenSMCController", "UVSMCController", "pca_uv_map", "laplacian_smc_weights"]
 
@@ -169,7 +177,7 @@ class UVSMCController(SurfaceController):
         self.gain = 2.0 * max(self.damping, 1e-12) * self.max_speed if gain is None else check_positive(gain, "gain")
         self._init_footprint(footprint_sigma, footprint_neighbors, coverage_rate, default_sigma=3.0 * self.h / math.sqrt(2.0))
         self._index = self._footprint_index()
-        self._mass = np.asarray(self.cloud.laplacian().mass)
+        self._mass = np.asarray(laplacian(self.cloud).mass)
         self._P = P
         self._p = np.zeros(N)
         self._q = np.zeros(N)

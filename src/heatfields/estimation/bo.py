@@ -16,6 +16,7 @@ import numpy as np
 
 from .._validation import as_finite_array, check_nonnegative, check_positive
 from ..ergodic.surface import SurfaceAgent, SurfaceController, as_cloud, reject_renamed, validate_target
+from ..operators import laplacian
 
 __all__ = ["LocalBOController", "ucb_acquisition"]
 
@@ -57,7 +58,7 @@ class LocalBOController(SurfaceController):
         self._init_footprint(footprint_sigma, footprint_neighbors, coverage_rate, default_sigma=3.0 * self.h / math.sqrt(2.0))
         self.gain = 2.0 * max(self.agent.damping, 1e-12) * self.agent.max_speed if gain is None else check_positive(gain, "gain")
         self._index = self._footprint_index()
-        self._mass = np.asarray(self.cloud.laplacian().mass)
+        self._mass = np.asarray(laplacian(self.cloud).mass)
         self._P = np.asarray(self.cloud.points)
         self._p = np.zeros(N)
         self._acq = np.zeros(N)

@@ -35,6 +35,7 @@ import numpy as np
 
 from .._validation import as_finite_array, as_rng, check_int, check_nonnegative, check_positive
 from ..errors import InputError
+from ..operators import laplacian
 from .gp import HeatKernelGP, expected_information_density, rmse
 
 __all__ = ["ExplorationConfig", "ExplorationResult", "TactileProbe", "explore", "make_controller",
@@ -247,7 +248,7 @@ def explore(cloud, truth, config: ExplorationConfig | None = None, *, basis=None
     N = cloud.n_points
     q_true = as_finite_array(truth, "truth", shape=(N,))
     if basis is None:
-        basis = SpectralBasis(cloud.laplacian(), min(cfg.n_eigs, N - 2))
+        basis = SpectralBasis(laplacian(cloud), min(cfg.n_eigs, N - 2))
     if gp is None:
         nv = cfg.noise_variance if cfg.noise_variance is not None else max(cfg.noise_std**2, 1e-6)
         gp = HeatKernelGP(basis, cloud=cloud, lengthscale=cfg.lengthscale, signal_variance=cfg.signal_variance,

@@ -37,6 +37,7 @@ import scipy.linalg as sla
 from .._validation import as_finite_array, as_index_array, check_int, check_nonnegative, check_positive
 from ..ergodic.surface.base import array_readout
 from ..errors import InputError, SolverError
+from ..operators import laplacian
 
 __all__ = ["HeatKernelGP", "heat_kernel_features", "expected_information_density", "rmse"]
 
@@ -134,7 +135,7 @@ class HeatKernelGP:
 
         if isinstance(basis, PointCloud):
             cloud = basis if cloud is None else cloud
-            basis = SpectralBasis(basis.laplacian(), check_int(n_eigs, "n_eigs", minimum=1))
+            basis = SpectralBasis(laplacian(basis), check_int(n_eigs, "n_eigs", minimum=1))
         if not isinstance(basis, SpectralBasis):
             raise InputError(f"basis must be a SpectralBasis or a PointCloud, got {type(basis).__name__}")
         self.basis = basis

@@ -36,6 +36,7 @@ from ..imitation import (
 )
 from ..imitation.maze import MAZE_DT, MAZE_TAU, MAZE_V_MAX, PLANAR_AXES, PLANAR_MASK, maze_policy
 from ..lie import SE3HeatKernel, make_pose
+from ..viz.figures import pyplot
 
 __all__ = ["EXPERIMENTS", "maze_policy", "peg_policy", "PEG_KERNEL_TAU", "PEG_CONFIG"]
 
@@ -44,13 +45,6 @@ DT = MAZE_DT
 V_MAX = MAZE_V_MAX
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 #: Translational kernel diffusion time of the insertion task [m^2] (kernel std ~ 7.7 mm).
@@ -111,7 +105,8 @@ def _tube_mass(rho: np.ndarray, X: np.ndarray, Y: np.ndarray, curve: np.ndarray,
 
 def _table(rows: list[dict]) -> str:
     keys = list(rows[0])
-    lines = [",".join(keys)] + [",".join(f"{r[k]:.6g}" if isinstance(r[k], float) else str(r[k]) for k in keys) for r in rows]
+    lines = [",".join(keys)] + [",".join(f"{r[k]:.6g}" if isinstance(r[k], float) else str(r[k]) for k in keys)
+                                for r in rows]
     return "\n".join(lines) + "\n"
 
 
@@ -139,7 +134,7 @@ def fig5_3(ctx) -> dict:
         rows.append({"tau": tau, "sampling_error_M200": float(np.mean(noise)),
                      "mass_within_0.05_of_reference": _tube_mass(ref, X, Y, curve, 0.05)})
     ctx.save_text("fig5_3_tau.csv", _table(rows))
-    plt = _plt()
+    plt = pyplot()
     show = taus if len(taus) <= 4 else [taus[0], taus[2], taus[3], taus[-1]]
     fig, ax = plt.subplots(1, len(show) + 1, figsize=(3.2 * (len(show) + 1), 3.2))
     P = _particles(0.5, 200, ctx.rng(0, 0))
@@ -177,13 +172,14 @@ def fig5_4(ctx) -> dict:
         rows.append({"M": M, "relative_L2_error": float(np.mean(err)), "error_std": float(np.std(err)),
                      "objective_eval_ms": (time.perf_counter() - t0) / 50 * 1e3})
     ctx.save_text("fig5_4_particles.csv", _table(rows))
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(1, len(Ms) + 1, figsize=(3.0 * (len(Ms) + 1), 3.0))
     for a, M in zip(ax[:-1], Ms):
         a.imshow(_density(_particles(0.5, M, ctx.rng(1, 0)), TAU, X, Y), origin="lower", extent=(0, 1, 0, 1))
         a.set_title(f"M = {M}")
         a.set_xticks([]), a.set_yticks([])
-    ax[-1].errorbar([r["M"] for r in rows], [r["relative_L2_error"] for r in rows], [r["error_std"] for r in rows], marker="o")
+    ax[-1].errorbar([r["M"] for r in rows], [r["relative_L2_error"] for r in rows], [r["error_std"] for r in rows],
+                    marker="o")
     ax[-1].set_xscale("log")
     ax[-1].set_xlabel("M")
     ax[-1].set_ylabel("rel. L2 error vs M = 5000")
@@ -226,7 +222,7 @@ def fig5_5(ctx) -> dict:
         rows.append({"theta": th, "particle_distance_to_reference_mean": float(pdev.mean()),
                      "path_deviation_mean": float(dev.mean()), "path_deviation_max": float(dev.max())})
     ctx.save_text("fig5_5_theta.csv", _table(rows))
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(len(thetas), 3, figsize=(9, 3 * len(thetas)))
     for row, th in zip(ax, thetas):
         r = runs[th]
@@ -237,7 +233,8 @@ def fig5_5(ctx) -> dict:
         row[1].imshow(tgt, origin="lower", extent=(0, 1, 0, 1))
         row[1].plot(r["path"][:, 0], r["path"][:, 1], "w-", lw=1)
         cov = _density(np.c_[r["path"], np.zeros(len(r["path"]))], TAU, X, Y)
-        row[2].imshow(tgt / tgt.max() - cov / cov.max(), origin="lower", extent=(0, 1, 0, 1), cmap="coolwarm", vmin=-1, vmax=1)
+        row[2].imshow(tgt / tgt.max() - cov / cov.max(), origin="lower", extent=(0, 1, 0, 1), cmap="coolwarm",
+                      vmin=-1, vmax=1)
         for a in row:
             a.set_xticks([]), a.set_yticks([])
     ax[0, 0].set_title("(a) particles")
@@ -256,7 +253,8 @@ def _two_modes() -> tuple[DemonstrationSet, DemonstrationSet, np.ndarray]:
     bump = np.sin(np.pi * np.clip((t - 0.15) / 0.7, 0, 1))
     up[:, 1] = 0.5 + 0.25 * bump
     down[:, 1] = 0.5 - 0.25 * bump
-    return DemonstrationSet([make_pose(p=up)]), DemonstrationSet([make_pose(p=up), make_pose(p=down)]), np.array([0.45, 0.5])
+    return (DemonstrationSet([make_pose(p=up)]), DemonstrationSet([make_pose(p=up), make_pose(p=down)]),
+            np.array([0.45, 0.5]))
 
 
 def fig5_7(ctx) -> dict:
@@ -267,12 +265,12 @@ def fig5_7(ctx) -> dict:
     for name, ds in (("unimodal", uni), ("multimodal", multi)):
         pol = maze_policy(ds, fixed_theta=0.3, n_neighbors=2, unique_demos=True)
         X0 = make_pose(p=[start[0], start[1], 0.0])
-        plans = []
+        plan_list = []
         for i in range(n_plans):  # independent planning steps from the same state, same target
             pol.reset()
             step = pol.step(X0, ctx.rng(3, i))
-            plans.append(step.plan.poses[:, :2, 3])
-        plans = np.array(plans)
+            plan_list.append(step.plan.poses[:, :2, 3])
+        plans = np.array(plan_list)
         parts[name] = step.target.poses[:, :2, 3]
         plans_all[name] = plans
         ends = plans[:, -1]
@@ -281,7 +279,7 @@ def fig5_7(ctx) -> dict:
                     "fraction_plans_lower": float(np.mean(ends[:, 1] < start[1])),
                     "particles_upper": float(np.mean(parts[name][:, 1] > start[1]))})
     ctx.save_text("fig5_7_modes.csv", _table(out))
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(1, 2, figsize=(8, 4))
     for a, (name, ds) in zip(ax, (("unimodal", uni), ("multimodal", multi))):
         for D in ds.demos:
@@ -322,9 +320,11 @@ def fig5_9(ctx) -> dict:
     disp = np.array([lay.displacement(nominal) for lay in layouts])
     for i, lay in enumerate(layouts):
         for m in methods:
-            r = ctx.cached(f"maze_{m}_{i}", lambda m=m, lay=lay, i=i: _maze_run(m, lay, ds, max_steps, ctx.rng(4, 2, i)))
+            r = ctx.cached(f"maze_{m}_{i}",
+                           lambda m=m, lay=lay, i=i: _maze_run(m, lay, ds, max_steps, ctx.rng(4, 2, i)))
             results[m].append(r)
-    nominal_runs = [ctx.cached(f"maze_ours_nominal_{s}", lambda s=s: _maze_run("ours", nominal, ds, max_steps, ctx.rng(4, 3, s)))
+    nominal_runs = [ctx.cached(f"maze_ours_nominal_{s}",
+                               lambda s=s: _maze_run("ours", nominal, ds, max_steps, ctx.rng(4, 3, s)))
                     for s in range(2 if ctx.quick else 5)]
     edges = np.array([0.0, 0.05, 0.1, 0.15, 0.2, 0.3, np.inf])
     rows = []
@@ -340,11 +340,12 @@ def fig5_9(ctx) -> dict:
             row[f"{m}_steps"] = float(t.mean()) if len(t) else float("nan")
         rows.append(row)
     ctx.save_text("fig5_9_maze.csv", _table(rows))
-    per_layout = [{"layout": i, "displacement": float(disp[i]), **{f"{m}_success": results[m][i]["success"] for m in methods},
+    per_layout = [{"layout": i, "displacement": float(disp[i]),
+                   **{f"{m}_success": results[m][i]["success"] for m in methods},
                    **{f"{m}_steps": results[m][i]["steps"] for m in methods}} for i in range(n_layouts)]
     ctx.save_text("fig5_9_layouts.csv", _table(per_layout))
     ctx.save_npz("fig5_9_layouts.npz", gap_centers=np.array([lay.gap_centers for lay in layouts]), displacement=disp)
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(1, 3, figsize=(15, 4.2))
     mids = [0.5 * (lo + min(hi, 0.4)) for lo, hi in zip(edges[:-1], edges[1:])]
     used = [mids[k] for k, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])) if np.any((disp >= lo) & (disp < hi))]
@@ -390,7 +391,7 @@ def _peg_run(offset, tilt, method: str, ds, cfg: PegConfig, max_steps: int, rng)
     pol.reset()
     X = env.reset()
     trace = []
-    for s in range(max_steps):
+    for s in range(max_steps):  # noqa: B007 (s is the step count after the loop)
         X = env.step(X, pol.act(X, rng), DT)
         e = env.errors(X)
         trace.append([e["lateral"], e["depth"], e["tilt"], *X[:3, 3]])
@@ -407,19 +408,20 @@ def fig5_10(ctx) -> dict:
     max_steps = 1000
     rng = ctx.rng(5, 1)
     trials = []
-    for i in range(n):
+    for _ in range(n):
         a, b = rng.uniform(0, 2 * np.pi, size=2)
         # beyond the chamfer's capture in position (> 3 mm) and orientation (> 4 deg)
         off = rng.uniform(0.0032, 0.0042) * np.array([np.cos(a), np.sin(a)])
         tilt = np.deg2rad(rng.uniform(4.5, 6.0)) * np.array([np.cos(b), np.sin(b)])
         trials.append((off, tilt))
-    res = {m: [ctx.cached(f"peg_{m}_{i}", lambda m=m, o=o, t=t, i=i: _peg_run(o, t, m, ds, cfg, max_steps, ctx.rng(5, 2, i)))
+    res = {m: [ctx.cached(f"peg_{m}_{i}",
+                          lambda m=m, o=o, t=t, i=i: _peg_run(o, t, m, ds, cfg, max_steps, ctx.rng(5, 2, i)))
                for i, (o, t) in enumerate(trials)] for m in ("ours", "replay")}
     rows = [{"trial": i, "offset_mm": float(np.linalg.norm(o) * 1e3), "tilt_deg": float(np.rad2deg(np.linalg.norm(t))),
              "ours_success": res["ours"][i]["success"], "ours_steps": res["ours"][i]["steps"],
              "replay_success": res["replay"][i]["success"]} for i, (o, t) in enumerate(trials)]
     ctx.save_text("fig5_10_insertion.csv", _table(rows))
-    plt = _plt()
+    plt = pyplot()
     fig = plt.figure(figsize=(11, 4))
     k = next((i for i, r in enumerate(res["ours"]) if r["success"]), 0)
     tr = np.array(res["ours"][k]["trace"])

@@ -25,6 +25,7 @@ import warnings
 
 import numpy as np
 
+from ..operators import laplacian
 from . import RunContext
 
 __all__ = ["EXPERIMENTS", "phantom_setup"]
@@ -56,7 +57,7 @@ def phantom_setup(kind: str = "gaussian_dimple", n_points: int = 800, n_eigs: in
         truth = shapes.phantom_stiffness(cloud)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            basis = SpectralBasis(cloud.laplacian(), min(n_eigs, cloud.n_points - 2))
+            basis = SpectralBasis(laplacian(cloud), min(n_eigs, cloud.n_points - 2))
         _SETUP_CACHE[key] = (cloud, truth, basis)
     return _SETUP_CACHE[key]
 
@@ -105,7 +106,7 @@ def _progress(ctx: RunContext, items, desc: str):
 # ------------------------------------------------------------------------------ table 4.1
 def table41(ctx: RunContext) -> dict:
     """Table 4.1: alpha sweep (ergodic metric, RMSE, convergence time), stop at RMSE < 2 kPa or 400 s."""
-    from ..viz.figures import _plt
+    from ..viz.figures import pyplot
 
     sc = _scale(ctx.quick)
     setup = phantom_setup("gaussian_dimple", sc["n_points"], sc["n_eigs"])
@@ -130,10 +131,11 @@ def table41(ctx: RunContext) -> dict:
                      f"{r['converged']:.0%} | {r['rmse_truth_mean']:.2f} |")
     ctx.save_text("table4.1.md", "\n".join(lines) + "\n")
     ctx.save_json("table4.1.json", rows)
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(1, 3, figsize=(13, 3.6))
     A = np.array([r["alpha"] for r in rows])
-    for axi, (k, lab) in zip(ax, [("time", "convergence time [s]"), ("rmse", "RMSE [kPa]"), ("metric", "ergodic metric")]):
+    panels = [("time", "convergence time [s]"), ("rmse", "RMSE [kPa]"), ("metric", "ergodic metric")]
+    for axi, (k, lab) in zip(ax, panels):
         axi.errorbar(A, [r[f"{k}_mean"] for r in rows], yerr=[r[f"{k}_std"] for r in rows], marker="o", capsize=3)
         axi.set_xlabel("alpha (Eq. 4.31)")
         axi.set_ylabel(lab)
@@ -149,7 +151,7 @@ def table41(ctx: RunContext) -> dict:
 # ------------------------------------------------------------------------------ fig 4.5
 def fig45(ctx: RunContext) -> dict:
     """Fig. 4.5: update interval vs ergodic metric and RMSE at the end of a fixed exploration time."""
-    from ..viz.figures import _plt
+    from ..viz.figures import pyplot
 
     sc = _scale(ctx.quick)
     setup = phantom_setup("gaussian_dimple", sc["n_points"], sc["n_eigs"])
@@ -163,7 +165,7 @@ def fig45(ctx: RunContext) -> dict:
                       max_time=math.ceil(t_end / steps) * steps)
         res = [_one(ctx, f"fig45_u{ui}_r{r}", cfg, setup, (45, ii, r), ref) for r in range(sc["runs"])]
         out[ui] = {"metric": [r["final_metric"] for r in res], "rmse": [r["final_rmse"] for r in res]}
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
     for axi, k, lab in [(ax[0], "metric", "ergodic metric"), (ax[1], "rmse", "RMSE [kPa]")]:
         axi.boxplot([out[u][k] for u in intervals], tick_labels=[str(u) for u in intervals])
@@ -172,10 +174,11 @@ def fig45(ctx: RunContext) -> dict:
         axi.grid(alpha=0.3)
     fig.suptitle(f"Fig. 4.5: update interval (alpha 0.6, {t_end:.0f} s, {sc['runs']} runs each)")
     ctx.save_figure("fig4.5.png", fig)
-    med = {str(u): {"metric_median": float(np.median(out[u]["metric"])), "rmse_median": float(np.median(out[u]["rmse"]))}
+    med = {str(u): {"metric_median": float(np.median(out[u]["metric"])),
+                    "rmse_median": float(np.median(out[u]["rmse"]))}
            for u in intervals}
-    ctx.save_json("fig4.5.json", {"intervals": intervals, "t_end": t_end, "results": {str(u): out[u] for u in intervals},
-                                  "medians": med})
+    ctx.save_json("fig4.5.json", {"intervals": intervals, "t_end": t_end,
+                                  "results": {str(u): out[u] for u in intervals}, "medians": med})
     return {"runs_per_interval": sc["runs"], "t_end_s": t_end, "medians": med}
 
 
@@ -185,7 +188,7 @@ _FIG46_ALPHA = {"hedac": 0.2, "bo": 0.2, "smc_poly": 0.2, "smc_exp": 0.2, "uv_sm
 
 def fig46(ctx: RunContext) -> dict:
     """Fig. 4.6: PC-HEDAC vs local BO and SMC baselines (Laplacian poly/exp weights, UV map): RMSE over time."""
-    from ..viz.figures import _plt
+    from ..viz.figures import pyplot
 
     sc = _scale(ctx.quick)
     setup = phantom_setup("gaussian_dimple", sc["n_points"], sc["n_eigs"])
@@ -200,9 +203,9 @@ def fig46(ctx: RunContext) -> dict:
         R = np.array([r["rmse"] for r in res])
         curves[m] = (T, R)
         finals[m] = [r["final_rmse"] for r in res]
-        tstops[m] = [float(T[np.argmax(np.asarray(r["rmse"]) < 2.0)]) if np.any(np.asarray(r["rmse"]) < 2.0) else float("inf")
-                     for r in res]
-    plt = _plt()
+        tstops[m] = [float(T[np.argmax(np.asarray(r["rmse"]) < 2.0)]) if np.any(np.asarray(r["rmse"]) < 2.0)
+                     else float("inf") for r in res]
+    plt = pyplot()
     fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
     for m in methods:
         T, R = curves[m]

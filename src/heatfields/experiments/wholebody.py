@@ -22,9 +22,9 @@ import numpy as np
 from .._progress import progress
 from ..ergodic.hedac import HEDAC
 from ..ergodic.smc import SMC
+from ..ergodic.wholebody import TipExplorer, WholeBodyExplorer, franka_explorer
 from ..geometry.grid import Grid
 from ..robots.chain import damped_pinv
-from ..ergodic.wholebody import TipExplorer, WholeBodyExplorer, franka_explorer
 from ..robots.robot import FRANKA_FLANGE, franka_panda, franka_sensing_agents, planar_arm, sample_franka_configurations
 from . import RunContext
 

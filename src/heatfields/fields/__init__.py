@@ -1,9 +1,6 @@
 """Diffused orientation fields (thesis Ch. 6, App. B): surface frames from keypoints,
 workspace frames by Walk on Spheres, keypoint extraction, alternatives and baselines."""
 
-from .keypoints import AutoKeypoints, Keypoints, auto_keypoints, boundary_keypoints, elongation
-from .surface import OrientationField, frames_from_directions, orthonormal_check
-from .scene import FieldQuery, FieldScene
 from .alternatives import directed_keypoint_field, oriented_keypoint_field, orthonormalize, vector_diffusion_frames
 from .baselines import (
     euclidean_diffusion_frames,
@@ -11,6 +8,8 @@ from .baselines import (
     vector_projection_frames,
 )
 from .compare import SliceComparison, compare_on_slice
+from .keypoints import AutoKeypoints, Keypoints, auto_keypoints, boundary_keypoints, elongation
+from .scene import FieldQuery, FieldScene
 from .smoothness import (
     SingularityReport,
     SmoothnessStats,
@@ -22,6 +21,7 @@ from .smoothness import (
     poincare_index,
     surface_smoothness,
 )
+from .surface import OrientationField, frames_from_directions, orthonormal_check
 
 __all__ = [
     "OrientationField",

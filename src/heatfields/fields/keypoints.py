@@ -20,6 +20,7 @@ import scipy.sparse as sp
 
 from .._validation import as_finite_array, raise_first
 from ..errors import GeometryError, InputError
+from ..operators import laplacian
 
 __all__ = [
     "Keypoints",
@@ -282,7 +283,7 @@ def auto_keypoints(
             "min_elongation=None to force it"
         )
     if solver is None:
-        solver = HeatSolver(cloud.laplacian(), beta=beta)
+        solver = HeatSolver(laplacian(cloud), beta=beta)
     mass = solver.L.mass
     centre = (P * mass[:, None]).sum(axis=0) / mass.sum()
     _, c = cloud.tree.query(centre[None, :], k=1)

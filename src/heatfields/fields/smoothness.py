@@ -186,8 +186,8 @@ def poincare_index(points, directions, normals, *, k: int = 10) -> np.ndarray:
     a source or sink, -1 at a saddle. Points whose ring has an angular gap above ``pi/2``
     (open boundary) get 0.
     """
-    from ..spatial import KDTree
     from ..geometry.pointcloud import tangent_frames_from_normals
+    from ..spatial import KDTree
 
     P = as_points(points)
     D = as_finite_array(directions, "directions", shape=(P.shape[0], 3))

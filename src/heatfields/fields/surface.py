@@ -26,9 +26,10 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
-from .._validation import as_points, check_positive, check_int
+from .._validation import as_points, check_int, check_positive
 from ..errors import GeometryError, HeatfieldsWarning, InputError
-from .keypoints import Keypoints, auto_keypoints, boundary_keypoints, check_pieces, resolve_keypoints, AutoKeypoints
+from ..operators import laplacian, surface_gradient_operator
+from .keypoints import AutoKeypoints, Keypoints, auto_keypoints, boundary_keypoints, check_pieces, resolve_keypoints
 
 __all__ = ["OrientationField", "frames_from_directions", "orthonormal_check"]
 
@@ -110,9 +111,9 @@ def _as_surface(geom):
     from ..geometry.pointcloud import PointCloud
 
     if isinstance(geom, PointCloud):
-        return geom, geom.laplacian, geom
-    if hasattr(geom, "faces") and hasattr(geom, "to_pointcloud") and callable(getattr(geom, "laplacian", None)):
-        return geom.to_pointcloud(), geom.laplacian, geom
+        return geom, lambda: laplacian(geom), geom
+    if hasattr(geom, "faces") and hasattr(geom, "to_pointcloud"):
+        return geom.to_pointcloud(), lambda: laplacian(geom), geom
     raise InputError(
         f"OrientationField takes a heatfields.PointCloud or Mesh, got {type(geom).__name__}; wrap raw (N, 3) "
         "points with heatfields.PointCloud(points)"
@@ -228,7 +229,7 @@ class OrientationField:
                     kp_spec = Keypoints(remap[kp_spec.indices], kp_spec.values, kind=kp_spec.kind)
                 self.kept_index = keep
                 cloud = cloud.subset(keep)
-                lap_fn = cloud.laplacian
+                lap_fn = lambda: laplacian(cloud)  # noqa: E731
                 timer("normals", lambda: cloud.normals)
                 if solver is not None:
                     raise InputError("a given solver cannot be reused when disconnected='keypoint_piece' drops points")
@@ -268,7 +269,7 @@ class OrientationField:
         self.u.setflags(write=False)
 
         def _frames():
-            g = cloud.gradient_operator.apply(self.u)
+            g = surface_gradient_operator(cloud).apply(self.u)
             F, sing = frames_from_directions(g, cloud.normals, cloud.points)
             return g, F, sing
 

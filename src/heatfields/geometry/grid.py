@@ -23,8 +23,7 @@ import numpy as np
 
 from .._numba import njit
 from .._validation import as_finite_array, check_positive
-from ..errors import InputError
-from .cache import operator
+from ..errors import InputError, RenamedArgumentError
 
 __all__ = ["Grid"]
 
@@ -292,10 +291,13 @@ class Grid:
         """Per-grid cache of derived operators, filled by :mod:`heatfields.operators`."""
         return self._cache
 
-    def laplacian(self):
-        """Cell-centred finite-volume Laplacian with zero-Neumann boundary (cached); same as
-        ``heatfields.laplacian(grid)``, see :func:`heatfields.operators.grid.grid_laplacian`."""
-        return operator("laplacian")(self)
+    def laplacian(self, *args, **kwargs):
+        """Moved: operators are built by :func:`heatfields.laplacian` (``heatfields.operators``),
+        which caches them in :attr:`operator_cache`; geometry never imports operators."""
+        raise RenamedArgumentError(
+            f"{type(self).__name__}.laplacian() moved to heatfields.laplacian({type(self).__name__.lower()}, ...) "
+            "(heatfields.operators.laplacian); it takes the same options and caches on this object"
+        )
 
 
 def _axis_gradient(u: np.ndarray, ax: int, dx: float) -> np.ndarray:

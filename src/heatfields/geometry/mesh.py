@@ -8,13 +8,13 @@ quantities (normals, areas, edge lengths, Laplacian, search trees). Queries such
 from __future__ import annotations
 
 from functools import cached_property
+
 import numpy as np
 import scipy.sparse as sp
 
 from .._validation import as_finite_array, as_points, as_rng, check_int
-from ..errors import GeometryError, InputError
+from ..errors import GeometryError, InputError, RenamedArgumentError
 from ..spatial import KDTree, TriangleBVH, closest_points_on_triangles
-from .cache import operator
 
 __all__ = ["Mesh", "closest_points_on_triangles", "triangle_areas_normals"]
 
@@ -344,11 +344,13 @@ class Mesh:
         """Per-mesh cache of derived operators, filled by :mod:`heatfields.operators`."""
         return self.__dict__.setdefault("_operator_cache", {})
 
-    def laplacian(self, mollify_factor: float = 1e-5):
-        """Cotangent weak Laplacian ``C`` (PSD) and lumped mass ``M`` (cached); same as
-        ``heatfields.laplacian(mesh, mollify_factor=...)``, see
-        :func:`heatfields.operators.mesh.mesh_laplacian`."""
-        return operator("laplacian")(self, mollify_factor=mollify_factor)
+    def laplacian(self, *args, **kwargs):
+        """Moved: operators are built by :func:`heatfields.laplacian` (``heatfields.operators``),
+        which caches them in :attr:`operator_cache`; geometry never imports operators."""
+        raise RenamedArgumentError(
+            f"{type(self).__name__}.laplacian() moved to heatfields.laplacian({type(self).__name__.lower()}, ...) "
+            "(heatfields.operators.laplacian); it takes the same options and caches on this object"
+        )
 
     # ------------------------------------------------------------------ queries
     @cached_property

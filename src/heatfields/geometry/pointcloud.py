@@ -12,9 +12,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from .._validation import as_finite_array, as_index_array, as_points, check_int
-from ..errors import GeometryError, InputError
+from ..errors import GeometryError, InputError, RenamedArgumentError
 from ..spatial import KDTree
-from .cache import operator
 
 __all__ = ["PointCloud", "pca_normals", "orient_normals", "boundary_mask", "tangent_frames_from_normals"]
 
@@ -363,15 +362,18 @@ class PointCloud:
         """Per-cloud cache of derived operators, filled by :mod:`heatfields.operators`."""
         return self.__dict__.setdefault("_operator_cache", {})
 
-    def laplacian(self, n_neighbors: int = 30, mollify_factor: float = 1e-5):
-        """Weak Laplacian ``C`` (PSD) and lumped mass ``M`` by ``robust_laplacian`` (Sec. 2.3.1).
-
-        Same as ``heatfields.laplacian(cloud, ...)``; cached per parameter set. See
-        :mod:`heatfields.operators.laplacian` for the sign.
-        """
-        return operator("laplacian")(self, n_neighbors=n_neighbors, mollify_factor=mollify_factor)
+    def laplacian(self, *args, **kwargs):
+        """Moved: operators are built by :func:`heatfields.laplacian` (``heatfields.operators``),
+        which caches them in :attr:`operator_cache`; geometry never imports operators."""
+        raise RenamedArgumentError(
+            f"{type(self).__name__}.laplacian() moved to heatfields.laplacian({type(self).__name__.lower()}, ...) "
+            "(heatfields.operators.laplacian); it takes the same options and caches on this object"
+        )
 
     @property
     def gradient_operator(self):
-        """Sparse surface gradient (cached), see :func:`heatfields.operators.gradient.surface_gradient_operator`."""
-        return operator("surface_gradient")(self)
+        """Moved: use :func:`heatfields.surface_gradient_operator` (cached in :attr:`operator_cache`)."""
+        raise RenamedArgumentError(
+            "PointCloud.gradient_operator moved to heatfields.surface_gradient_operator(cloud) "
+            "(heatfields.operators.gradient); it caches on the cloud"
+        )

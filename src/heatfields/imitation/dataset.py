@@ -15,11 +15,10 @@ from typing import Any, Sequence
 
 import numpy as np
 
-
 from .._validation import as_finite_array, check_int
 from ..errors import InputError
-from ..spatial import KDTree
 from ..lie import as_poses
+from ..spatial import KDTree
 
 __all__ = ["DemonstrationSet", "Retrieval", "RetrievalPolicy"]
 

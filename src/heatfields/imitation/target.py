@@ -37,8 +37,7 @@ import numpy as np
 
 from .._validation import as_rng, check_int, check_nonnegative, check_positive
 from ..errors import InputError
-from ..lie import SE3HeatKernel
-from ..lie import as_poses
+from ..lie import SE3HeatKernel, as_poses
 from ..lie.so3 import so3_exp_unchecked as _so3_exp_unchecked
 from . import _kernels as nb
 

@@ -6,7 +6,6 @@ quaternions ``(*, 4)`` in scipy's (x, y, z, w) order. Everything is batched over
 and validated at the boundary (:class:`heatfields.errors.InputError`).
 """
 
-from .validation import as_poses, as_quaternions, as_rotations, as_vectors
 from .kernels import SE3HeatKernel, SO3HeatKernel, euclidean_heat_kernel, euclidean_heat_kernel_grad, so3_character
 from .quaternion import (
     QuaternionMean,
@@ -45,6 +44,7 @@ from .so3 import (
     so3_series_coefficients,
     so3_vee,
 )
+from .validation import as_poses, as_quaternions, as_rotations, as_vectors
 
 __all__ = [
     "so3_hat",

@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from .validation import as_poses, as_rotations, as_vectors
 from .so3 import _C2, _C3, _coef, _coef_C, _exp, _hat, _jac, _jac_inv, _log, _vee
+from .validation import as_poses, as_rotations, as_vectors
 
 __all__ = [
     "se3_hat",

@@ -1,20 +1,15 @@
 """Discrete differential operators: Laplacians (C, M) of clouds, meshes and grids behind the one
 dispatching :func:`laplacian`, and surface gradients.
 
-Operators are built here and cached on the geometry object (``geom.operator_cache``); the
-geometry classes' convenience methods (``cloud.laplacian()``, ``cloud.gradient_operator``)
-reach these builders through :mod:`heatfields.geometry.cache`, registered below.
+Operators are built here and cached on the geometry object (``geom.operator_cache``), which
+never imports this package: call ``laplacian(cloud)`` / ``surface_gradient_operator(cloud)``.
 """
 
-from ..geometry.cache import register_operator
 from .gradient import SurfaceGradient, surface_gradient_operator
 from .grid import grid_laplacian
 from .laplacian import Laplacian, check_laplacian, laplacian
 from .mesh import mesh_laplacian
 from .pointcloud import pointcloud_laplacian
-
-register_operator("laplacian", laplacian)
-register_operator("surface_gradient", surface_gradient_operator)
 
 __all__ = [
     "Laplacian",

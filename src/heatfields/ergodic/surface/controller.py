@@ -12,6 +12,7 @@ import numpy as np
 
 from ..._validation import as_finite_array, check_int, check_nonnegative, check_positive
 from ...errors import HeatfieldsWarning, InputError
+from ...operators import laplacian
 from ._kernels import _hedac_run
 from ._numpy_path import numpy_step
 from .agent import SurfaceAgent
@@ -181,7 +182,7 @@ class SurfaceErgodicController(SurfaceController):
                     f"n_eigs={k} eigenpairs requested but a {N}-point cloud allows at most {N - 2}; "
                     "request fewer eigenpairs"
                 )
-            basis = SpectralBasis(self.cloud.laplacian(), k)
+            basis = SpectralBasis(laplacian(self.cloud), k)
         elif basis.n != N:
             raise InputError(f"basis has {basis.n} points but the cloud has {N}; build the basis from this cloud")
         self.basis = basis

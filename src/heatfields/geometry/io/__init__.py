@@ -34,8 +34,8 @@ coordinates are not finite (PCD "organised" clouds mark missing depth with NaN) 
 from point clouds with a :class:`~heatfields.errors.HeatfieldsWarning`.
 """
 
-from .api import load, load_data, save
 from ._common import GeometryData
+from .api import load, load_data, save
 from .meshes import read_glb, read_off, read_stl
 from .npy import read_npy, read_npz, write_npy, write_npz
 from .obj import read_obj, write_obj

@@ -9,7 +9,16 @@ import numpy as np
 
 from ..._io import atomic_path
 from ...errors import InputError
-from ._common import GeometryData, _check_faces, _colors_to_float, _colors_to_uint8, _fail, _fan, _read_bytes, _triangulate
+from ._common import (
+    GeometryData,
+    _check_faces,
+    _colors_to_float,
+    _colors_to_uint8,
+    _fail,
+    _fan,
+    _read_bytes,
+    _triangulate,
+)
 
 __all__ = ["read_ply", "write_ply"]
 

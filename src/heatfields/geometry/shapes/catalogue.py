@@ -7,7 +7,7 @@ import numpy as np
 from ..._validation import as_finite_array, as_rng, check_int, check_nonnegative, check_positive
 from ...errors import InputError
 from .cloud import ShapeCloud
-from .sampling import _Arc, _GOLDEN, _Patch, _canal_ends, _canal_patches, _revolution, _sample_shape
+from .sampling import _GOLDEN, _Arc, _canal_ends, _canal_patches, _Patch, _revolution, _sample_shape
 from .targets import _make_target
 
 __all__ = ["sphere", "torus", "capsule", "bent_capsule", "banana", "pear", "bowl", "plate", "cup", "hemisphere", "gaussian_dimple", "t_shape"]
