@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
+
+import heatfields as hf
 import pytest
 from scipy.interpolate import RegularGridInterpolator
 
@@ -57,7 +59,7 @@ def test_from_bounds():
 def test_laplacian_neumann_properties(shape):
     dx = 0.3
     g = Grid(shape, dx)
-    L = g.laplacian()
+    L = hf.laplacian(g)
     C, M = L
     d = len(shape)
     assert L.kind == f"grid{d}d" and L.h == dx
@@ -82,7 +84,7 @@ def test_laplacian_eigenvalues_are_dct_closed_form():
     kx, ky = 3, 2
     phi = np.cos(np.pi * kx * x / g.extent[0])[:, None] * np.cos(np.pi * ky * y / g.extent[1])[None, :]
     lam = (4 * np.sin(np.pi * kx / 24) ** 2 + 4 * np.sin(np.pi * ky / 18) ** 2) / g.dx**2
-    np.testing.assert_allclose(g.laplacian().apply(phi.ravel()), -lam * phi.ravel(), atol=1e-10)
+    np.testing.assert_allclose(hf.laplacian(g).apply(phi.ravel()), -lam * phi.ravel(), atol=1e-10)
 
 
 # ----------------------------------------------------------------------------- explicit diffusion
@@ -125,7 +127,7 @@ def test_numba_and_numpy_steps_agree_with_source_and_decay():
     a = ExplicitDiffusion(g, 0.7, decay=1.0, backend="numba").run(u0, src, 9)
     b = ExplicitDiffusion(g, 0.7, decay=1.0, backend="numpy").run(u0, src, 9)
     # reference: forward Euler with the sparse matrix
-    L = g.laplacian()
+    L = hf.laplacian(g)
     step = ExplicitDiffusion(g, 0.7, decay=1.0)
     w = u0.ravel().copy()
     for _ in range(9):
@@ -177,7 +179,7 @@ def test_screened_poisson_residual_and_cosine_closed_form(backend):
     u = sol.solve(mu)
     assert sol.residual(u, mu) < 1e-10
     # same solution as the continuous-form equation k Delta u - u + mu = 0 with the stencil
-    np.testing.assert_allclose(k * g.laplacian().apply(u.ravel()) - u.ravel() + mu.ravel(), 0.0, atol=1e-9)
+    np.testing.assert_allclose(k * hf.laplacian(g).apply(u.ravel()) - u.ravel() + mu.ravel(), 0.0, atol=1e-9)
     # cosine source: u = mu / (1 + k |kappa|^2) (continuous), exactly with lambda_h (discrete)
     x, y = g.axes()
     Lx, Ly = g.extent

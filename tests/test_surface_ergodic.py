@@ -3,6 +3,8 @@
 import math
 
 import numpy as np
+
+import heatfields as hf
 import pytest
 import scipy.linalg as sla
 
@@ -11,13 +13,13 @@ from heatfields.ergodic.metrics import normalized_ergodicity
 from heatfields.ergodic.surface import (
     SurfaceErgodicController,
     SurfaceIndex,
-    _poly_design,
-    _wls_gradient,
     fit_tangent_plane,
     gaussian_footprint,
     polynomial_gradient,
     tangent_coordinates,
 )
+from heatfields.ergodic.surface._kernels import _wls_gradient
+from heatfields.ergodic.surface._numpy_path import _poly_design
 from heatfields.errors import HeatfieldsError, InputError
 from heatfields.geometry import PointCloud, shapes
 
@@ -30,7 +32,7 @@ def patch():
     P = jittered_square(24, size=0.1, jitter=0.3, seed=3)
     P[:, 2] = 0.006 * np.sin(40 * P[:, 0]) * np.cos(25 * P[:, 1]) + 0.004 * P[:, 0] / 0.1
     cloud = PointCloud(P)
-    basis = SpectralBasis(cloud.laplacian(), 80)
+    basis = SpectralBasis(hf.laplacian(cloud), 80)
     q = np.exp(-np.sum((P[:, :2] - [0.025, -0.02]) ** 2, axis=1) / (2 * 0.015**2))
     q += 0.7 * np.exp(-np.sum((P[:, :2] - [-0.03, 0.03]) ** 2, axis=1) / (2 * 0.01**2))
     return cloud, basis, q
@@ -38,7 +40,7 @@ def patch():
 
 def test_footprint_has_gaussian_values_at_known_distances():
     r = 0.004
-    k = gaussian_footprint([0.0, r, 2 * r, 0.5 * r], r)
+    k = gaussian_footprint([0.0, r, 2 * r, 0.5 * r], r / math.sqrt(2))
     np.testing.assert_allclose(k, [1.0, math.exp(-1), math.exp(-4), math.exp(-0.25)], rtol=1e-14)
 
 
@@ -46,7 +48,7 @@ def test_controller_footprint_is_the_gaussian_of_the_euclidean_distance(patch):
     """After one step the coverage is exp(-d^2 / r^2) on the footprint points and 0 elsewhere
     (not a flat disk: the public reference squared an already squared distance)."""
     cloud, basis, q = patch
-    c = SurfaceErgodicController(cloud, q, basis=basis, footprint_radius=0.006, start=100)
+    c = SurfaceErgodicController(cloud, q, basis=basis, footprint_sigma=0.006 / math.sqrt(2), start=100)
     x0 = c.position
     nb = c.agent.neighbors[: c.footprint_neighbors]
     c.step()
@@ -64,12 +66,12 @@ def test_spectral_field_equals_dense_exponential_on_a_small_cloud():
     P = jittered_square(11, size=0.05, jitter=0.25, seed=1)
     P[:, 2] = 0.003 * np.sin(60 * P[:, 1])
     cloud = PointCloud(P)
-    L = cloud.laplacian()
+    L = hf.laplacian(cloud)
     N = cloud.n_points
     basis = SpectralBasis(L, N - 2)
     q = np.linspace(0.1, 1.0, N)
     beta = 30.0
-    c = SurfaceErgodicController(cloud, q, basis=basis, beta=beta, n_neighbors=16, footprint_radius=0.004)
+    c = SurfaceErgodicController(cloud, q, basis=basis, beta=beta, n_neighbors=16, footprint_sigma=0.004 / math.sqrt(2))
     m = L.mass
     A = L.C.toarray() / m[:, None]  # -Delta = M^-1 C
     heat = sla.expm(-c.tau * A) @ c.source
@@ -77,7 +79,7 @@ def test_spectral_field_equals_dense_exponential_on_a_small_cloud():
     # the two omitted modes are damped by exp(-lam tau) < 1e-12 here (checked)
     assert math.exp(-basis.eigenvalues[-1] * c.tau) < 1e-12
     np.testing.assert_allclose(c.field(), heat + c.far_field * far, rtol=0, atol=1e-10 * np.abs(heat).max())
-    pure = SurfaceErgodicController(cloud, q, basis=basis, beta=beta, n_neighbors=16, footprint_radius=0.004,
+    pure = SurfaceErgodicController(cloud, q, basis=basis, beta=beta, n_neighbors=16, footprint_sigma=0.004 / math.sqrt(2),
                                     far_field=0.0)
     np.testing.assert_allclose(pure.field(), heat, rtol=0, atol=1e-10 * np.abs(heat).max())
 
@@ -200,7 +202,7 @@ def test_replace_coverage_and_orientation(patch):
     np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
     assert np.linalg.det(R) == pytest.approx(1.0)
     np.testing.assert_allclose(R[:, 2], c.normal)
-    i, _ = cloud.nearest(c.position)
+    _, i = cloud.nearest(c.position)
     assert np.dot(c.normal, cloud.normals[i[0]]) > 0.9  # the orientation target is the normal
 
 
@@ -247,7 +249,7 @@ def test_agent_stays_within_one_spacing_on_the_open_bunny_scan(shared_data):
     c = SurfaceErgodicController(bunny, q, n_eigs=60, start=start)
     c.agent.v[:] = 3 * c.agent.max_speed * out / np.linalg.norm(out)
     r = c.run(3000)
-    _, d = bunny.nearest(r.positions)
+    d, _ = bunny.nearest(r.positions)
     assert d.max() <= bunny.h * (1 + 1e-9), d.max() / bunny.h
     assert np.all(np.isfinite(r.positions))
     assert r.guard_count > 0  # the boundary was met and handled

@@ -63,7 +63,8 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
     from ..ergodic.surface import SurfaceErgodicController, validate_target
     from ..errors import FileFormatError, HeatfieldsWarning, InputError
     from ..geometry import load, target_weights
-    from ..viz.figures import _plt
+    from ..operators import laplacian
+    from ..viz.figures import pyplot
     from ..viz.html import SceneView, write_viewer
 
     out = Path(out_dir)
@@ -91,7 +92,7 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", HeatfieldsWarning)
         t1 = time.perf_counter()
-        basis = SpectralBasis(cloud.laplacian(), k)
+        basis = SpectralBasis(laplacian(cloud), k)
         t_basis = time.perf_counter() - t1
     notes = [str(w.message) for w in caught]
     ctrl = SurfaceErgodicController(cloud, q, basis=basis, beta=beta, start=start)
@@ -101,7 +102,7 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
     out.mkdir(parents=True, exist_ok=True)
     times = np.r_[0.0, run.metric_steps * ctrl.dt]
     metric = np.r_[m0, run.metric]
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ax.plot(times, metric, color="#1f77b4")
     ax.set_xlabel("time [s]")
@@ -121,7 +122,8 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
     write_viewer(out / "view.html", [view], title="heatfields cover")
     from ..viz.figures import field_figure
 
-    fig = field_figure(cloud.points, color=np.log1p(cov), keypoints=cloud.points[q > 0][:: max(1, int(np.sum(q > 0)) // 300)],
+    target_pts = cloud.points[q > 0][:: max(1, int(np.sum(q > 0)) // 300)]
+    fig = field_figure(cloud.points, color=np.log1p(cov), keypoints=target_pts,
                        trajectories=[("agent", run.positions)], keypoint_label="target",
                        title=f"{Path(cloud_path).name}: coverage log(1 + c) (colour), target (blue), path")
     save_figure(fig, out / "coverage.png")
@@ -130,7 +132,7 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
     summary = {
         "cloud": str(cloud_path), "n_points": N, "h": cloud.h, "target_source": source,
         "target_points": int(np.count_nonzero(q > 0)), "steps": steps, "dt": ctrl.dt,
-        "n_eigs": basis.k, "beta": ctrl.beta, "tau": ctrl.tau, "footprint_radius": ctrl.footprint_radius,
+        "n_eigs": basis.k, "beta": ctrl.beta, "tau": ctrl.tau, "footprint_sigma": ctrl.footprint_sigma,
         "footprint_neighbors": ctrl.footprint_neighbors, "n_neighbors": ctrl.agent.K,
         "max_speed": ctrl.agent.max_speed, "metric_initial": m0, "metric_final": float(metric[-1]),
         "metric_min": float(metric.min()), "guard_activations": run.guard_count,

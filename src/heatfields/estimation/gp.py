@@ -35,7 +35,9 @@ import numpy as np
 import scipy.linalg as sla
 
 from .._validation import as_finite_array, as_index_array, check_int, check_nonnegative, check_positive
+from ..ergodic.surface.base import array_readout
 from ..errors import InputError, SolverError
+from ..operators import laplacian
 
 __all__ = ["HeatKernelGP", "heat_kernel_features", "expected_information_density", "rmse"]
 
@@ -133,7 +135,7 @@ class HeatKernelGP:
 
         if isinstance(basis, PointCloud):
             cloud = basis if cloud is None else cloud
-            basis = SpectralBasis(basis.laplacian(), check_int(n_eigs, "n_eigs", minimum=1))
+            basis = SpectralBasis(laplacian(basis), check_int(n_eigs, "n_eigs", minimum=1))
         if not isinstance(basis, SpectralBasis):
             raise InputError(f"basis must be a SpectralBasis or a PointCloud, got {type(basis).__name__}")
         self.basis = basis
@@ -201,14 +203,8 @@ class HeatKernelGP:
     def n_samples(self) -> int:
         return int(self._X.size)
 
-    @property
-    def indices(self) -> np.ndarray:
-        """Cloud indices of the observations so far."""
-        return self._X.copy()
-
-    @property
-    def values(self) -> np.ndarray:
-        return self._y.copy()
+    indices = array_readout("_X", "Cloud indices of the observations so far.")
+    values = array_readout("_y", "Observed values so far (one per index).")
 
     @property
     def prior_mean(self) -> float:
@@ -224,7 +220,7 @@ class HeatKernelGP:
         """Add observations at positions ``(b, 3)`` [m], attached to their nearest cloud points."""
         if self.cloud is None:
             raise InputError("add_points needs the cloud: construct the GP with cloud=... or use add(indices, values)")
-        idx, _ = self.cloud.nearest(points)
+        _, idx = self.cloud.nearest(points)
         self.add(idx, values)
 
     def add(self, indices, values) -> None:

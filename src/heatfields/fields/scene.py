@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validation import as_finite_array, as_points, as_rng, check_int, check_positive
+from .._validation import as_finite_array, as_points, as_rng, check_int, check_positive, raise_first
 from ..errors import GeometryError, InputError
 
 __all__ = ["FieldScene", "FieldQuery", "numba_threads"]
@@ -73,10 +73,12 @@ class numba_threads:
 
             numba.set_num_threads(self.old)
 
-from ..wos._kernels import CAPPED, ESCAPED, TERMINATED  # walk status codes
+from ..wos import WalkStatus
+
+TERMINATED, ESCAPED, CAPPED = WalkStatus.TERMINATED, WalkStatus.ESCAPED, WalkStatus.CAPPED
 
 _SERIAL_WALKERS = 2048  # walkers below which one thread is faster than a parallel region
-_SMALL_BATCH = 4096  # query batches up to this size use scipy's cKDTree (see OrientationField.small_tree)
+_FIELD_INTERFACE = ("cloud", "surface_frames", "progress", "keypoints")
 _FILLER = -1  # status of padding walks (top-up rows that needed no more walks)
 
 
@@ -154,11 +156,12 @@ class FieldScene:
         from ..geometry.primitives import Primitive
         from ..wos.scene import Scene
         from ..wos.solver import WalkOnSpheres
-        from .surface import OrientationField
-
         self.fields = list(fields)
         for f in self.fields:
-            if not isinstance(f, OrientationField):
+            # any surface field with the OrientationField interface (duck-typed: the surface
+            # module builds scenes for its fields, so this module does not import it back)
+            # (looked up without evaluating the lazy properties)
+            if not all(hasattr(type(f), a) or a in getattr(f, "__dict__", {}) for a in _FIELD_INTERFACE):
                 raise InputError(f"fields must be OrientationField objects, got {type(f).__name__}")
         prims = []
         for p in primitives:
@@ -233,13 +236,14 @@ class FieldScene:
         b = self.scene.boundaries[bi]
         if b.kind == "cloud":
             return np.where(m, sidx, 0)
-        from ..wos.solver import _barycentric
+        from ..spatial import closest_points_on_triangles
 
         j = np.zeros(m.shape, dtype=np.int64)
-        cp, _, face = b.shape.closest_point(pos[m])
+        p = pos[m]
+        _, _, face = b.shape.closest_point(p)
         tri = np.asarray(b.shape.faces)[face]
         V = np.asarray(b.shape.vertices)
-        w = _barycentric(cp, V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]])
+        _, _, w = closest_points_on_triangles(p, V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]])
         j[m] = tri[np.arange(tri.shape[0]), np.argmax(w, axis=1)]
         return j
 
@@ -274,12 +278,7 @@ class FieldScene:
         for bi, kind in enumerate(self._kinds):
             if kind[0] == "field":
                 cl = kind[1].cloud
-                if X.shape[0] <= _SMALL_BATCH:
-                    # scipy's tree answers small batches ~10x faster than pykdtree, whose OpenMP
-                    # start-up dominates them (control loops)
-                    _, i = self._small_tree(bi, cl).query(X, k=1)
-                else:
-                    _, i = cl.tree.query(X, k=1)
+                _, i = cl.tree.query(X, k=1)  # small batches go to scipy (spatial.SMALL_BATCH)
                 i = np.atleast_1d(i)
                 v = X - cl.points[i]
                 s = np.einsum("ij,ij->i", v, cl.normals[i])
@@ -296,31 +295,21 @@ class FieldScene:
             best = np.full(X.shape[0], np.nan)
         return best, which
 
-    def _small_tree(self, bi: int, cloud):
-        return self._kinds[bi][1].small_tree
-
     # ------------------------------------------------------------------ queries
     def _check_queries(self, X: np.ndarray) -> None:
         c = self.wos.center
         rho = np.linalg.norm(X - c, axis=1)
-        far = rho > self.max_distance
-        if np.any(far):
-            i = int(np.flatnonzero(far)[0])
-            raise InputError(
-                f"{int(far.sum())} query point(s) are far outside the scene (e.g. {X[i].tolist()} is {rho[i]:.4g} m from its "
-                f"centre; max_distance = {self.max_distance:.4g} m, scene radius {self.wos.radius:.4g} m). Check units "
-                "(metres) and frames, or pass a larger max_distance"
-            )
+        raise_first(rho > self.max_distance, lambda i, n: InputError(
+            f"{n} query point(s) are far outside the scene (e.g. {X[i].tolist()} is {rho[i]:.4g} m from its "
+            f"centre; max_distance = {self.max_distance:.4g} m, scene radius {self.wos.radius:.4g} m). Check units "
+            "(metres) and frames, or pass a larger max_distance"
+        ))
         if self.enclosing is not None:
             prim = self.enclosing if not isinstance(self.enclosing, tuple) else self.enclosing[0]
-            sd = prim.signed_distance(X)
-            out = sd > 0
-            if np.any(out):
-                i = int(np.flatnonzero(out)[0])
-                raise InputError(
-                    f"{int(out.sum())} query point(s) lie outside the enclosing {type(prim).__name__} (e.g. {X[i].tolist()}); "
-                    "the workspace ends there"
-                )
+            raise_first(prim.signed_distance(X) > 0, lambda i, n: InputError(
+                f"{n} query point(s) lie outside the enclosing {type(prim).__name__} (e.g. {X[i].tolist()}); "
+                "the workspace ends there"
+            ))
 
     def query(self, x, n_walks: int = 256, rng=None, *, inside: str = "allow", min_terminated: int = 8,
               max_walks: int | None = None) -> FieldQuery:
@@ -347,12 +336,11 @@ class FieldScene:
         is_inside = np.zeros(X.shape[0], dtype=bool)
         ok = which >= 0
         is_inside[ok] = sd[ok] < -eps[which[ok]]
-        if inside == "raise" and np.any(is_inside):
-            i = int(np.flatnonzero(is_inside)[0])
-            raise GeometryError(
-                f"{int(is_inside.sum())} query point(s) lie inside an object (e.g. {X[i].tolist()}, signed distance "
+        if inside == "raise":
+            raise_first(is_inside, lambda i, n: GeometryError(
+                f"{n} query point(s) lie inside an object (e.g. {X[i].tolist()}, signed distance "
                 f"{sd[i]:.4g} m); pass inside='allow' to evaluate the interior Laplace problem there"
-            )
+            ))
         gen = as_rng(rng)
         walks = self._walk(X, W, gen)
         n_term = (walks["status"] == TERMINATED).sum(axis=1)
@@ -386,8 +374,7 @@ class FieldScene:
             if kind[0] != "field" or not np.any(m) or kind[1].keypoints is None:
                 continue
             cl = kind[1].cloud
-            tree = self._small_tree(bi, cl) if m.sum() <= _SMALL_BATCH else cl.tree
-            _, i = tree.query(X[m], k=1)
+            _, i = cl.tree.query(X[m], k=1)
             out[m] = kind[1].progress[np.atleast_1d(i)]
         return out
 
@@ -477,7 +464,7 @@ class FieldScene:
             miss = np.flatnonzero(npg == 0)
             f0 = next((f for f in self.fields if f.keypoints is not None), None)
             if f0 is not None:
-                i, _ = f0.cloud.nearest(X[miss])
+                _, i = f0.cloud.nearest(X[miss])
                 progress[miss] = f0.progress[i]
         se = 2.0 * np.sqrt(np.maximum(1.0 - mm.concentration, 0.0) / n_term)
         return FieldQuery(

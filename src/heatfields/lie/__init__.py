@@ -34,14 +34,17 @@ from .so3 import (
     project_to_so3,
     rotation_angle,
     so3_exp,
+    so3_exp_unchecked,
     so3_hat,
     so3_left_jacobian,
     so3_left_jacobian_inv,
     so3_log,
     so3_right_jacobian,
     so3_right_jacobian_inv,
+    so3_series_coefficients,
     so3_vee,
 )
+from .validation import as_poses, as_quaternions, as_rotations, as_vectors
 
 __all__ = [
     "so3_hat",
@@ -78,4 +81,10 @@ __all__ = [
     "so3_character",
     "SO3HeatKernel",
     "SE3HeatKernel",
+    "so3_exp_unchecked",
+    "so3_series_coefficients",
+    "as_vectors",
+    "as_rotations",
+    "as_poses",
+    "as_quaternions",
 ]

@@ -19,14 +19,15 @@ from __future__ import annotations
 import numpy as np
 
 from .._numba import njit, prange
-from ..geometry.mesh import _pt_tri_row
-from ._kdforest import STACK, kd_nearest
+from ..spatial import STACK, bvh_nearest_d2, kd_nearest
 from ._rng import uniform_nb, walker_key_nb
+from .status import WalkStatus
 
-ALIVE = 0
-TERMINATED = 1
-ESCAPED = 2
-CAPPED = 3
+# plain ints for the compiled code (numba reads module globals as constants)
+ALIVE = int(WalkStatus.ALIVE)
+TERMINATED = int(WalkStatus.TERMINATED)
+ESCAPED = int(WalkStatus.ESCAPED)
+CAPPED = int(WalkStatus.CAPPED)
 
 TWO_PI = 2.0 * np.pi
 REENTRY_SHRINK = 1.0 - 1e-12  # re-entry points are put a hair inside the ball (see exterior.py)
@@ -162,65 +163,6 @@ def fit_step(y0, y1, y2, j, d, d2, r, f_pts, f_fit, patch, fine):
 
 
 @njit(inline="always")
-def _box_d2s(lo, hi, n, x0, x1, x2):
-    """Squared distance from (x0, x1, x2) to box ``n`` of ``lo``/``hi`` (nodes, 3)."""
-    d = 0.0
-    if x0 < lo[n, 0]:
-        d += (lo[n, 0] - x0) ** 2
-    elif x0 > hi[n, 0]:
-        d += (x0 - hi[n, 0]) ** 2
-    if x1 < lo[n, 1]:
-        d += (lo[n, 1] - x1) ** 2
-    elif x1 > hi[n, 1]:
-        d += (x1 - hi[n, 1]) ** 2
-    if x2 < lo[n, 2]:
-        d += (lo[n, 2] - x2) ** 2
-    elif x2 > hi[n, 2]:
-        d += (x2 - hi[n, 2]) ** 2
-    return d
-
-
-@njit(inline="always")
-def bvh_nearest(x0, x1, x2, root, m_T, m_degen, m_lo, m_hi, m_left, m_right, m_start, m_count, stack):
-    """Exact squared distance from (x0, x1, x2) to the triangles of the mesh whose BVH has its
-    root at node ``root`` (the traversal of :meth:`heatfields.geometry.mesh.Mesh.closest_point`,
-    nodes of all meshes in one array, nearer child first)."""
-    best2 = np.inf
-    sp = 1
-    stack[0] = root
-    while sp > 0:
-        sp -= 1
-        nd = stack[sp]
-        if _box_d2s(m_lo, m_hi, nd, x0, x1, x2) >= best2:
-            continue
-        if m_left[nd] < 0:
-            for k in range(m_start[nd], m_start[nd] + m_count[nd]):
-                d2 = _pt_tri_row(x0, x1, x2, m_T, k, m_degen)[3]
-                if d2 < best2:
-                    best2 = d2
-        else:
-            lft = m_left[nd]
-            rgt = m_right[nd]
-            dl = _box_d2s(m_lo, m_hi, lft, x0, x1, x2)
-            dr = _box_d2s(m_lo, m_hi, rgt, x0, x1, x2)
-            if dl <= dr:
-                if dr < best2:
-                    stack[sp] = rgt
-                    sp += 1
-                if dl < best2:
-                    stack[sp] = lft
-                    sp += 1
-            else:
-                if dl < best2:
-                    stack[sp] = lft
-                    sp += 1
-                if dr < best2:
-                    stack[sp] = rgt
-                    sp += 1
-    return best2
-
-
-@njit(inline="always")
 def query_scene(y0, y1, y2, warm, stack_n, stack_d,
                 f_box, f_right, f_start, f_end, f_roots, f_pts, f_sample, c_eps, c_delta,
                 p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh, m_stack):
@@ -261,7 +203,7 @@ def query_scene(y0, y1, y2, warm, stack_n, stack_d,
     n_p = p_code.shape[0]
     m_roots, m_T, m_degen, m_lo, m_hi, m_left, m_right, m_start, m_count, m_eps = mesh
     for k in range(m_roots.shape[0]):  # meshes: exact distances to their triangles
-        d = np.sqrt(bvh_nearest(y0, y1, y2, m_roots[k], m_T, m_degen, m_lo, m_hi, m_left, m_right, m_start,
+        d = np.sqrt(bvh_nearest_d2(y0, y1, y2, m_roots[k], m_T, m_degen, m_lo, m_hi, m_left, m_right, m_start,
                                 m_count, m_stack))
         if d < m_eps[k] and d < best:
             best = d
@@ -399,7 +341,7 @@ def walk_kernel(
     sphere steps plus exterior jumps), ``term_b`` (boundary index: clouds first, then
     primitives, then meshes; -1 if not terminated), ``term_idx`` (nearest sample within its
     cloud, -1 for primitives and meshes), ``term_pos`` (position where the walk ended).
-    ``mesh`` is the tuple of the meshes' concatenated BVH arrays (:func:`bvh_nearest`) and
+    ``mesh`` is the tuple of the meshes' concatenated BVH arrays (:func:`heatfields.spatial.bvh_nearest_d2`) and
     their shell widths.
 
     A step inside the ball first reads the grid bound (``use_grid``); if it is at least

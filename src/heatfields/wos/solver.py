@@ -351,7 +351,7 @@ class WalkOnSpheres:
 
     def _kernel_plan(self):
         if self._kernel is None:
-            from ._kdforest import KDForest
+            from ..spatial import KDForest
 
             clouds = [i for i, b in enumerate(self.boundaries) if b.kind == "cloud"]
             prims = [i for i, b in enumerate(self.boundaries) if b.kind == "primitive"]
@@ -550,7 +550,7 @@ class WalkOnSpheres:
             bary = _barycentric(cp, P[tri[:, 0]], P[tri[:, 1]], P[tri[:, 2]])
             return b.data[tri], bary
         if "tree" not in b.extra:
-            from .._kdtree import KDTree
+            from ..spatial import KDTree
 
             b.extra["tree"] = KDTree(P)
         _, i = b.extra["tree"].query(cp, k=1)
@@ -683,7 +683,7 @@ class WalkOnSpheres:
 
 def _is_mesh(b) -> bool:
     """A generic boundary the compiled kernel can walk: a Mesh with its triangle BVH."""
-    return b.kind == "generic" and "faces" in b.extra and hasattr(type(b.shape), "_bvh")
+    return b.kind == "generic" and "faces" in b.extra and hasattr(type(b.shape), "bvh")
 
 
 def _mesh_arrays(meshes, eps) -> tuple:
@@ -692,7 +692,7 @@ def _mesh_arrays(meshes, eps) -> tuple:
     roots, Ts, dgs, los, his, lefts, rights, starts, counts = [], [], [], [], [], [], [], [], []
     n_off = t_off = 0
     for m in meshes:
-        T, degen, _, lo, hi, left, right, start, count = m._bvh
+        T, degen, _, lo, hi, left, right, start, count = m.bvh.compiled_arrays()
         roots.append(n_off)
         Ts.append(T)
         dgs.append(degen)
