@@ -29,12 +29,12 @@ except ImportError:  # pragma: no cover
             return args[0]
         return lambda f: f
 
-    prange = range
+    prange = range  # type: ignore[assignment,misc]
 
 
 def numba_status() -> str:
     if HAVE_NUMBA:
         import numba
 
-        return f"active (numba {numba.__version__}, {numba.config.NUMBA_NUM_THREADS} threads)"
+        return f"active (numba {numba.__version__}, {numba.config.NUMBA_NUM_THREADS} threads)"  # type: ignore[attr-defined]
     return "disabled (HEATFIELDS_DISABLE_NUMBA set)" if _DISABLED else "not installed (pure Python fallback)"

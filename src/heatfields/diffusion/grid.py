@@ -284,7 +284,8 @@ class ScreenedPoisson:
             except Exception as exc:  # pragma: no cover - depends on the environment
                 if backend == "cholespy":
                     raise SolverError(f"cholespy factorisation failed: {exc}") from exc
-                warnings.warn(f"cholespy unavailable or failed ({exc}); using scipy SuperLU", HeatfieldsWarning)
+                warnings.warn(f"cholespy unavailable or failed ({exc}); using scipy SuperLU", HeatfieldsWarning,
+                              stacklevel=2)
                 self._chol = None
         if self._chol is None:
             from scipy.sparse.linalg import splu

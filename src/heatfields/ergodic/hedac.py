@@ -194,7 +194,7 @@ class HEDACAgents:
         self.n_steps = 0
 
     @classmethod
-    def random(cls, hedac: HEDAC, n_agents: int, rng=None, speed: float | None = None) -> "HEDACAgents":
+    def random(cls, hedac: HEDAC, n_agents: int, rng=None, speed: float | None = None) -> HEDACAgents:
         """``n_agents`` agents uniformly at random in the domain."""
         rng = as_rng(rng)
         n = check_int(n_agents, "n_agents", minimum=1)

@@ -173,7 +173,7 @@ class SMCAgents:
         self.coverage = GridCoverage(g, sigma=footprint_sigma)
 
     @classmethod
-    def random(cls, smc: SMC, n_agents: int, rng=None, speed: float | None = None) -> "SMCAgents":
+    def random(cls, smc: SMC, n_agents: int, rng=None, speed: float | None = None) -> SMCAgents:
         rng = as_rng(rng)
         g = smc.grid
         n = check_int(n_agents, "n_agents", minimum=1)

@@ -123,7 +123,7 @@ class ExplorationConfig:
 
             reject_renamed({"footprint_radius": footprint_radius}, "ExplorationConfig")
 
-    def validate(self) -> "ExplorationConfig":
+    def validate(self) -> ExplorationConfig:
         if self.method not in METHODS:
             raise InputError(f"method must be one of {METHODS}, got {self.method!r}")
         a = check_nonnegative(self.alpha, "alpha")

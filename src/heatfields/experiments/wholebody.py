@@ -436,7 +436,10 @@ def raster_waypoints(grid: Grid, spacing: float = 0.1, margin: float = 0.05) -> 
     return np.asarray(pts)
 
 
-def _ik(robot, p_target, q_init, R_target=np.diag([1.0, -1.0, -1.0]), iters=300):
+_R_DOWN = np.diag([1.0, -1.0, -1.0])  # flange z pointing down
+
+
+def _ik(robot, p_target, q_init, R_target=_R_DOWN, iters=300):
     from scipy.spatial.transform import Rotation
 
     q = q_init.copy()

@@ -40,6 +40,7 @@ import numpy as np
 
 from .._validation import as_finite_array, as_points, as_rng, check_int, check_positive, raise_first
 from ..errors import GeometryError, InputError
+from ..wos import WalkStatus
 
 __all__ = ["FieldScene", "FieldQuery", "numba_threads"]
 
@@ -72,8 +73,6 @@ class numba_threads:
             import numba
 
             numba.set_num_threads(self.old)
-
-from ..wos import WalkStatus
 
 TERMINATED, ESCAPED, CAPPED = WalkStatus.TERMINATED, WalkStatus.ESCAPED, WalkStatus.CAPPED
 

@@ -63,11 +63,11 @@ class Grid:
         org = np.array(org, dtype=np.float64)
         org.setflags(write=False)
         self._origin = org
-        self._cache = {}
+        self._cache: dict = {}
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_bounds(cls, lower, upper, dx: float) -> "Grid":
+    def from_bounds(cls, lower, upper, dx: float) -> Grid:
         """Grid with cells of side ``dx`` covering the box ``[lower, upper]`` (rounded to whole cells).
 
         The number of cells per axis is ``round((upper - lower) / dx)`` (at least 1); the grid

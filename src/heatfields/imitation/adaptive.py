@@ -17,8 +17,9 @@ Each control step (:meth:`AdaptiveErgodicImitation.step`):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -58,7 +59,7 @@ class ImitationConfig:
     rho_on: float = 0.5
     fixed_theta: float | None = None
 
-    def validated(self) -> "ImitationConfig":
+    def validated(self) -> ImitationConfig:
         ft = self.fixed_theta
         if ft is not None and (not np.isfinite(ft) or ft < 0 or ft > 1):
             raise InputError(f"fixed_theta must lie in [0, 1] or be None, got {ft!r}")

@@ -90,7 +90,7 @@ class ControllerConfig:
     normalization: str = "thesis"
     memory_weighting: str = "uniform"
 
-    def validated(self) -> "ControllerConfig":
+    def validated(self) -> ControllerConfig:
         """Return a copy with checked, normalised values (raises :class:`InputError`)."""
         mask = tuple(bool(m) for m in self.dof_mask)
         if self.normalization not in ("thesis", "union"):

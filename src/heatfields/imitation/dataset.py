@@ -10,8 +10,9 @@ index of the nearest observation gives the estimated phase ``s_hat`` of Eq. 5.2.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 

@@ -14,8 +14,9 @@ wall or leaves the workspace.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -109,7 +110,7 @@ class MazeLayout:
         if self.gap_width <= 2 * self.agent_radius:
             raise InputError(f"gap_width {self.gap_width} must exceed the agent diameter {2 * self.agent_radius}")
 
-    def shifted(self, offsets: Sequence[float]) -> "MazeLayout":
+    def shifted(self, offsets: Sequence[float]) -> MazeLayout:
         """Layout with gap centres moved by ``offsets`` [m] (clipped to keep the gap inside)."""
         off = as_finite_array(offsets, "offsets").reshape(-1)
         if off.shape[0] != len(self.gap_centers):
@@ -117,7 +118,7 @@ class MazeLayout:
         lo, hi = 0.5 * self.gap_width, self.height - 0.5 * self.gap_width
         return replace(self, gap_centers=tuple(float(np.clip(g + o, lo, hi)) for g, o in zip(self.gap_centers, off)))
 
-    def displacement(self, nominal: "MazeLayout") -> float:
+    def displacement(self, nominal: MazeLayout) -> float:
         """Gap displacement (Sec. 5.4.2): ``max_i |g_i - g_i^nominal| / g_i^nominal`` (fraction)."""
         return float(max(abs(a - b) / b for a, b in zip(self.gap_centers, nominal.gap_centers)))
 

@@ -78,7 +78,7 @@ class DiffusionConfig:
     translation_axes: tuple = (True, True, True)
     rotation: bool = True
 
-    def validated(self) -> "DiffusionConfig":
+    def validated(self) -> DiffusionConfig:
         axes = tuple(bool(a) for a in self.translation_axes)
         if len(axes) != 3:
             raise InputError(f"translation_axes must have 3 booleans (x, y, z), got {self.translation_axes}")

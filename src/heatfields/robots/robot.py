@@ -183,7 +183,7 @@ def sample_franka_configurations(robot: Robot, grid, n: int, rng, margin: float 
     """``(n, 7)`` random Panda configurations (within limits, 0.2 rad margin) whose flange lies
     in ``grid`` (a :class:`~heatfields.geometry.grid.Grid`) shrunk by ``margin`` [m] and whose
     wrist (frame 5) is above ``z = 0.1`` m (rejection sampling)."""
-    out = []
+    out: list = []
     while len(out) < n:
         qs = robot.chain.random_configurations(256, rng, margin=0.2)
         F = robot.chain.fk(qs)

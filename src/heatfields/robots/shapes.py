@@ -46,7 +46,7 @@ def poisson_disk_sample(capsules, spacing: float, rng=None, oversample: int = 30
     P = np.concatenate(cands)
     if len(caps) > 1 and not segments_only:
         inside = np.zeros(len(P), dtype=bool)
-        for i, c in enumerate(caps):
+        for c in caps:
             if c.radius == 0:
                 continue
             inside |= c.signed_distance(P) < -1e-9

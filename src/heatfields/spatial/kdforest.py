@@ -31,7 +31,10 @@ def _build_tree(pts: np.ndarray, leafsize: int):
     ``(box (m, 6), right (m,), start (m,), end (m,), perm (N,))``."""
     n = pts.shape[0]
     perm = np.arange(n)
-    box, right, start, end = [], [], [], []
+    box: list = []
+    right: list = []
+    start: list = []
+    end: list = []
     todo = [(0, n, -1)]  # (start, end, parent awaiting its right child)
     while todo:
         s, e, par = todo.pop()
@@ -74,7 +77,7 @@ class KDForest:
     sample: np.ndarray
 
     @classmethod
-    def build(cls, clouds: list[np.ndarray], leafsize: int = 16) -> "KDForest":
+    def build(cls, clouds: list[np.ndarray], leafsize: int = 16) -> KDForest:
         boxes, rights, starts, ends, roots, ptss, samples = [], [], [], [], [], [], []
         node_off = 0
         pt_off = 0

@@ -7,6 +7,8 @@ Both return Euclidean distances and int64 indices with the same shapes, always i
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 __all__ = ["KDTree", "SMALL_BATCH", "kdtree_backend"]
@@ -16,7 +18,7 @@ try:  # pragma: no cover - depends on the environment
 
     _BACKEND = "pykdtree"
 except Exception:  # pragma: no cover
-    _PyKDTree = None
+    _PyKDTree = None  # type: ignore[assignment,misc]
     _BACKEND = "scipy.cKDTree"
 
 
@@ -45,8 +47,8 @@ class KDTree:
         self.backend = backend or _BACKEND
         if self.backend != "pykdtree" or _PyKDTree is None:
             self.backend = "scipy.cKDTree"
-        self._pyk = None
-        self._ckd = None
+        self._pyk: Any = None
+        self._ckd: Any = None
 
     @property
     def n(self) -> int:

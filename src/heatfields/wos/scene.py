@@ -184,7 +184,7 @@ class Scene:
         covering_radius: Any = "auto",
         solid: bool = False,
         name: str | None = None,
-    ) -> "Scene":
+    ) -> Scene:
         """Add a boundary with Dirichlet ``data``; returns ``self`` (chainable).
 
         Args:
@@ -325,7 +325,7 @@ class Scene:
         """Raise :class:`GeometryError` for queries strictly inside a solid primitive."""
         for b in self.boundaries:
             if b.solid:
-                raise_first(b.shape.signed_distance(x) < 0, lambda i, n: GeometryError(
+                raise_first(b.shape.signed_distance(x) < 0, lambda i, n, b=b: GeometryError(
                     f"{n} query point(s) lie inside the solid boundary {b.name} (e.g. index "
                     f"{i}, {x[i].tolist()}); the field is not defined there. Move the queries or add it with "
                     "solid=False to solve on both sides"

@@ -77,7 +77,7 @@ class SurfaceErgodicConfig:
         if footprint_radius is not None:
             reject_renamed({"footprint_radius": footprint_radius}, "SurfaceErgodicConfig")
 
-    def replace(self, **options) -> "SurfaceErgodicConfig":
+    def replace(self, **options) -> SurfaceErgodicConfig:
         """A copy with ``options`` (field names) changed; a renamed one raises
         :class:`~heatfields.errors.RenamedArgumentError`, an unknown one InputError."""
         names = {f.name for f in dataclasses.fields(self)}

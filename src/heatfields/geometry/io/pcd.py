@@ -168,6 +168,6 @@ def write_pcd(path: Path, d: GeometryData, *, binary: bool = True, dtype: str = 
             for i in range(N):
                 s = " ".join(ff % v for v in num[i].tolist())
                 if rgb is not None:
-                    s += " %.9g" % float(rgb[i])
+                    s += f" {float(rgb[i]):.9g}"
                 lines.append(s)
             fh.write(("\n".join(lines) + "\n").encode("ascii"))

@@ -111,7 +111,7 @@ def _ply_binary_element(buf: memoryview, off: int, name, count, props, endian, p
         arr = np.frombuffer(buf, dtype=dt, count=count, offset=off)
         if all(np.all(arr[p + "__n"] == n) for p, n in first.items()):
             out = {}
-            for p, k, _, _ in props:
+            for p, _k, _, _ in props:
                 out[p] = arr[p]
             return out, off + need
     # general, variable-length records (e.g. mixed triangles and quads)
@@ -165,7 +165,7 @@ def _ply_ascii_elements(body: str, elements, path):
         rec = {p: [] for p, _, _, _ in props}
         try:
             for _ in range(count):
-                for p, k, t, _ in props:
+                for p, k, _t, _ in props:
                     if k == "scalar":
                         rec[p].append(float(toks[pos]))
                         pos += 1

@@ -8,9 +8,9 @@ and :func:`~heatfields.geometry.io.save` look formats up here, so a new format i
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 from ...errors import FileFormatError
 

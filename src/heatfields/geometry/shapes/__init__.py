@@ -45,7 +45,7 @@ from .catalogue import (
 from .cloud import ShapeCloud
 from .meshes import capsule_mesh, icosphere
 from .phantoms import Inclusion, phantom_inclusions, phantom_stiffness
-from .sampling import _fps_numpy, farthest_point_sampling
+from .sampling import _fps_numpy, farthest_point_sampling  # noqa: F401  (the numpy reference, for tests)
 from .targets import blob_target, x_target
 
 __all__ = [
