@@ -81,7 +81,7 @@ def write_text(path: str | os.PathLike, text: str) -> Path:
 def save_npz(path: str | os.PathLike, **arrays: np.ndarray) -> Path:
     """Save arrays as a compressed ``.npz`` atomically; returns the final path."""
     with atomic_path(path, suffix=".npz") as tmp:
-        np.savez_compressed(tmp, **arrays)
+        np.savez_compressed(tmp, **arrays)  # type: ignore[arg-type]  # numpy stubs type **kwds as bool
     return Path(path)
 
 

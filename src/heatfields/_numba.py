@@ -29,7 +29,7 @@ except ImportError:  # pragma: no cover
             return args[0]
         return lambda f: f
 
-    prange = range  # type: ignore[assignment,misc]
+    prange = range  # type: ignore[misc]
 
 
 def numba_status() -> str:

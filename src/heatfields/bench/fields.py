@@ -89,7 +89,7 @@ def _records(name: str, P: np.ndarray, quick: bool, keypoints="auto") -> list[Be
     t0 = time.perf_counter()
     scene = FieldScene([field])  # k-d trees, covering radius, enclosing ball
     add(f"workspace_setup[{name}]", n, 1e3 * (time.perf_counter() - t0), "ms")
-    field._scene = scene
+    field.scene = scene
     scene.query(X[:2], n_walks=256, rng=0)  # JIT / caches
     t1 = timeit(lambda: scene.query(X[:1], n_walks=256, rng=1), repeat=20 if quick else 50)
     t100 = timeit(lambda: scene.query(X, n_walks=256, rng=2), repeat=3 if quick else 5)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -95,10 +96,11 @@ def run_demo(out_dir="heatfields-out/demo", *, seed: int = 0, n_points: int = 30
         _log(verbose, f"[{time.perf_counter() - t_start:5.1f} s] {name}: {cloud.n_points} points")
         if ends is not None:  # elongated object: automatic end keypoints, long diffusion
             field = OrientationField(cloud, keypoints="auto", beta=1000.0)
-            kp = cloud.points[[field.auto.start, field.auto.goal]]
+            auto: Any = field.auto  # keypoints='auto' always records how they were found
+            kp = cloud.points[[auto.start, auto.goal]]
             d_end = np.linalg.norm(kp[:, None, :] - ends[None, :, :], axis=2).min(axis=1)
-            kp_info = {"kind": "auto", "start": field.auto.start, "goal": field.auto.goal,
-                       "elongation": field.auto.elongation, "distance_to_true_ends_m": d_end.tolist()}
+            kp_info = {"kind": "auto", "start": auto.start, "goal": auto.goal,
+                       "elongation": auto.elongation, "distance_to_true_ends_m": d_end.tolist()}
         else:  # open surface: its boundary is the start set, short diffusion (Table B.4)
             field = OrientationField(cloud, keypoints="boundary", beta=10.0)
             kp = cloud.points[field.keypoints.indices]
@@ -192,8 +194,10 @@ def run_demo(out_dir="heatfields-out/demo", *, seed: int = 0, n_points: int = 30
         sel = np.zeros_like(m)
         sel[::step, ::step] = True
         sel &= m
-        views[0].frame_origins = np.vstack([views[0].frame_origins, cmp.points[sel]])
-        views[0].frames = np.vstack([views[0].frames, cmp.frames["orientation diffusion"][sel]])
+        v0_origins: Any = views[0].frame_origins  # set above for this view
+        v0_frames: Any = views[0].frames
+        views[0].frame_origins = np.vstack([v0_origins, cmp.points[sel]])
+        views[0].frames = np.vstack([v0_frames, cmp.frames["orientation diffusion"][sel]])
         views[0].info["slice: nearest-frame / ours (mean neighbour angle)"] = round(cmp.ratio("nearest frame"), 2)
 
     header = ("<p>Diffused orientation fields (thesis Ch. 6) on procedural objects: point colour = geodesic progress "

@@ -34,6 +34,7 @@ transform -- by a DCT solve in ``O(N log N)``. The default picks the factorisati
 from __future__ import annotations
 
 import warnings
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -265,9 +266,9 @@ class ScreenedPoisson:
         A = ((self.k * C + self.decay * M) / grid.cell_volume).tocsr()
         self.A = A
         self.backend = None
-        self._chol = None
-        self._lu = None
-        self._dct_den = None
+        self._chol: Any = None
+        self._lu: Any = None
+        self._dct_den: Any = None
         if backend == "dct":
             lam = 0.0
             for ax, n in enumerate(grid.shape):
@@ -308,7 +309,7 @@ class ScreenedPoisson:
         b = rng.standard_normal(n)
         x = np.zeros(n)
         solver.solve(b, x)
-        res = np.linalg.norm(A @ x - b) / max(np.linalg.norm(b), 1e-300)
+        res = float(np.linalg.norm(A @ x - b)) / max(float(np.linalg.norm(b)), 1e-300)
         if not np.isfinite(res) or res > 1e-9:
             raise SolverError(f"cholespy residual {res:.2e} too large")
         return solver
@@ -341,4 +342,4 @@ class ScreenedPoisson:
         """Relative residual ``|(k C + decay M) u - M mu| / |M mu|`` (for tests and checks)."""
         u = self.grid.check_field(u).reshape(-1)
         b = self.grid.check_field(mu, "mu").reshape(-1)
-        return float(np.linalg.norm(self.A @ u - b) / max(np.linalg.norm(b), 1e-300))
+        return float(np.linalg.norm(self.A @ u - b)) / max(float(np.linalg.norm(b)), 1e-300)

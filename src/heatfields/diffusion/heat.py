@@ -32,10 +32,10 @@ def diffusion_time(geom, beta: float) -> float:
     if isinstance(geom, (int, float, np.floating)):
         h = check_positive(geom, "h")
     else:
-        h = getattr(geom, "h", None)
-        if h is None:
+        h_attr = getattr(geom, "h", None)
+        if h_attr is None:
             raise InputError(f"diffusion_time needs a geometry with a spacing h, got {type(geom).__name__}")
-        h = check_positive(h, "h")
+        h = check_positive(h_attr, "h")
     return beta * h * h
 
 
@@ -71,7 +71,7 @@ class HeatSolver:
         self.L = as_laplacian(laplacian)
         if (tau is None) == (beta is None):
             raise InputError("give exactly one of tau (absolute, m^2) and beta (tau = beta * h**2)")
-        self.tau = check_positive(tau, "tau") if tau is not None else diffusion_time(self.L.h, beta)
+        self.tau = check_positive(tau, "tau") if tau is not None else diffusion_time(self.L.h, float(beta))  # type: ignore[arg-type]
         self.beta = self.tau / self.L.h**2
         self.n_steps = check_int(n_steps, "n_steps", minimum=1)
         self.dt = self.tau / self.n_steps

@@ -23,6 +23,7 @@ __all__ = [
     "SMC",
     "SMCAgents",
 ]
+from . import surface, surface_baselines, wholebody  # noqa: E402
 from .surface import *  # noqa: E402,F401,F403  tactile ergodic control on point clouds (Ch. 4)
 from .surface_baselines import *  # noqa: E402,F401,F403
 from .wholebody import *  # noqa: E402,F401,F403

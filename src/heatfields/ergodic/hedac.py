@@ -29,6 +29,8 @@ constant speed along the gradient direction and keeps them in the domain by clam
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from .._validation import as_rng, check_int, check_positive
@@ -113,12 +115,12 @@ class HEDAC:
         self.source = self.target.copy()
         self.field = np.zeros(grid.shape)
         self._tmp = np.empty(grid.shape)
+        self._solver: Any = None  # ScreenedPoisson (stationary) or None
+        self._stepper: Any = None  # ExplicitDiffusion (non-stationary) or None
         if self.stationary:
             self._solver = ScreenedPoisson(grid, self.alpha, decay=1.0)
-            self._stepper = None
         else:
             self._stepper = ExplicitDiffusion(grid, self.alpha, dt=dt, decay=1.0, backend=backend)
-            self._solver = None
 
     @property
     def dt(self) -> float | None:

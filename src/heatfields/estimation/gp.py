@@ -31,6 +31,8 @@ both forms support exactly by carrying the posterior terms of ``y`` and of ``1``
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import scipy.linalg as sla
 
@@ -161,7 +163,7 @@ class HeatKernelGP:
         #: truncation indicator: weight of the highest kept mode, exp(-l^2 lam_max / 2)
         self.truncation = float(np.exp(-0.5 * self.lengthscale**2 * float(basis.eigenvalues[-1])))
         self._prior_var = np.einsum("ij,ij->i", self._F, self._F)
-        self._table = self._F @ self._F.T if self.form == "table" else None
+        self._table: Any = self._F @ self._F.T if self.form == "table" else None
         self.reset()
 
     # ------------------------------------------------------------------ kernel

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from typing import Any
 
 import numpy as np
 
@@ -172,7 +173,7 @@ def fig6_5(ctx: RunContext) -> dict:
     n_trials = 5 if ctx.quick else 50
     betas = (1.0, 10.0, 100.0, 1000.0)
     base = shapes.banana(2000 if ctx.quick else 3000)
-    e = base.ends
+    e: Any = base.ends  # a banana always has its two ends
     ref_field = OrientationField(base, keypoints=(e[0], e[1]), beta=1000.0)
     x0 = base.points[int(np.argmin(np.abs(ref_field.progress - 0.05)))]
     ref = surface_streamline(ref_field, x0, end=0.95, step=0.003)

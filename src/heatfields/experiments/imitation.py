@@ -197,7 +197,7 @@ def _explore(theta: float, steps: int, rng) -> dict:
     pol.reset()
     X = make_pose(p=curve[0, :3, 3])
     path = [X[:2, 3].copy()]
-    last = None
+    last: Any = None
     for _ in range(steps):
         last = pol.step(X, rng)
         X = X.copy()

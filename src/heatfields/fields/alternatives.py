@@ -48,7 +48,7 @@ def directed_keypoint_field(geom, indices, directions) -> OrientationField:
     F, sing = frames_from_directions(field_vec, cloud.normals, cloud.points)
     kp = Keypoints(idx, np.ones(idx.size), kind="weighted")
     out = OrientationField.from_surface_frames(cloud, F, keypoints=kp, singular=sing, kind="directed")
-    out.directions = field_vec
+    out.directions = field_vec  # type: ignore[attr-defined]  # extra read-out of this baseline
     return out
 
 

@@ -70,12 +70,13 @@ def grid_slice(center, u_axis, v_axis, extent: float | tuple[float, float], n: i
     if np.linalg.norm(v) < 1e-12:
         raise InputError("u_axis and v_axis must not be parallel")
     v = v / np.linalg.norm(v)
-    ex, ey = (extent, extent) if np.isscalar(extent) else extent
-    nx, ny = (n, n) if np.isscalar(n) else n
+    ex, ey = (extent, extent) if np.isscalar(extent) else tuple(extent)  # type: ignore[arg-type]
+    nx, ny = (n, n) if np.isscalar(n) else tuple(n)  # type: ignore[arg-type]
     nx = check_int(nx, "n", minimum=2)
     ny = check_int(ny, "n", minimum=2)
-    a = np.linspace(-check_positive(ex, "extent"), ex, nx)
-    b = np.linspace(-check_positive(ey, "extent"), ey, ny)
+    ex, ey = check_positive(ex, "extent"), check_positive(ey, "extent")
+    a = np.linspace(-ex, ex, nx)
+    b = np.linspace(-ey, ey, ny)
     B, A = np.meshgrid(b, a, indexing="ij")
     return c + A[..., None] * u + B[..., None] * v
 

@@ -35,7 +35,7 @@ def surface_streamline(field, x0, *, step: float | None = None, n_steps: int = 4
     P, N, F = field.cloud.points, field.cloud.normals, field.surface_frames
     tree = field.cloud.tree  # one-point queries go to scipy (spatial.SMALL_BATCH)
     track_progress = field.keypoints is not None
-    prog = field.progress if track_progress else None
+    prog = field.progress if track_progress else np.zeros(0)
     i = int(tree.query(X, k=1)[1])
     x = X - np.dot(X - P[i], N[i]) * N[i]
     out = [x.copy()]

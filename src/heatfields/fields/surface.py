@@ -370,6 +370,16 @@ class OrientationField:
             self._scene = FieldScene([self])
         return self._scene
 
+    @scene.setter
+    def scene(self, scene) -> None:
+        """Use a prepared :class:`~heatfields.fields.FieldScene` (e.g. one built with other
+        surfaces or timed separately) for this field's workspace queries."""
+        from .scene import FieldScene
+
+        if not isinstance(scene, FieldScene):
+            raise InputError(f"scene must be a heatfields FieldScene, got {type(scene).__name__}")
+        self._scene = scene
+
     def frames(self, x, n_walks: int = 256, rng=None) -> np.ndarray:
         """Workspace frames ``(Q, 3, 3)`` at query points ``x`` ``(Q, 3)`` [m] by Walk on Spheres
         (Sec. 6.2.3): the Markley mean of the surface frames where the walks exit.

@@ -503,13 +503,14 @@ def _orient_faces(V: np.ndarray, F: np.ndarray):
                                 shape=(1, nF)), None]], format="csr")
     order, pred = sp.csgraph.breadth_first_order(S, nF, directed=True, return_predecessors=True)
     child = order[1:]
-    pred_all = np.arange(nF)
+    pred_all = np.arange(nF)  # int predecessor indices
     relp = np.ones(nF)
     inner = child[pred[child] != nF]
     pred_all[inner] = pred[inner]
     if inner.size:
         relp[inner] = np.asarray(A[inner, pred[inner]]).ravel() - 2.0
-    s, p = relp, pred_all
+    s: np.ndarray = relp  # relative permeability (float)
+    p: np.ndarray = pred_all  # predecessor (int)
     for _ in range(int(np.ceil(np.log2(max(nF, 2)))) + 1):
         s = s * s[p]
         p = p[p]
@@ -517,12 +518,12 @@ def _orient_faces(V: np.ndarray, F: np.ndarray):
     flip = s < 0
     Fo[flip] = Fo[flip][:, [0, 2, 1]]
     # outward per connected piece: sum_f A_f n_f . (c_f - c_piece) > 0
-    a, n = triangle_areas_normals(V, Fo)
+    a, fn = triangle_areas_normals(V, Fo)
     cen = V[Fo].mean(axis=1)
     w = np.bincount(labels, weights=a, minlength=n_comp)
-    cc = np.stack([np.bincount(labels, weights=a * cen[:, k], minlength=n_comp) for k in range(3)], axis=1)
+    cc: np.ndarray = np.stack([np.bincount(labels, weights=a * cen[:, k], minlength=n_comp) for k in range(3)], axis=1)
     cc = cc / np.where(w > 0, w, 1.0)[:, None]
-    score = np.bincount(labels, weights=a * _dot(n, cen - cc[labels]), minlength=n_comp)
+    score = np.bincount(labels, weights=a * _dot(fn, cen - cc[labels]), minlength=n_comp)
     diag = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
     inward = (score < -1e-9 * w * diag)[labels]  # flat or single-face pieces (score ~ 0) stay as given
     Fo[inward] = Fo[inward][:, [0, 2, 1]]

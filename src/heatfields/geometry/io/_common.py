@@ -68,6 +68,8 @@ def _colors_to_uint8(c) -> np.ndarray:
     if c.dtype == np.uint8:
         return c
     f = _colors_to_float(c)
+    if f is None:
+        raise InputError("colours are required here")
     return np.round(f * 255.0).astype(np.uint8)
 
 

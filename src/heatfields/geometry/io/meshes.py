@@ -32,7 +32,8 @@ def _read_trimesh(path: Path, file_type: str, merge: bool) -> GeometryData:
     F = np.array(m.faces, dtype=np.int64).reshape(-1, 3)
     _check_faces(F, V.shape[0], path)
     colors = None
-    vc = getattr(m.visual, "vertex_colors", None) if m.visual.kind == "vertex" else None
+    visual = getattr(m, "visual", None)
+    vc = getattr(visual, "vertex_colors", None) if getattr(visual, "kind", None) == "vertex" else None
     if vc is not None and len(vc) == V.shape[0]:
         colors = np.asarray(vc)[:, :3].astype(np.uint8)
     return GeometryData(V, None, colors, F if F.shape[0] else None, {}, file_type, str(path))

@@ -78,4 +78,4 @@ def write_npz(path: Path, d: GeometryData) -> None:
         if k not in arrs:
             arrs[k] = np.asarray(v)
     with atomic_path(path, suffix=".npz") as tmp:
-        np.savez_compressed(tmp, **arrs)
+        np.savez_compressed(tmp, **arrs)  # type: ignore[arg-type]  # numpy stubs type **kwds as bool

@@ -58,11 +58,11 @@ def capsule_mesh(radius: float = 0.02, length: float = 0.1, *, n_around: int = 3
         th = k * (np.pi / 2) / nc
         rings.append((r * np.sin(th), L / 2 + r * np.cos(th)))
     phi = 2 * np.pi * np.arange(na) / na
-    V = [np.array([[0.0, 0.0, -L / 2 - r]])]
+    rows = [np.array([[0.0, 0.0, -L / 2 - r]])]
     for rr, z in rings:
-        V.append(np.stack([rr * np.cos(phi), rr * np.sin(phi), np.full(na, z)], axis=1))
-    V.append(np.array([[0.0, 0.0, L / 2 + r]]))
-    V = np.vstack(V)
+        rows.append(np.stack([rr * np.cos(phi), rr * np.sin(phi), np.full(na, z)], axis=1))
+    rows.append(np.array([[0.0, 0.0, L / 2 + r]]))
+    V = np.vstack(rows)
     nr = len(rings)
     top = V.shape[0] - 1
     j = np.arange(na)

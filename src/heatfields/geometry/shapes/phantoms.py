@@ -79,8 +79,8 @@ def _u_distance(xy: np.ndarray, c: np.ndarray) -> np.ndarray:
             ((cx - w / 2, cy), (cx + w / 2, cy)),
             ((cx + w / 2, cy), (cx + w / 2, cy + h))]
     d = np.full(xy.shape[0], np.inf)
-    for a, b in segs:
-        a, b = np.array(a), np.array(b)
+    for sa, sb in segs:
+        a, b = np.array(sa), np.array(sb)
         ab = b - a
         t = np.clip((xy - a) @ ab / (ab @ ab), 0.0, 1.0)
         d = np.minimum(d, np.linalg.norm(xy - (a + t[:, None] * ab), axis=1))
