@@ -1,4 +1,9 @@
-"""``heatfields reproduce NAME [--quick] [--out DIR] [--seed S]``."""
+"""``heatfields reproduce NAME [--quick] [--out DIR] [--seed S] [--workers N [--scheduler ADDR]]``.
+
+With ``--workers`` (or ``--scheduler``) an experiment that defines a sweep runs through
+:mod:`heatfields.sweep`: one record per unit under ``OUT/NAME/records``, resumable, with
+``aggregate.csv`` / ``aggregate.md`` (mean, std, 95% CI, the thesis's numbers) and its figure.
+"""
 
 from __future__ import annotations
 
@@ -12,6 +17,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--quick", action="store_true", help="CI-sized run instead of the thesis scale")
     p.add_argument("--out", type=Path, default=Path("heatfields-out/reproduce"), help="output folder")
     p.add_argument("--seed", type=int, default=0, help="root random seed")
+    from .sweep import add_execution_args
+
+    add_execution_args(p, None)
     p.set_defaults(func=_run)
 
 
@@ -24,7 +32,17 @@ def _run(args) -> int:
             doc = (fn.__doc__ or "").strip().splitlines()
             print(f"{name:12s} {doc[0] if doc else ''}")
         return 0
-    summary = run_experiment(args.name, args.out, quick=args.quick, seed=args.seed, progress=progress_enabled())
+    if args.workers is not None or args.scheduler:
+        from ..errors import InputError
+        from ..sweep import builtin_spec
+        from .sweep import run_and_report
+
+        if args.seed != 0:
+            raise InputError("--seed does not apply to a sweep (its seeds are the sweep's units); leave it out")
+        spec = builtin_spec(args.name, quick=args.quick)
+        return run_and_report(spec, Path(args.out) / args.name, args)
+    summary = run_experiment(args.name, args.out, quick=args.quick, seed=args.seed,
+                             progress=progress_enabled() and not args.quiet)
     print(f"{args.name}: wrote {Path(args.out) / args.name} ({len(summary['files'])} files)")
     for k, v in summary.items():
         if k not in ("files", "experiment") and isinstance(v, (int, float, str, bool)):

@@ -6,6 +6,11 @@ mapping a name such as ``"fig3.3"`` to a function. The function receives a
 tables and figures through the context, and returns a JSON-serialisable summary, which the
 runner stores as ``summary.json``. Sweeps call :meth:`RunContext.cached` per unit of work so
 that an interrupted run resumes where it stopped.
+
+A module may also define ``SWEEPS: dict[str, SweepDef]``: the experiment split into
+independent units ``task(params, seed) -> {metric: value}`` over a parameter grid, which
+:mod:`heatfields.sweep` runs in parallel (``heatfields reproduce NAME --workers N``) with one
+record per unit and confidence intervals per cell.
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ import numpy as np
 from .._io import save_figure, save_npz, to_jsonable, write_json, write_text
 from ..errors import InputError
 
-__all__ = ["RunContext", "registry", "run_experiment"]
+__all__ = ["RunContext", "SweepDef", "registry", "sweep_registry", "run_experiment"]
 
 
 @dataclass
@@ -77,6 +82,47 @@ class RunContext:
     def _record(self, p: Path) -> Path:
         self.files.append(p.name)
         return p
+
+
+@dataclass(frozen=True)
+class SweepDef:
+    """An experiment as a grid of independent units (see :mod:`heatfields.sweep`).
+
+    Attributes:
+        task: module-level function ``task(params: dict, seed: int) -> dict`` returning the
+            metrics of one unit (JSON-serialisable; scalars are aggregated, lists are kept in the
+            record for figures). It must be deterministic in ``(params, seed)``.
+        grid: parameter name -> list of values; the cells are their Cartesian product.
+        seeds: seeds run in every cell (e.g. initial configurations, layouts, runs).
+        metrics: names of the scalar results aggregated per cell (mean, std, 95% CI).
+        fixed: parameters passed to every unit (part of its identity, not of its cell).
+        quick: overrides for a CI-sized run: any of ``grid``, ``seeds``, ``fixed``.
+        thesis: the thesis's numbers, a list of ``{param: value, ..., metric: shown value}``.
+        figure: optional ``figure(rows, records, out_dir) -> list[Path]`` drawing the result
+            from the aggregate rows and the ok records.
+        doc: one line describing the sweep.
+    """
+
+    task: Callable[[dict, int], dict]
+    grid: dict
+    seeds: tuple
+    metrics: tuple
+    fixed: dict = field(default_factory=dict)
+    quick: dict = field(default_factory=dict)
+    thesis: tuple = ()
+    figure: Callable | None = None
+    doc: str = ""
+
+
+def sweep_registry() -> dict[str, SweepDef]:
+    """Every experiment that defines a sweep (``SWEEPS`` in its module), by name."""
+    out: dict[str, SweepDef] = {}
+    for info in pkgutil.iter_modules(__path__):
+        if info.name.startswith("_"):
+            continue
+        mod = importlib.import_module(f"{__name__}.{info.name}")
+        out.update(getattr(mod, "SWEEPS", {}))
+    return out
 
 
 def registry() -> dict[str, Callable[[RunContext], dict]]:

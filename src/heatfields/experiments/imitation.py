@@ -465,3 +465,81 @@ EXPERIMENTS = {
     "fig5.9": fig5_9,
     "fig5.10": fig5_10,
 }
+
+
+# ------------------------------------------------------------------ sweep (Fig. 5.9)
+from . import SweepDef  # noqa: E402
+
+_MAZE_FIXTURE: dict = {}
+_MAZE_BINS = (0.0, 0.05, 0.1, 0.15, 0.2, 0.3, np.inf)
+
+
+def _seed_rng(*keys: int) -> np.random.Generator:
+    """The generator ``RunContext(seed=0).rng(*keys)`` gives, without a context."""
+    return np.random.default_rng(np.random.SeedSequence([0, *[int(k) for k in keys]]))
+
+
+def sweep_fig5_9(params: dict, seed: int) -> dict:
+    """One Fig. 5.9 unit: ``params["method"]`` ("ours", "replay", "smc") on maze layout ``seed``.
+
+    Layout ``seed`` and the episode's generator are those of ``reproduce fig5.9`` (layouts are
+    drawn one after the other from one generator, so layout ``i`` does not depend on how many
+    are drawn). Returns ``success``, the completion ``steps`` (None when not successful) and
+    the layout's gap ``displacement``.
+    """
+    if params["method"] not in ("ours", "replay", "smc"):
+        raise ValueError(f"unknown method {params['method']!r}; choose ours, replay or smc")
+    if "v" not in _MAZE_FIXTURE:  # the demonstrations, once per worker process
+        nominal = MazeLayout()
+        _MAZE_FIXTURE["v"] = (nominal, maze_demonstrations(nominal, 5, rng=_seed_rng(4, 0)))
+    nominal, ds = _MAZE_FIXTURE["v"]
+    layout = sample_layouts(nominal, int(seed) + 1, sigma=params["sigma"], rng=_seed_rng(4, 1))[int(seed)]
+    r = _maze_run(params["method"], layout, ds, int(params["max_steps"]), _seed_rng(4, 2, seed))
+    return {"success": r["success"], "steps": r["steps"] if r["success"] else None,
+            "displacement": float(layout.displacement(nominal))}
+
+
+def _sweep_fig5_9_figure(rows, records, out_dir):
+    """Success rate and completion time against the gap displacement, per method."""
+    from .._io import save_figure
+
+    plt = _plt()
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
+    edges = np.asarray(_MAZE_BINS)
+    for m, c in zip(("ours", "replay", "smc"), ("tab:green", "tab:red", "tab:blue")):
+        recs = [r for r in records if r["cell"]["method"] == m]
+        if not recs:
+            continue
+        d = np.array([r["metrics"]["displacement"] for r in recs])
+        s = np.array([r["metrics"]["success"] for r in recs], dtype=float)
+        st = np.array([np.nan if r["metrics"]["steps"] is None else r["metrics"]["steps"] for r in recs], dtype=float)
+        mids, rate, steps = [], [], []
+        for lo, hi in zip(edges[:-1], edges[1:]):
+            sel = (d >= lo) & (d < hi)
+            if sel.any():
+                mids.append(0.5 * (lo + min(hi, 0.4)))
+                rate.append(s[sel].mean())
+                ok = st[sel][np.isfinite(st[sel])]
+                steps.append(ok.mean() if ok.size else np.nan)
+        ax[0].plot(mids, rate, "o-", color=c, label=f"{m} (n={len(recs)})")
+        ax[1].plot(mids, steps, "o-", color=c, label=m)
+    ax[0].set_xlabel("gap displacement")
+    ax[0].set_ylabel("success rate")
+    ax[0].legend()
+    ax[1].set_xlabel("gap displacement")
+    ax[1].set_ylabel("completion time [steps]")
+    return [save_figure(fig, out_dir / "fig5_9_sweep.png")]
+
+
+SWEEPS = {
+    "fig5.9": SweepDef(
+        task=sweep_fig5_9,
+        grid={"method": ["ours", "replay", "smc"]},
+        seeds=tuple(range(50)),
+        metrics=("success", "steps", "displacement"),
+        fixed={"max_steps": 1000, "sigma": 0.05},
+        quick={"seeds": tuple(range(6))},
+        figure=_sweep_fig5_9_figure,
+        doc="maze with shifted gaps, 50 layouts x 3 methods (Fig. 5.9)",
+    ),
+}

@@ -234,3 +234,85 @@ def fig46(ctx: RunContext) -> dict:
 
 
 EXPERIMENTS = {"table4.1": table41, "fig4.5": fig45, "fig4.6": fig46}
+
+
+# ------------------------------------------------------------------------------ sweep (Table 4.1)
+from . import SweepDef  # noqa: E402
+
+#: The alphas of Table 4.1 (the index of alpha keys its runs' generators, as in ``table41``).
+TABLE41_ALPHAS = tuple(round(0.1 * i, 1) for i in range(9))
+_SWEEP_REFERENCE: dict = {}
+
+
+def sweep_table41(params: dict, seed: int) -> dict:
+    """One Table 4.1 unit: run ``seed`` of the exploration with ``params["alpha"]`` at
+    ``params["scale"]`` ("quick" or "full"); the same generator as ``reproduce table4.1``."""
+    from ..estimation.explore import explore
+
+    alpha = params["alpha"]
+    if alpha not in TABLE41_ALPHAS:
+        raise ValueError(f"alpha {alpha!r} is not one of Table 4.1's {TABLE41_ALPHAS}")
+    if params["scale"] not in ("quick", "full"):
+        raise ValueError(f"scale must be 'quick' or 'full', got {params['scale']!r}")
+    sc = _scale(params["scale"] == "quick")
+    cloud, truth, basis = phantom_setup("gaussian_dimple", sc["n_points"], sc["n_eigs"])
+    if params["scale"] not in _SWEEP_REFERENCE:  # once per worker process, like table41 does once
+        _SWEEP_REFERENCE[params["scale"]] = _reference(_config(sc), cloud, truth, basis)
+    rng = np.random.default_rng(np.random.SeedSequence([0, 41, TABLE41_ALPHAS.index(alpha), int(seed)]))
+    r = explore(cloud, truth, _config(sc, alpha=alpha), basis=basis, rng=rng, reference=_SWEEP_REFERENCE[params["scale"]])
+    s = r.summary()
+    return {"final_metric": s["final_metric"], "final_rmse": s["final_rmse"], "t_stop": s["t_stop"],
+            "converged": s["stop_reason"] == "rmse", "final_rmse_truth": s["final_rmse_truth"],
+            "n_samples": s["n_samples"]}
+
+
+def _sweep_table41_figure(rows, records, out_dir):
+    """Convergence time, RMSE and ergodic metric against alpha: mean with 95% CI bars."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .._io import save_figure
+
+    fig, ax = plt.subplots(1, 3, figsize=(13, 3.6))
+    for axi, (k, lab) in zip(ax, [("t_stop", "convergence time [s]"), ("final_rmse", "RMSE [kPa]"),
+                                  ("final_metric", "ergodic metric")]):
+        sel = [r for r in rows if r["metric"] == k and r["mean"] is not None]
+        a = np.array([r["alpha"] for r in sel])
+        m = np.array([r["mean"] for r in sel])
+        lo = np.array([r["mean"] - r["ci_low"] if r["ci_low"] is not None else 0.0 for r in sel])
+        axi.errorbar(a, m, yerr=lo, marker="o", capsize=3, label="sweep (95% CI)")
+        th = [(r["alpha"], float(str(r["thesis"]).split("±")[0])) for r in sel if r["thesis"] is not None]
+        if th:
+            axi.plot(*zip(*th), "x--", color="gray", label="thesis")
+        axi.set_xlabel("alpha (Eq. 4.31)")
+        axi.set_ylabel(lab)
+        axi.grid(alpha=0.3)
+        axi.legend(fontsize=8)
+    n = max((r["n"] for r in rows), default=0)
+    fig.suptitle(f"Table 4.1 sweep: up to {n} runs per alpha")
+    return [save_figure(fig, out_dir / "table4.1_sweep.png")]
+
+
+_THESIS_41 = [  # Table 4.1 of the thesis: mean ± std over 50 runs
+    (0.0, "0.094 ± 0.009", "2.02 ± 0.28", "344 ± 42"), (0.1, "0.112 ± 0.012", "1.91 ± 0.09", "243 ± 51"),
+    (0.2, "0.141 ± 0.036", "1.90 ± 0.10", "136 ± 55"), (0.3, "0.148 ± 0.028", "1.93 ± 0.04", "112 ± 29"),
+    (0.4, "0.145 ± 0.019", "1.89 ± 0.07", "108 ± 16"), (0.5, "0.134 ± 0.014", "1.92 ± 0.06", "134 ± 17"),
+    (0.6, "0.124 ± 0.019", "1.93 ± 0.06", "182 ± 27"), (0.7, "0.115 ± 0.017", "1.98 ± 0.02", "249 ± 32"),
+    (0.8, "0.115 ± 0.026", "3.14 ± 1.92", "384 ± 21"),
+]
+
+SWEEPS = {
+    "table4.1": SweepDef(
+        task=sweep_table41,
+        grid={"alpha": list(TABLE41_ALPHAS)},
+        seeds=tuple(range(_scale(False)["runs"])),
+        metrics=("final_metric", "final_rmse", "t_stop", "converged"),
+        fixed={"scale": "full"},
+        quick={"seeds": tuple(range(_scale(True)["runs"])), "fixed": {"scale": "quick"}},
+        thesis=tuple({"alpha": a, "final_metric": e, "final_rmse": r, "t_stop": t} for a, e, r, t in _THESIS_41),
+        figure=_sweep_table41_figure,
+        doc="alpha sweep of the tactile exploration, 50 runs x 9 alphas (Table 4.1)",
+    ),
+}

@@ -14,6 +14,7 @@ units of the sensing links' size (see :mod:`heatfields.robots.wholebody`). The t
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import asdict, dataclass
 
@@ -566,3 +567,76 @@ def fig3_5(ctx: RunContext) -> dict:
 
 
 EXPERIMENTS = {"fig3.3": fig3_3, "fig3.4": fig3_4, "fig3.5": fig3_5}
+
+
+# =============================================================================== sweep (Fig. 3.3)
+from . import SweepDef  # noqa: E402
+
+
+@functools.lru_cache(maxsize=2)
+def _planar_fixture(n_steps: int):
+    cfg = PlanarConfig(n_steps=n_steps)
+    grid, _ = planar_setup(cfg)
+    return cfg, planar_targets(grid)
+
+
+def sweep_fig3_3(params: dict, seed: int) -> dict:
+    """One Fig. 3.3 unit: ``params["method"]`` on ``params["target"]`` from initial configuration
+    ``seed`` (the same ``q0`` as ``reproduce fig3.3`` draws for configuration ``seed``).
+
+    Returns the normalised ergodicity (Eq. 3.14) at mid-run and at the end, and its curve.
+    """
+    if params["method"] not in METHODS:
+        raise ValueError(f"unknown method {params['method']!r}; choose one of {METHODS}")
+    cfg, targets = _planar_fixture(int(params.get("n_steps", PlanarConfig.n_steps)))
+    if params["target"] not in targets:
+        raise ValueError(f"unknown target {params['target']!r}; choose one of {sorted(targets)}")
+    q0 = np.random.default_rng(np.random.SeedSequence([0, int(seed)])).uniform(-np.pi, np.pi, 3)
+    r = run_planar(params["method"], targets[params["target"]], q0, cfg)
+    mid = len(r["steps"]) // 2 - 1
+    return {"eps_mid": r["ergodicity"][mid], "eps_final": r["ergodicity"][-1], "steps": r["steps"],
+            "ergodicity": r["ergodicity"]}
+
+
+def _sweep_fig3_3_figure(rows, records, out_dir):
+    """Mean normalised ergodicity over time with its t-based 95% band, per method and target."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from scipy.stats import t as student_t
+
+    from .._io import save_figure
+
+    tnames = [tn for tn in ("diffuse", "fine") if any(r["cell"]["target"] == tn for r in records)]
+    fig, axs = plt.subplots(1, len(tnames), figsize=(6 * len(tnames), 4.5), squeeze=False)
+    for ax, tname in zip(axs[0], tnames):
+        for m in METHODS:
+            curves = [r["metrics"]["ergodicity"] for r in records if r["cell"] == {"method": m, "target": tname}]
+            if not curves:
+                continue
+            steps = next(r["metrics"]["steps"] for r in records if r["cell"]["target"] == tname)
+            arr = np.asarray(curves, dtype=float)
+            mean = arr.mean(0)
+            half = (student_t.ppf(0.975, len(arr) - 1) * arr.std(0, ddof=1) / np.sqrt(len(arr))
+                    if len(arr) > 1 else np.zeros_like(mean))
+            ax.plot(steps, mean, label=f"{LABELS[m]} (n={len(arr)})")
+            ax.fill_between(steps, mean - half, mean + half, alpha=0.2)
+        ax.set_xlabel("time step")
+        ax.set_ylabel("normalised ergodicity (Eq. 3.14)")
+        ax.set_title(f"{tname} target: mean and 95% CI")
+        ax.legend(fontsize=8)
+    return [save_figure(fig, out_dir / "fig3_3_sweep.png")]
+
+
+SWEEPS = {
+    "fig3.3": SweepDef(
+        task=sweep_fig3_3,
+        grid={"target": ["diffuse", "fine"], "method": list(METHODS)},
+        seeds=tuple(range(PlanarConfig.n_configs)),
+        metrics=("eps_mid", "eps_final"),
+        quick={"seeds": tuple(range(6))},
+        figure=_sweep_fig3_3_figure,
+        doc="planar 3-link arm, 100 initial configurations x 4 methods x 2 targets (Fig. 3.3)",
+    ),
+}

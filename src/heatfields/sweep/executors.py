@@ -1,0 +1,275 @@
+"""Where the units run: in this process, in a process pool, or on Dask.
+
+Every executor maps ``(key, task, params, seed)`` items to outcomes through :func:`run_unit`,
+which never raises for an ordinary exception of the task: it returns ``{"status": "failed",
+"error", "traceback"}`` so that one bad unit cannot take the others down. A worker that dies
+(``os._exit``, a segfault, the OOM killer) is reported as a failed attempt of the units it held.
+
+Workers run one thread each: ``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS``,
+``MKL_NUM_THREADS`` and ``NUMBA_NUM_THREADS`` are set to 1 (see :func:`worker_env`) in the
+environment the worker processes are *spawned* with, so they apply before numpy and numba are
+imported there; ``NUMBA_CACHE_DIR`` points all workers at one compiled-kernel cache.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import socket
+import time
+import traceback
+from pathlib import Path
+from typing import Callable, Iterable, Iterator
+
+from .._io import to_jsonable
+from ..errors import InputError, MissingDependencyError
+
+__all__ = ["run_unit", "worker_env", "SerialExecutor", "ProcessExecutor", "DaskExecutor", "make_executor",
+           "have_dask"]
+
+Item = tuple  # (key, task, params, seed)
+
+
+def run_unit(task: Callable[[dict, int], dict], params: dict, seed: int) -> dict:
+    """Run one unit and return its outcome (never raises an ``Exception`` of the task)."""
+    t0 = time.perf_counter()
+    worker = f"{socket.gethostname()}:{os.getpid()}"
+    try:
+        out = task(dict(params), int(seed))
+        if not isinstance(out, dict):
+            raise TypeError(f"task returned {type(out).__name__}, expected a dict of metrics")
+        metrics = to_jsonable(out)
+    except Exception as exc:  # noqa: BLE001 - recorded, the sweep goes on
+        return {"status": "failed", "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(),
+                "seconds": time.perf_counter() - t0, "worker": worker}
+    return {"status": "ok", "metrics": metrics, "seconds": time.perf_counter() - t0, "worker": worker}
+
+
+def _died(exc: BaseException) -> dict:
+    return {"status": "failed", "error": f"worker lost: {type(exc).__name__}: {exc}", "traceback": "",
+            "seconds": float("nan"), "worker": ""}
+
+
+def numba_cache_dir() -> str:
+    """The compiled-kernel cache shared by workers: ``$NUMBA_CACHE_DIR`` or a user cache folder."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return os.environ["NUMBA_CACHE_DIR"]
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return str(Path(base) / "heatfields" / "numba")
+
+
+def worker_env(threads: int = 1) -> dict[str, str]:
+    """Environment of a worker process: ``threads`` BLAS/OpenMP/numba threads, shared numba cache."""
+    n = str(int(threads))
+    return {"OMP_NUM_THREADS": n, "OPENBLAS_NUM_THREADS": n, "MKL_NUM_THREADS": n, "NUMBA_NUM_THREADS": n,
+            "NUMBA_CACHE_DIR": numba_cache_dir()}
+
+
+@contextlib.contextmanager
+def _environ(env: dict[str, str]):
+    """Set ``env`` in ``os.environ`` while child processes are spawned; restore it after."""
+    old = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _init_worker(env: dict[str, str]) -> None:
+    os.environ.update(env)
+
+
+class SerialExecutor:
+    """Units one after the other in this process (no extra dependency, easiest to debug)."""
+
+    name = "serial"
+    workers = 1
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def run(self, items: Iterable[Item]) -> Iterator[tuple[Item, dict]]:
+        for item in items:
+            yield item, run_unit(*item[1:])
+
+
+class ProcessExecutor:
+    """A ``concurrent.futures.ProcessPoolExecutor`` of ``workers`` spawned processes."""
+
+    name = "process"
+
+    def __init__(self, workers: int):
+        self.workers = int(workers)
+        self.env = worker_env()
+        self._pool = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+        return False
+
+    def _new_pool(self):
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_init_worker, initargs=(self.env,))
+
+    def run(self, items: Iterable[Item]) -> Iterator[tuple[Item, dict]]:
+        from concurrent.futures import as_completed
+        from concurrent.futures.process import BrokenProcessPool
+
+        items = list(items)
+        if not items:
+            return
+        if self._pool is None:
+            self._pool = self._new_pool()
+        with _environ(self.env):  # workers start on demand during submit: they inherit env
+            futs = {self._pool.submit(run_unit, *it[1:]): it for it in items}
+        broken = False
+        for fut in as_completed(futs):
+            try:
+                out = fut.result()
+            except BrokenProcessPool as exc:
+                broken = True
+                out = _died(exc)
+            yield futs[fut], out
+        if broken:  # a worker died: every unit in flight failed this attempt; start afresh
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
+
+
+def have_dask() -> bool:
+    """True when ``dask.distributed`` (the ``sweep`` extra) is importable."""
+    import importlib.util
+
+    return importlib.util.find_spec("distributed") is not None
+
+
+class DaskExecutor:
+    """Dask: a ``LocalCluster(workers, threads_per_worker=1)`` or an existing scheduler.
+
+    With ``address`` the workers belong to someone else (``dask worker``, dask-jobqueue on
+    SLURM): start them with one thread (``--nthreads 1``) and the variables of
+    :func:`worker_env` exported; they are also set on each worker at registration, which
+    reaches numba and code reading them lazily but not an already loaded BLAS.
+    """
+
+    name = "dask"
+
+    def __init__(self, workers: int = 2, address: str | None = None):
+        if not have_dask():
+            raise MissingDependencyError("Dask execution needs dask.distributed: pip install 'heatfields[sweep]' "
+                                         "(or run with --workers 1, or without the extra for a process pool)")
+        self.workers = int(workers)
+        self.address = address
+        self.env = worker_env()
+        self.client = None
+        self.cluster = None
+
+    def __enter__(self):
+        import dask
+        from distributed import Client, LocalCluster
+
+        if self.address:
+            try:
+                self.client = Client(self.address, timeout="20s")
+            except (OSError, TimeoutError) as exc:
+                raise InputError(f"cannot reach the Dask scheduler at {self.address!r}: {exc}") from None
+            self.client.register_plugin(_env_plugin(self.env), name="heatfields-sweep-env")
+            self.workers = max(1, len(self.client.scheduler_info().get("workers", {})))
+        else:
+            pre = {f"distributed.nanny.pre-spawn-environ.{k}": v for k, v in self.env.items()}
+            with dask.config.set(pre):
+                snapshot = dict(os.environ)
+                self.cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
+                                            dashboard_address=None, silence_logs=40, env=self.env)
+                # the nanny writes the pre-spawn variables into this process; undo that here
+                for k in self.env:
+                    if k in snapshot:
+                        os.environ[k] = snapshot[k]
+                    else:
+                        os.environ.pop(k, None)
+            self.client = Client(self.cluster)
+        return self
+
+    def __exit__(self, *exc):
+        if self.client is not None:
+            self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+        self.client = self.cluster = None
+        return False
+
+    def run(self, items: Iterable[Item]) -> Iterator[tuple[Item, dict]]:
+        from distributed import as_completed
+
+        items = list(items)
+        futs = {}
+        for it in items:
+            f = self.client.submit(run_unit, *it[1:], pure=False, key=f"sweep-{it[0]}-{time.monotonic_ns()}")
+            futs[f.key] = (f, it)
+        try:
+            for fut in as_completed([f for f, _ in futs.values()]):
+                try:
+                    out = fut.result()
+                except Exception as exc:  # noqa: BLE001 - KilledWorker, lost connection
+                    out = _died(exc)
+                yield futs[fut.key][1], out
+        finally:
+            self.client.cancel([f for f, _ in futs.values()])
+
+
+def _env_plugin_setup(env):
+    os.environ.update(env)
+    try:
+        import numba
+
+        numba.set_num_threads(min(int(env["NUMBA_NUM_THREADS"]), numba.config.NUMBA_NUM_THREADS))
+    except (ImportError, ValueError):  # pragma: no cover
+        pass
+
+
+def _env_plugin(env):
+    """A WorkerPlugin setting ``env`` on every worker, present and future (pickled by value)."""
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class EnvPlugin(WorkerPlugin):
+        def setup(self, worker):
+            _env_plugin_setup(env)
+
+    return EnvPlugin()
+
+
+def make_executor(workers: int = 1, scheduler: str | None = None, kind: str = "auto"):
+    """The executor for ``workers`` and ``scheduler``.
+
+    ``kind="auto"``: Dask when ``scheduler`` is given or ``workers > 1`` and the extra is
+    installed, a process pool when ``workers > 1`` without it, else serial. ``kind`` may force
+    ``"serial"``, ``"process"`` or ``"dask"``.
+    """
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise InputError(f"--workers must be an integer >= 1, got {workers!r}")
+    if kind not in ("auto", "serial", "process", "dask"):
+        raise InputError(f"unknown executor {kind!r}; choose auto, serial, process or dask")
+    if scheduler and kind not in ("auto", "dask"):
+        raise InputError(f"--scheduler needs the Dask executor, not {kind!r}")
+    if kind == "dask" or scheduler:
+        return DaskExecutor(workers, scheduler)
+    if kind == "serial" or (kind == "auto" and workers == 1):
+        return SerialExecutor()
+    if kind == "process" or not have_dask():
+        return ProcessExecutor(workers)
+    return DaskExecutor(workers)
