@@ -20,12 +20,15 @@ import pytest
 
 from heatfields.errors import HeatfieldsError, InputError
 from heatfields.sweep import (
+    DaskExecutor,
+    ProcessExecutor,
     SweepSpec,
     builtin_spec,
     cell_stats,
     load_spec,
     run_sweep,
     task_id,
+    worker_env,
 )
 
 TESTS = Path(__file__).resolve().parent
@@ -44,6 +47,27 @@ def synth_task(params: dict, seed: int) -> dict:
     x = np.random.default_rng([seed, params["k"]]).standard_normal(200) * params["scale"]
     return {"mean": float(x.mean()), "norm": float(np.linalg.norm(x)), "flag": bool(x[0] > 0),
             "maybe": None if seed % 2 else float(x[1]), "head": x[:3]}
+
+
+def env_task(params: dict, seed: int) -> dict:
+    """What a worker sees: its thread settings (numba reads NUMBA_NUM_THREADS at import)."""
+    import numba
+
+    return {"numba_threads": numba.config.NUMBA_NUM_THREADS, "omp": os.environ.get("OMP_NUM_THREADS"),
+            "blas": os.environ.get("OPENBLAS_NUM_THREADS"), "cache": os.environ.get("NUMBA_CACHE_DIR"),
+            "pid": os.getpid()}
+
+
+def _check_worker_env(tmp_path, executor):
+    before = {k: os.environ.get(k) for k in worker_env()}
+    spec = SweepSpec("env", {"k": [0]}, [0, 1, 2, 3], ["numba_threads"], 0, {}, env_task)
+    res = run_sweep(spec, tmp_path / f"env-{executor.name}", executor=executor, progress=False)
+    assert res.ok == 4
+    for r in res.records:
+        m = r["metrics"]
+        assert m["numba_threads"] == 1 and m["omp"] == "1" and m["blas"] == "1", m
+        assert m["cache"] == worker_env()["NUMBA_CACHE_DIR"] and m["pid"] != os.getpid()
+    assert {k: os.environ.get(k) for k in worker_env()} == before  # this process is left as it was
 
 
 def _spec(tmp_path, ks=(0, 1, 2), seeds=4, retries=1):
@@ -180,6 +204,8 @@ def test_serial_records_failures_and_aggregates(tmp_path):
 def test_process_pool_and_limit_resume(tmp_path):
     spec = _spec(tmp_path, ks=(0, 1), seeds=3)
     ref = run_sweep(spec, tmp_path / "serial", workers=1, progress=False)
+    with ProcessExecutor(2) as pool:
+        _check_worker_env(tmp_path, pool)
     part = run_sweep(spec, tmp_path / "pool", workers=2, executor="process", progress=False, limit=5)
     assert part.executor == "process" and part.ran == 5 and part.ok == 5
     n_before = len(_executions(tmp_path))
@@ -211,7 +237,9 @@ def test_dask_local_cluster_matches_serial_and_resumes(tmp_path):
     assert {r["id"] for r in seen} == written
     ok_before = {r["id"] for r in seen if r["status"] == "ok"}
     n_mid = len(_executions(tmp_path))
-    res = run_sweep(spec, tmp_path / "dask", workers=2, executor="dask", progress=False)
+    with DaskExecutor(2) as cluster:  # a second cluster, also used to check the workers' settings
+        _check_worker_env(tmp_path, cluster)
+        res = run_sweep(spec, tmp_path / "dask", executor=cluster, progress=False)
     assert res.executor == "dask" and res.skipped == len(ok_before)
     assert res.ran == res.total - len(ok_before)
     # workers may have started units in flight when interrupted; besides those, only missing units ran
@@ -316,3 +344,22 @@ def test_fig5_9_unit_uses_the_reproduce_layout(tmp_path):
     got = sweep_fig5_9({"method": "replay", "max_steps": 3, "sigma": 0.05}, 4)
     assert got["displacement"] == layouts[4].displacement(nominal)
     assert got["success"] is False and got["steps"] is None  # 3 steps cannot cross the maze
+
+
+def test_progress_line_done_rate_eta():
+    import io
+
+    from heatfields.sweep.runner import Progress
+
+    buf = io.StringIO()
+    p = Progress("sweep x", total=10, done=4, enabled=True, stream=buf)
+    p.t0 -= 4.0  # as if 4 s had passed
+    p.update(True)
+    p.update(False)
+    assert p.text() == "sweep x: 6/10 done, 1 failed, 0.50/s, ETA 8s"  # 2 units in 4 s, 4 left
+    assert buf.getvalue().startswith("\rsweep x: 5/10 done, 0.25/s, ETA 20s")
+    quiet = io.StringIO()
+    q = Progress("sweep x", total=3, done=0, enabled=False, stream=quiet)
+    q.update(True)
+    q.close()
+    assert quiet.getvalue() == ""

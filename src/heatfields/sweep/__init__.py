@@ -12,13 +12,13 @@
 """
 
 from .aggregate import aggregate, cell_stats, to_csv, to_markdown
-from .executors import make_executor, run_unit, worker_env
+from .executors import DaskExecutor, ProcessExecutor, SerialExecutor, make_executor, run_unit, worker_env
 from .runner import SweepResult, run_sweep
 from .spec import SweepSpec, Unit, builtin_spec, load_spec
 from .store import RecordStore, package_version, task_id
 
 __all__ = [
     "SweepSpec", "Unit", "builtin_spec", "load_spec", "RecordStore", "package_version", "task_id",
-    "make_executor", "run_unit", "worker_env", "aggregate", "cell_stats", "to_csv", "to_markdown",
+    "SerialExecutor", "ProcessExecutor", "DaskExecutor", "make_executor", "run_unit", "worker_env", "aggregate", "cell_stats", "to_csv", "to_markdown",
     "SweepResult", "run_sweep",
 ]

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import math
+import contextlib
 import sys
 import time
 from dataclasses import dataclass, field
@@ -78,19 +78,21 @@ class Progress:
 
 
 def _hms(s: float) -> str:
-    s = int(math.ceil(s))
+    s = int(round(s))
     h, rem = divmod(s, 3600)
     m, sec = divmod(rem, 60)
     return f"{h}h{m:02d}m" if h else f"{m}m{sec:02d}s" if m else f"{sec}s"
 
 
 def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int = 1, scheduler: str | None = None,
-              executor: str = "auto", progress: bool | None = None, limit: int | None = None,
+              executor="auto", progress: bool | None = None, limit: int | None = None,
               on_record: Callable[[dict], None] | None = None) -> SweepResult:
     """Run ``spec`` into ``out_dir`` (records under ``out_dir/records``) and aggregate it.
 
     Units whose record is ``ok`` are skipped; the others run on the executor chosen by
-    :func:`heatfields.sweep.make_executor` (``workers``, ``scheduler``, ``executor``). A unit
+    :func:`heatfields.sweep.make_executor` (``workers``, ``scheduler``, ``executor``: "auto",
+    "serial", "process", "dask", or an executor already entered with ``with``, which is then
+    reused and left open, e.g. one Dask cluster for several sweeps). A unit
     that raises is recorded as failed with its error and retried up to ``spec.retries`` times;
     the rest of the sweep goes on. ``limit`` runs at most that many pending units (the others stay
     pending for a later run). ``on_record`` is called with every record written. An interrupt
@@ -115,12 +117,13 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int = 1, schedul
         pending = pending[: max(0, int(limit))]
     bar = Progress(f"sweep {spec.experiment}", len(units), skipped, progress_enabled() if progress is None else progress)
 
-    ex = make_executor(workers, scheduler, executor)
+    own = isinstance(executor, str)  # an executor object is entered and closed by its owner
+    ex = make_executor(workers, scheduler, executor) if own else executor
     ran = set()
     attempts = {i: (prev[ids[i]] or {}).get("attempts", 0) if (prev[ids[i]] or {}).get("status") == "failed" else 0
                 for i in pending}
     try:
-        with ex:
+        with ex if own else contextlib.nullcontext(ex):
             todo = list(pending)
             for _round in range(spec.retries + 1):
                 if not todo:
