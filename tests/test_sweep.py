@@ -50,24 +50,36 @@ def synth_task(params: dict, seed: int) -> dict:
 
 
 def env_task(params: dict, seed: int) -> dict:
-    """What a worker sees: its thread settings (numba reads NUMBA_NUM_THREADS at import)."""
+    """What a unit sees: its thread settings (numba reads NUMBA_NUM_THREADS at import)."""
     import numba
+    from threadpoolctl import threadpool_info
 
-    return {"numba_threads": numba.config.NUMBA_NUM_THREADS, "omp": os.environ.get("OMP_NUM_THREADS"),
-            "blas": os.environ.get("OPENBLAS_NUM_THREADS"), "cache": os.environ.get("NUMBA_CACHE_DIR"),
-            "pid": os.getpid()}
+    return {"numba_threads": numba.config.NUMBA_NUM_THREADS, "numba_now": numba.get_num_threads(),
+            "blas_now": max(i["num_threads"] for i in threadpool_info()),
+            "omp": os.environ.get("OMP_NUM_THREADS"), "blas": os.environ.get("OPENBLAS_NUM_THREADS"),
+            "cache": os.environ.get("NUMBA_CACHE_DIR"), "pid": os.getpid()}
 
 
 def _check_worker_env(tmp_path, executor):
+    """Units run single-threaded on every executor; worker processes start with the thread
+    variables set (numba's thread pool is sized 1 at import); this process is left as it was."""
+    pytest.importorskip("threadpoolctl")
+    import numba
+
+    assert set(worker_env()) >= {"OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"}
     before = {k: os.environ.get(k) for k in worker_env()}
+    numba_before = numba.get_num_threads()
     spec = SweepSpec("env", {"k": [0]}, [0, 1, 2, 3], ["numba_threads"], 0, {}, env_task)
     res = run_sweep(spec, tmp_path / f"env-{executor.name}", executor=executor, progress=False)
     assert res.ok == 4
     for r in res.records:
         m = r["metrics"]
-        assert m["numba_threads"] == 1 and m["omp"] == "1" and m["blas"] == "1", m
-        assert m["cache"] == worker_env()["NUMBA_CACHE_DIR"] and m["pid"] != os.getpid()
-    assert {k: os.environ.get(k) for k in worker_env()} == before  # this process is left as it was
+        assert m["numba_now"] == 1 and m["blas_now"] == 1, m
+        if executor.name != "serial":
+            assert m["numba_threads"] == 1 and m["omp"] == "1" and m["blas"] == "1", m
+            assert m["cache"] == os.environ.get("NUMBA_CACHE_DIR") and m["pid"] != os.getpid()
+    assert {k: os.environ.get(k) for k in worker_env()} == before
+    assert numba.get_num_threads() == numba_before
 
 
 def _spec(tmp_path, ks=(0, 1, 2), seeds=4, retries=1):
@@ -171,6 +183,9 @@ def test_spec_from_file_and_builtin(tmp_path):
 
 # ----------------------------------------------------------------------------- execution
 def test_serial_records_failures_and_aggregates(tmp_path):
+    from heatfields.sweep import SerialExecutor
+
+    _check_worker_env(tmp_path, SerialExecutor())
     spec = _spec(tmp_path, ks=(0, 3), seeds=3, retries=2)
     res = run_sweep(spec, tmp_path / "out", workers=1, progress=False)
     assert res.executor == "serial" and res.total == 12 and res.ok == 6 and res.failed == 6
@@ -204,12 +219,12 @@ def test_serial_records_failures_and_aggregates(tmp_path):
 def test_process_pool_and_limit_resume(tmp_path):
     spec = _spec(tmp_path, ks=(0, 1), seeds=3)
     ref = run_sweep(spec, tmp_path / "serial", workers=1, progress=False)
-    with ProcessExecutor(2) as pool:
+    with ProcessExecutor(2) as pool:  # one pool of spawned workers for the three sweeps
         _check_worker_env(tmp_path, pool)
-    part = run_sweep(spec, tmp_path / "pool", workers=2, executor="process", progress=False, limit=5)
-    assert part.executor == "process" and part.ran == 5 and part.ok == 5
-    n_before = len(_executions(tmp_path))
-    done = run_sweep(spec, tmp_path / "pool", workers=2, executor="process", progress=False)
+        part = run_sweep(spec, tmp_path / "pool", executor=pool, progress=False, limit=5)
+        assert part.executor == "process" and part.ran == 5 and part.ok == 5
+        n_before = len(_executions(tmp_path))
+        done = run_sweep(spec, tmp_path / "pool", executor=pool, progress=False)
     assert done.skipped == 5 and done.ran == 7 and done.ok == 12
     assert len(_executions(tmp_path)) == n_before + 7
     assert _core(done.records) == _core(ref.records)  # bit-identical metrics, same ids
@@ -288,18 +303,19 @@ def test_cli_exit_codes(tmp_path):
 
 
 def test_serial_fallback_without_the_extra(tmp_path):
-    """With dask hidden, --workers 2 uses a process pool and --scheduler is a clear error."""
+    """With the extra hidden (dask, threadpoolctl), --workers 2 uses a process pool, serial runs
+    work and --scheduler is a clear error."""
     code = (
         "import sys, builtins\n"
         "real = builtins.__import__\n"
         "def imp(name, *a, **k):\n"
-        "    if name.split('.')[0] in ('distributed', 'dask'):\n"
+        "    if name.split('.')[0] in ('distributed', 'dask', 'threadpoolctl'):\n"
         "        raise ImportError('hidden for the test')\n"
         "    return real(name, *a, **k)\n"
         "builtins.__import__ = imp\n"
         "import importlib.util\n"
         "orig = importlib.util.find_spec\n"
-        "importlib.util.find_spec = lambda n, *a: None if n.split('.')[0] in ('distributed', 'dask') else orig(n, *a)\n"
+        "importlib.util.find_spec = lambda n, *a: None if n.split('.')[0] in ('distributed', 'dask', 'threadpoolctl') else orig(n, *a)\n"
         "from heatfields.sweep import make_executor, run_sweep\n"
         "import test_sweep, pathlib\n"
         "tmp = pathlib.Path(sys.argv[1])\n"

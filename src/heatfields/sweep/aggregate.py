@@ -111,6 +111,6 @@ def to_markdown(rows: list[dict], cell_names: list[str], title: str = "") -> str
         ms = _fmt(r["mean"]) + ("" if r["std"] is None else f" ± {_fmt(r['std'])}")
         ci = "—" if r["ci_low"] is None else f"[{_fmt(r['ci_low'])}, {_fmt(r['ci_high'])}]"
         n = f"{r['n']}" + (f" ({r['failed']} failed)" if r["failed"] else "")
-        cells = [_fmt(r[c]) for c in cell_names] + [r["metric"], n, ms, ci] + ([_fmt(r["thesis"])] if have_thesis else [])
+        cells = [str(r[c]) for c in cell_names] + [r["metric"], n, ms, ci] + ([_fmt(r["thesis"])] if have_thesis else [])
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

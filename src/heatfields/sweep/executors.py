@@ -8,7 +8,8 @@ which never raises for an ordinary exception of the task: it returns ``{"status"
 Workers run one thread each: ``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS``,
 ``MKL_NUM_THREADS`` and ``NUMBA_NUM_THREADS`` are set to 1 (see :func:`worker_env`) in the
 environment the worker processes are *spawned* with, so they apply before numpy and numba are
-imported there; ``NUMBA_CACHE_DIR`` points all workers at one compiled-kernel cache.
+imported there; all workers share one compiled-kernel cache (numba's default, or
+``NUMBA_CACHE_DIR`` passed on).
 """
 
 from __future__ import annotations
@@ -16,15 +17,15 @@ from __future__ import annotations
 import contextlib
 import os
 import socket
+import sys
 import time
 import traceback
-from pathlib import Path
 from typing import Callable, Iterable, Iterator
 
 from .._io import to_jsonable
 from ..errors import InputError, MissingDependencyError
 
-__all__ = ["run_unit", "worker_env", "SerialExecutor", "ProcessExecutor", "DaskExecutor", "make_executor",
+__all__ = ["run_unit", "single_threaded", "worker_env", "SerialExecutor", "ProcessExecutor", "DaskExecutor", "make_executor",
            "have_dask"]
 
 Item = tuple  # (key, task, params, seed)
@@ -35,7 +36,8 @@ def run_unit(task: Callable[[dict, int], dict], params: dict, seed: int) -> dict
     t0 = time.perf_counter()
     worker = f"{socket.gethostname()}:{os.getpid()}"
     try:
-        out = task(dict(params), int(seed))
+        with single_threaded():
+            out = task(dict(params), int(seed))
         if not isinstance(out, dict):
             raise TypeError(f"task returned {type(out).__name__}, expected a dict of metrics")
         metrics = to_jsonable(out)
@@ -45,24 +47,49 @@ def run_unit(task: Callable[[dict, int], dict], params: dict, seed: int) -> dict
     return {"status": "ok", "metrics": metrics, "seconds": time.perf_counter() - t0, "worker": worker}
 
 
+@contextlib.contextmanager
+def single_threaded():
+    """One BLAS/OpenMP thread (through threadpoolctl, when installed) and one numba thread.
+
+    Every unit runs under it, on every executor, so its numbers do not depend on where it ran:
+    a multi-threaded BLAS sums in another order and closed-loop runs amplify the last bits. The
+    previous settings are restored afterwards (the serial executor runs in the caller's process).
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl ships with the sweep extra
+        limits = contextlib.nullcontext()
+    else:
+        limits = threadpool_limits(limits=1)
+    nb = sys.modules.get("numba")
+    prev = nb.get_num_threads() if nb is not None else None
+    with limits:
+        if nb is not None:
+            nb.set_num_threads(1)
+        try:
+            yield
+        finally:
+            if nb is not None:
+                nb.set_num_threads(prev)
+
+
 def _died(exc: BaseException) -> dict:
     return {"status": "failed", "error": f"worker lost: {type(exc).__name__}: {exc}", "traceback": "",
             "seconds": float("nan"), "worker": ""}
 
 
-def numba_cache_dir() -> str:
-    """The compiled-kernel cache shared by workers: ``$NUMBA_CACHE_DIR`` or a user cache folder."""
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return os.environ["NUMBA_CACHE_DIR"]
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return str(Path(base) / "heatfields" / "numba")
-
-
 def worker_env(threads: int = 1) -> dict[str, str]:
-    """Environment of a worker process: ``threads`` BLAS/OpenMP/numba threads, shared numba cache."""
+    """Environment of a worker process: ``threads`` BLAS/OpenMP/numba threads.
+
+    ``NUMBA_CACHE_DIR`` is passed on when set here; otherwise workers use numba's default cache
+    (``__pycache__`` beside the installed sources, or the user cache folder when those are read
+    only), which every process of one installation shares, so kernels compile once.
+    """
     n = str(int(threads))
-    return {"OMP_NUM_THREADS": n, "OPENBLAS_NUM_THREADS": n, "MKL_NUM_THREADS": n, "NUMBA_NUM_THREADS": n,
-            "NUMBA_CACHE_DIR": numba_cache_dir()}
+    env = {"OMP_NUM_THREADS": n, "OPENBLAS_NUM_THREADS": n, "MKL_NUM_THREADS": n, "NUMBA_NUM_THREADS": n}
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        env["NUMBA_CACHE_DIR"] = os.environ["NUMBA_CACHE_DIR"]
+    return env
 
 
 @contextlib.contextmanager
@@ -163,8 +190,8 @@ class DaskExecutor:
 
     With ``address`` the workers belong to someone else (``dask worker``, dask-jobqueue on
     SLURM): start them with one thread (``--nthreads 1``) and the variables of
-    :func:`worker_env` exported; they are also set on each worker at registration, which
-    reaches numba and code reading them lazily but not an already loaded BLAS.
+    :func:`worker_env` exported; they are also set on each worker at registration, and every
+    unit runs under :func:`single_threaded` anyway.
     """
 
     name = "dask"
@@ -234,12 +261,6 @@ class DaskExecutor:
 
 def _env_plugin_setup(env):
     os.environ.update(env)
-    try:
-        import numba
-
-        numba.set_num_threads(min(int(env["NUMBA_NUM_THREADS"]), numba.config.NUMBA_NUM_THREADS))
-    except (ImportError, ValueError):  # pragma: no cover
-        pass
 
 
 def _env_plugin(env):
