@@ -214,6 +214,10 @@ def test_serial_records_failures_and_aggregates(tmp_path):
     assert res2.skipped == 6 and res2.ran == 6
     assert len(_executions(tmp_path)) == len(ran) + 6
     assert all(r["attempts"] == 4 for r in res2.records if r["status"] == "failed")
+    # adding seeds runs only the new units (k = 0: 2 scales x 2 new seeds)
+    n = len(_executions(tmp_path))
+    res3 = run_sweep(_spec(tmp_path, ks=(0,), seeds=5), tmp_path / "out", progress=False)
+    assert (res3.skipped, res3.ran, res3.ok) == (6, 4, 10) and len(_executions(tmp_path)) == n + 4
 
 
 def test_process_pool_and_limit_resume(tmp_path):
@@ -228,6 +232,19 @@ def test_process_pool_and_limit_resume(tmp_path):
     assert done.skipped == 5 and done.ran == 7 and done.ok == 12
     assert len(_executions(tmp_path)) == n_before + 7
     assert _core(done.records) == _core(ref.records)  # bit-identical metrics, same ids
+
+
+def test_process_pool_worker_death_blames_only_its_unit(tmp_path):
+    """A unit that kills its worker process is recorded as failed ('worker lost') after its
+    retries; the units that shared the broken pool finish with one attempt."""
+    (tmp_path / "die_at").write_text("1 1")
+    spec = SweepSpec("crash", {"k": [0, 1]}, [0, 1, 2], ["mean"], 1, {"scale": 1.0, "count_dir": str(tmp_path / "count")},
+                     synth_task)
+    res = run_sweep(spec, tmp_path / "out", workers=2, executor="process", progress=False)
+    assert res.ok == 5 and res.failed == 1
+    (bad,) = [r for r in res.records if r["status"] == "failed"]
+    assert (bad["params"]["k"], bad["seed"], bad["attempts"]) == (1, 1, 2) and "worker lost" in bad["error"]
+    assert all(r["attempts"] == 1 for r in res.records if r["status"] == "ok")
 
 
 def test_dask_local_cluster_matches_serial_and_resumes(tmp_path):

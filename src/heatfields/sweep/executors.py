@@ -129,7 +129,13 @@ class SerialExecutor:
 
 
 class ProcessExecutor:
-    """A ``concurrent.futures.ProcessPoolExecutor`` of ``workers`` spawned processes."""
+    """A ``concurrent.futures.ProcessPoolExecutor`` of ``workers`` spawned processes.
+
+    At most ``workers`` units are in flight, so when a worker process dies (which breaks the
+    whole pool) only those units are lost; they are then rerun one at a time in a one-process
+    pool, which tells the unit that killed its worker (recorded as a failed attempt) from the
+    ones that merely shared the pool (their real outcome, no attempt lost).
+    """
 
     name = "process"
 
@@ -142,40 +148,72 @@ class ProcessExecutor:
         return self
 
     def __exit__(self, *exc):
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
+        self._drop_pool(wait=True)
         return False
 
-    def _new_pool(self):
+    def _drop_pool(self, wait: bool = False) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=wait, cancel_futures=True)
+            self._pool = None
+
+    def _new_pool(self, workers: int):
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
+        return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
                                    initializer=_init_worker, initargs=(self.env,))
 
+    def _submit(self, pool, item):
+        with _environ(self.env):  # workers start on demand during submit: they inherit env
+            return pool.submit(run_unit, *item[1:])
+
     def run(self, items: Iterable[Item]) -> Iterator[tuple[Item, dict]]:
-        from concurrent.futures import as_completed
+        from concurrent.futures import FIRST_COMPLETED, wait
         from concurrent.futures.process import BrokenProcessPool
 
-        items = list(items)
-        if not items:
-            return
-        if self._pool is None:
-            self._pool = self._new_pool()
-        with _environ(self.env):  # workers start on demand during submit: they inherit env
-            futs = {self._pool.submit(run_unit, *it[1:]): it for it in items}
-        broken = False
-        for fut in as_completed(futs):
-            try:
-                out = fut.result()
-            except BrokenProcessPool as exc:
-                broken = True
-                out = _died(exc)
-            yield futs[fut], out
-        if broken:  # a worker died: every unit in flight failed this attempt; start afresh
-            self._pool.shutdown(wait=False, cancel_futures=True)
-            self._pool = None
+        queue = list(items)[::-1]
+        inflight: dict = {}
+        while queue or inflight:
+            if self._pool is None:
+                self._pool = self._new_pool(self.workers)
+            while queue and len(inflight) < self.workers:
+                it = queue.pop()
+                inflight[self._submit(self._pool, it)] = it
+            done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
+            if not any(isinstance(f.exception(), BrokenProcessPool) for f in done):
+                for f in done:
+                    yield inflight.pop(f), f.result()
+                continue
+            # a worker died and took the pool down: every unit in flight is a suspect
+            wait(list(inflight), timeout=60)
+            lost = []
+            for f, it in inflight.items():
+                if f.done() and f.exception() is None:
+                    yield it, f.result()
+                else:
+                    lost.append(it)
+            inflight.clear()
+            self._drop_pool()
+            yield from self._isolate(lost)
+
+    def _isolate(self, items: list) -> Iterator[tuple[Item, dict]]:
+        from concurrent.futures.process import BrokenProcessPool
+
+        pool = None
+        try:
+            for it in items:
+                if pool is None:
+                    pool = self._new_pool(1)
+                try:
+                    out = self._submit(pool, it).result()
+                except BrokenProcessPool as exc:
+                    out = _died(exc)
+                    pool.shutdown(wait=False, cancel_futures=True)
+                    pool = None
+                yield it, out
+        finally:
+            if pool is not None:
+                pool.shutdown(wait=True, cancel_futures=True)
 
 
 def have_dask() -> bool:
