@@ -60,9 +60,10 @@ def env_task(params: dict, seed: int) -> dict:
             "cache": os.environ.get("NUMBA_CACHE_DIR"), "pid": os.getpid()}
 
 
-def _check_worker_env(tmp_path, executor):
-    """Units run single-threaded on every executor; worker processes start with the thread
-    variables set (numba's thread pool is sized 1 at import); this process is left as it was."""
+def _check_worker_env(tmp_path, executor, spawned=True):
+    """Units run single-threaded on every executor; worker processes that the executor spawns
+    start with the thread variables set (numba's thread pool is sized 1 at import), workers of
+    an existing scheduler get them at registration; this process is left as it was."""
     pytest.importorskip("threadpoolctl")
     import numba
 
@@ -70,14 +71,16 @@ def _check_worker_env(tmp_path, executor):
     before = {k: os.environ.get(k) for k in worker_env()}
     numba_before = numba.get_num_threads()
     spec = SweepSpec("env", {"k": [0]}, [0, 1, 2, 3], ["numba_threads"], 0, {}, env_task)
-    res = run_sweep(spec, tmp_path / f"env-{executor.name}", executor=executor, progress=False)
-    assert res.ok == 4
+    res = run_sweep(spec, tmp_path / f"env-{uuid.uuid4().hex}", executor=executor, progress=False)
+    assert res.ok == 4 and res.ran == 4
     for r in res.records:
         m = r["metrics"]
         assert m["numba_now"] == 1 and m["blas_now"] == 1, m
         if executor.name != "serial":
-            assert m["numba_threads"] == 1 and m["omp"] == "1" and m["blas"] == "1", m
-            assert m["cache"] == os.environ.get("NUMBA_CACHE_DIR") and m["pid"] != os.getpid()
+            assert m["omp"] == "1" and m["blas"] == "1" and m["pid"] != os.getpid(), m
+            assert m["cache"] == os.environ.get("NUMBA_CACHE_DIR")
+        if executor.name != "serial" and spawned:
+            assert m["numba_threads"] == 1, m
     assert {k: os.environ.get(k) for k in worker_env()} == before
     assert numba.get_num_threads() == numba_before
 
@@ -234,6 +237,23 @@ def test_process_pool_and_limit_resume(tmp_path):
     assert _core(done.records) == _core(ref.records)  # bit-identical metrics, same ids
 
 
+def test_unpicklable_task_and_non_json_result(tmp_path):
+    def local_task(params, seed):  # not importable by a worker process
+        return {"x": seed}
+
+    spec = SweepSpec("local", {"k": [0]}, [0, 1], ["x"], 0, {}, local_task)
+    with pytest.raises(InputError, match="cannot be sent to worker processes"):
+        run_sweep(spec, tmp_path / "a", workers=2, executor="process", progress=False)
+    assert run_sweep(spec, tmp_path / "a", workers=1, progress=False).ok == 2  # serial runs it
+
+    def odd_task(params, seed):
+        return {"x": object()} if seed else {"x": 1.0}
+
+    res = run_sweep(SweepSpec("odd", {"k": [0]}, [0, 1], ["x"], 0, {}, odd_task), tmp_path / "b", progress=False)
+    assert (res.ok, res.failed) == (1, 1)
+    assert "not JSON serializable" in next(r["error"] for r in res.records if r["status"] == "failed")
+
+
 def test_process_pool_worker_death_blames_only_its_unit(tmp_path):
     """A unit that kills its worker process is recorded as failed ('worker lost') after its
     retries; the units that shared the broken pool finish with one attempt."""
@@ -263,13 +283,20 @@ def test_dask_local_cluster_matches_serial_and_resumes(tmp_path):
         if len(seen) == 4:
             raise Stop  # the driver is interrupted after four records
 
-    with pytest.raises(Stop):
-        run_sweep(spec, tmp_path / "dask", workers=2, executor="dask", progress=False, on_record=interrupt)
+    from distributed import LocalCluster
+
+    # someone else's cluster, reached by its address: the driver is interrupted, the cluster lives on
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None, silence_logs=40) as external:
+        with pytest.raises(Stop):
+            run_sweep(spec, tmp_path / "dask", scheduler=external.scheduler_address, progress=False, on_record=interrupt)
+        with DaskExecutor(address=external.scheduler_address) as ex:
+            assert ex.workers == 2
+            _check_worker_env(tmp_path, ex, spawned=False)
     written = {p.stem for p in (tmp_path / "dask" / "records").glob("*.json")}
     assert {r["id"] for r in seen} == written
     ok_before = {r["id"] for r in seen if r["status"] == "ok"}
     n_mid = len(_executions(tmp_path))
-    with DaskExecutor(2) as cluster:  # a second cluster, also used to check the workers' settings
+    with DaskExecutor(2) as cluster:  # our own LocalCluster, also used to check the workers' settings
         _check_worker_env(tmp_path, cluster)
         res = run_sweep(spec, tmp_path / "dask", executor=cluster, progress=False)
     assert res.executor == "dask" and res.skipped == len(ok_before)

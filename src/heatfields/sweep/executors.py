@@ -15,7 +15,9 @@ imported there; all workers share one compiled-kernel cache (numba's default, or
 from __future__ import annotations
 
 import contextlib
+import json
 import os
+import pickle
 import socket
 import sys
 import time
@@ -41,6 +43,7 @@ def run_unit(task: Callable[[dict, int], dict], params: dict, seed: int) -> dict
         if not isinstance(out, dict):
             raise TypeError(f"task returned {type(out).__name__}, expected a dict of metrics")
         metrics = to_jsonable(out)
+        json.dumps(metrics)  # a value the record cannot hold fails this unit, not the sweep
     except Exception as exc:  # noqa: BLE001 - recorded, the sweep goes on
         return {"status": "failed", "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(),
                 "seconds": time.perf_counter() - t0, "worker": worker}
@@ -172,6 +175,12 @@ class ProcessExecutor:
         from concurrent.futures.process import BrokenProcessPool
 
         queue = list(items)[::-1]
+        for task in {id(it[1]): it[1] for it in queue}.values():
+            try:
+                pickle.dumps(task)
+            except (pickle.PicklingError, AttributeError, TypeError) as exc:
+                raise InputError(f"the task {task!r} cannot be sent to worker processes ({exc}); define it at "
+                                 "module level in an importable module, or run with --workers 1") from None
         inflight: dict = {}
         while queue or inflight:
             if self._pool is None:
