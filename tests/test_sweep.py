@@ -332,11 +332,10 @@ def test_cli_killed_sweep_resumes_only_missing(tmp_path):
     assert sorted(second) == sorted(first + [(1, 1), (1, 2), (1, 3)])  # only the 3 missing units ran
 
 
-def test_cli_exit_codes(tmp_path):
+def test_cli_exit_codes(tmp_path, capsys):
     from heatfields.cli import main
 
-    env_path = str(TESTS)
-    sys.path.insert(0, env_path) if env_path not in sys.path else None
+    assert "test_sweep" in sys.modules  # the TOML below names this module's task
     spec_file = _toml(tmp_path, f'experiment = "synthetic"\ntask = "test_sweep:synth_task"\nseeds = 2\n'
                                 f'metrics = ["mean"]\nretries = 0\n[grid]\nk = [0, 3]\n[fixed]\nscale = 1.0\n'
                                 f'count_dir = "{tmp_path / "count"}"\n')
@@ -344,6 +343,11 @@ def test_cli_exit_codes(tmp_path):
     assert main(["sweep", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "o")]) == 2
     assert main(["reproduce", "fig3.4", "--workers", "2", "--out", str(tmp_path / "o")]) == 2
     assert main(["sweep", str(spec_file), "--workers", "0", "--out", str(tmp_path / "o")]) == 2
+    capsys.readouterr()
+    assert main(["reproduce", "list"]) == 0
+    listing = capsys.readouterr().out.splitlines()
+    marked = {line.split()[0] for line in listing if "[sweep]" in line.split()[1:2]}
+    assert marked == {"fig3.3", "table4.1", "fig5.9"}
 
 
 def test_serial_fallback_without_the_extra(tmp_path):

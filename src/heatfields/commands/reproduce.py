@@ -28,9 +28,14 @@ def _run(args) -> int:
     from ..experiments import registry, run_experiment
 
     if args.name == "list":
+        from ..experiments import sweep_registry
+
+        sweeps = sweep_registry()
         for name, fn in sorted(registry().items()):
             doc = (fn.__doc__ or "").strip().splitlines()
-            print(f"{name:12s} {doc[0] if doc else ''}")
+            mark = "[sweep] " if name in sweeps else ""
+            print(f"{name:12s} {mark}{doc[0] if doc else ''}")
+        print("[sweep]: also runs with --workers N / --scheduler ADDR as a resumable sweep with 95% CIs")
         return 0
     if args.workers is not None or args.scheduler:
         from ..errors import InputError
