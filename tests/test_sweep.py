@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from heatfields.errors import HeatfieldsError, InputError
+from heatfields.errors import HeatfieldsError, HeatfieldsWarning, InputError
 from heatfields.sweep import (
     DaskExecutor,
     ProcessExecutor,
@@ -250,6 +250,8 @@ def test_unpicklable_task_and_non_json_result(tmp_path):
         return {"x": object()} if seed else {"x": 1.0}
 
     res = run_sweep(SweepSpec("odd", {"k": [0]}, [0, 1], ["x"], 0, {}, odd_task), tmp_path / "b", progress=False)
+    with pytest.warns(HeatfieldsWarning, match="metric 'y' is returned by none"):
+        run_sweep(SweepSpec("odd", {"k": [0]}, [0, 1], ["x", "y"], 0, {}, odd_task), tmp_path / "b", progress=False)
     assert (res.ok, res.failed) == (1, 1)
     assert "not JSON serializable" in next(r["error"] for r in res.records if r["status"] == "failed")
 

@@ -16,9 +16,10 @@ from __future__ import annotations
 import csv
 import io
 import math
+import warnings
 from typing import Iterable
 
-from ..errors import InputError
+from ..errors import HeatfieldsWarning, InputError
 
 __all__ = ["cell_stats", "aggregate", "to_csv", "to_markdown"]
 
@@ -67,6 +68,12 @@ def aggregate(cells: list[dict], metrics: list[str], records: Iterable[dict], th
     for rec in records:
         by_cell.setdefault(_cell_key(rec["cell"]), []).append(rec)
     thesis = list(thesis)
+    ok_all = [r for recs in by_cell.values() for r in recs if r.get("status") == "ok"]
+    returned = set().union(*(r["metrics"] for r in ok_all)) if ok_all else set()
+    for m in metrics:
+        if ok_all and m not in returned:
+            warnings.warn(f"metric {m!r} is returned by none of the {len(ok_all)} units; they return "
+                          f"{sorted(returned)}", HeatfieldsWarning, stacklevel=2)
     rows = []
     for cell in cells:
         recs = by_cell.get(_cell_key(cell), [])
