@@ -123,7 +123,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int = 1, schedul
     attempts = {i: (prev[ids[i]] or {}).get("attempts", 0) if (prev[ids[i]] or {}).get("status") == "failed" else 0
                 for i in pending}
     try:
-        with ex if own else contextlib.nullcontext(ex):
+        with ex if own and pending else contextlib.nullcontext(ex):  # nothing to do: no cluster
             todo = list(pending)
             for _round in range(spec.retries + 1):
                 if not todo:
