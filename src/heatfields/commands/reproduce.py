@@ -37,7 +37,7 @@ def _run(args) -> int:
             print(f"{name:12s} {mark}{doc[0] if doc else ''}")
         print("[sweep]: also runs with --workers N / --scheduler ADDR as a resumable sweep with 95% CIs")
         return 0
-    if args.workers is not None or args.scheduler:
+    if args.workers is not None or args.scheduler or args.retries is not None:  # any sweep flag
         from ..errors import InputError
         from ..sweep import builtin_spec
         from .sweep import run_and_report
