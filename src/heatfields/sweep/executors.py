@@ -23,6 +23,7 @@ import sys
 import time
 import traceback
 from collections.abc import Callable, Iterable, Iterator
+from typing import Any
 
 from .._io import to_jsonable
 from ..errors import InputError, MissingDependencyError
@@ -250,7 +251,7 @@ class DaskExecutor:
         self.workers = int(workers)
         self.address = address
         self.env = worker_env()
-        self.client = None
+        self.client: Any = None
         self.cluster = None
 
     def __enter__(self):

@@ -8,6 +8,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from .._io import write_json, write_text
 from .aggregate import aggregate, to_csv, to_markdown
@@ -110,7 +111,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int = 1, schedul
     version = package_version()
     units = spec.units()
     ids = [task_id(spec.experiment, u.params, u.seed, version) for u in units]
-    prev = {tid: store.load(tid) for tid in ids}
+    prev: dict[str, Any] = {tid: store.load(tid) for tid in ids}
     pending = [i for i, tid in enumerate(ids) if not (prev[tid] and prev[tid].get("status") == "ok")]
     skipped = len(units) - len(pending)
     if limit is not None:

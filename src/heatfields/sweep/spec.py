@@ -27,7 +27,7 @@ import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from ..errors import InputError
 
@@ -86,7 +86,7 @@ class SweepSpec:
         return [Unit(cell, {**self.fixed, **cell}, int(s)) for cell in self.cells() for s in self.seeds]
 
 
-def _fail(key: str, msg: str, source: str = "sweep"):
+def _fail(key: str, msg: str, source: str = "sweep") -> NoReturn:
     raise InputError(f"{source}: key {key!r}: {msg}")
 
 
@@ -202,11 +202,11 @@ def load_spec(path: str | Path, *, quick: bool = False) -> SweepSpec:
             _fail(key, f"expected a table, got {data[key]!r}", src)
 
     if "task" in data:
-        task = resolve_task(data["task"], src)
+        task: Callable[[dict, int], dict] | None = resolve_task(data["task"], src)
         for key in ("grid", "seeds", "metrics"):
             if key not in data:
                 _fail(key, "missing (required with 'task')", src)
-        base = dict(grid={}, seeds=[], metrics=[], fixed={}, thesis=(), figure=None)
+        base: dict[str, Any] = dict(grid={}, seeds=[], metrics=[], fixed={}, thesis=(), figure=None)
     else:
         from ..experiments import sweep_registry
 

@@ -25,7 +25,7 @@ __all__ = ["package_version", "task_id", "RecordStore"]
 def package_version() -> str:
     """The installed heatfields version (``heatfields._version`` when present)."""
     try:
-        from .._version import __version__  # type: ignore[import-not-found]
+        from .._version import __version__
 
         return str(__version__)
     except ImportError:
