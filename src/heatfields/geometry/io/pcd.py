@@ -198,4 +198,4 @@ def write_pcd(path: Path, d: GeometryData, *, binary: bool = True, dtype: str = 
 def _pcd_viewpoint_line(vp) -> str:
     if vp is None:
         return "VIEWPOINT 0 0 0 1 0 0 0"
-    return "VIEWPOINT " + " ".join("%.17g" % float(x) for x in vp) + " 1 0 0 0"
+    return "VIEWPOINT " + " ".join(f"{float(x):.17g}" for x in vp) + " 1 0 0 0"

@@ -307,4 +307,4 @@ def write_ply(path: Path, d: GeometryData, *, binary: bool = True, big_endian: b
             if F is not None:
                 fh.write("".join(f"3 {a} {b} {c}\n" for a, b, c in F.tolist()).encode("ascii"))
             if d.viewpoint is not None:
-                fh.write((" ".join("%.17g" % v for v in np.asarray(d.viewpoint, dtype=float)) + "\n").encode("ascii"))
+                fh.write((" ".join(f"{v:.17g}" for v in np.asarray(d.viewpoint, dtype=float).tolist()) + "\n").encode("ascii"))
