@@ -42,8 +42,8 @@ def test_workspace_frames_orthonormal_right_handed(field):
 
 
 def test_workspace_frames_match_surface_near_it(field):
-    # inside the fitted shell (0.1 h, wos.surface_fit): walks stop at once on the sample below
-    i, X = offsets(field, 0.05 * field.cloud.h)
+    # inside the fitted shell (FieldScene fit_shell = 0.5 h): walks stop at once on the sample below
+    i, X = offsets(field, 0.3 * field.cloud.h)
     F = field.frames(X, n_walks=64, rng=2)
     ang = rotation_angle(F, field.surface_frames[i])
     assert np.degrees(ang).max() < 1e-6
@@ -55,6 +55,17 @@ def test_workspace_frames_match_surface_near_it(field):
     assert np.all(np.abs(q.smoothed_distance - 0.006) < 0.003)
     assert np.all((q.progress >= 0) & (q.progress <= 1))
     np.testing.assert_allclose(q.surface_progress, field.progress[i], atol=0.05)
+
+
+def test_fit_shell_sets_where_frames_snap_to_the_surface(field):
+    """With fit_shell = 0.1 the same 0.3 h offsets are outside the shell: the walks go on and
+    average neighbouring frames (a few degrees of Monte Carlo spread), still close to them."""
+    i, X = offsets(field, 0.3 * field.cloud.h)
+    q = FieldScene([field], fit_shell=0.1).query(X, n_walks=64, rng=2)
+    ang = np.degrees(rotation_angle(q.frames, field.surface_frames[i]))
+    assert ang.max() > 1e-3 and np.median(ang) < 6.0
+    with pytest.raises(InputError, match="fit_shell"):
+        FieldScene([field], fit_shell=0.0)
 
 
 def test_same_seed_same_frames(field):

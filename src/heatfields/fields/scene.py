@@ -140,6 +140,14 @@ class FieldScene:
         max_distance: largest allowed distance of a query from the scene centre [m] (default
             100 x the enclosing-ball radius).
         backend: WoS backend ("auto", "numba", "numpy").
+        fit_shell: point clouds: walks near the cloud end on its local surface fits within
+            ``fit_shell x h`` (default 0.5; :mod:`heatfields.wos.surface_fit`), so queries that
+            close (a tool in contact) take the nearest sample's frame without Monte Carlo noise,
+            and the shell bias is a quarter of the 2 h sample shell's (3,000-point sphere, z / R
+            data, 100k walks: +1.8% / +3.2% at 0.5 R / 1.3 R against +9.5% / +16.7%; 0.1, the
+            solver's default: +0.4% / +0.6%). Measured on ``surface-cover`` of bun270_X, seeds
+            0-3: contact error 0.19-0.25 mm RMS with 0.5, against spikes to 2.8 mm RMS (20 mm
+            max) in one or two of the four runs with the sample shell or with 0.1.
         mesh_closest: fields on a :class:`~heatfields.geometry.mesh.Mesh`: "exact" (default)
             walks to the exact closest points of the triangles (shell ``1e-3`` x the scene
             radius, or ``epsilon``; the frame is that of the nearest vertex of the closest
@@ -151,7 +159,8 @@ class FieldScene:
     """
 
     def __init__(self, fields=(), primitives=(), *, enclosing=None, epsilon: float | None = None,
-                 max_distance: float | None = None, backend: str = "auto", mesh_closest: str = "exact"):
+                 max_distance: float | None = None, backend: str = "auto", mesh_closest: str = "exact",
+                 fit_shell: float = 0.5):
         from ..geometry.primitives import Primitive
         from ..wos.scene import Scene
         from ..wos.solver import WalkOnSpheres
@@ -183,6 +192,7 @@ class FieldScene:
         from ..wos.covering import estimate_covering_radius
 
         self.covering = []
+        fit_shell = check_positive(fit_shell, "fit_shell")
         if mesh_closest not in ("exact", "vertices"):
             raise InputError(f"mesh_closest must be 'exact' or 'vertices', got {mesh_closest!r}")
         for i, f in enumerate(self.fields):
@@ -199,7 +209,7 @@ class FieldScene:
             eps_i = max(2.0 * f.cloud.h, cov / 0.7)
             self.covering.append(cov)
             scene.add(f.cloud, f.surface_frames, kind="rotation", epsilon=eps_i, covering_radius=cov,
-                      name=f"field{i}:{f.cloud.name or 'cloud'}")
+                      name=f"field{i}:{f.cloud.name or 'cloud'}", fit_epsilon=fit_shell * f.cloud.h)
             self._kinds.append(("field", f))
         for j, (prim, data, enc) in enumerate(prims):
             if isinstance(data, str):

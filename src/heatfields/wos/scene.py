@@ -104,6 +104,8 @@ class Boundary:
         covering_radius: "auto" or a radius [m] (point clouds only).
         solid: refuse queries strictly inside (signed distance < 0; primitives only).
         name: label for messages.
+        fit_epsilon: shell width [m] on the local surface fits (point clouds), or None (the
+            solver's default, see :class:`~heatfields.wos.WalkOnSpheres`).
     """
 
     shape: Any
@@ -117,6 +119,7 @@ class Boundary:
     solid: bool = False
     name: str = ""
     extra: dict = field(default_factory=dict)
+    fit_epsilon: float | None = None
 
     def bounding_points(self) -> np.ndarray | None:
         """Points ``(K, 3)`` whose bounding box contains the geometry (they set the default centre
@@ -184,6 +187,7 @@ class Scene:
         covering_radius: Any = "auto",
         solid: bool = False,
         name: str | None = None,
+        fit_epsilon: float | None = None,
     ) -> Scene:
         """Add a boundary with Dirichlet ``data``; returns ``self`` (chainable).
 
@@ -200,6 +204,8 @@ class Scene:
             solid: primitives only: the inside is not part of the domain, and queries strictly
                 inside raise :class:`~heatfields.errors.GeometryError`.
             name: label (default: the class name and index).
+            fit_epsilon: point clouds only: shell width [m] on the local surface fits
+                (:mod:`heatfields.wos.surface_fit`; default: the solver's).
         """
         idx = len(self.boundaries)
         label = name or f"{type(shape).__name__}#{idx}"
@@ -207,6 +213,8 @@ class Scene:
             raise InputError(f"kind must be one of {_KINDS} or None, got {kind!r}")
         if epsilon is not None:
             epsilon = check_positive(epsilon, f"epsilon of boundary {label}")
+        if fit_epsilon is not None:
+            fit_epsilon = check_positive(fit_epsilon, f"fit_epsilon of boundary {label}")
         extra: dict = {}
         if isinstance(shape, PointCloud):
             bkind = "cloud"
@@ -303,7 +311,8 @@ class Scene:
                 )
         self.boundaries.append(
             Boundary(shape=shape, kind=bkind, data=payload, data_mode=mode, value_kind=vkind, value_shape=vshape,
-                     epsilon=epsilon, covering_radius=covering_radius, solid=bool(solid), name=label, extra=extra)
+                     epsilon=epsilon, covering_radius=covering_radius, solid=bool(solid), name=label, extra=extra,
+                     fit_epsilon=fit_epsilon)
         )
         return self
 

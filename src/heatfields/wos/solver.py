@@ -167,7 +167,8 @@ class WalkOnSpheres:
         surface_fit: point clouds: near the samples, measure the distance to local surface
             fits and end walks in a thin shell on them (:mod:`heatfields.wos.surface_fit`),
             which removes most of the ``O(epsilon)`` shell bias; False keeps the sample shell.
-        fit_epsilon: shell width [m] on the fitted surfaces (default ``0.1 h`` per cloud).
+        fit_epsilon: shell width [m] on the fitted surfaces for clouds added without their own
+            (default ``0.1 h`` per cloud).
 
     Setup (k-d trees, covering radii, the ball, the grid) happens here; :meth:`estimate` is
     the cheap, batched query. Attributes: ``epsilon`` and ``covering_radius`` ``(B,)`` [m]
@@ -341,7 +342,8 @@ class WalkOnSpheres:
             if not on or b.kind != "cloud" or dl <= 0:
                 out.append(None)
                 continue
-            out.append(fit_local_surfaces(b.shape, patch=float(dl), epsilon_fit=fe if fe is not None else 0.1 * b.shape.h))
+            e = b.fit_epsilon if b.fit_epsilon is not None else (fe if fe is not None else 0.1 * b.shape.h)
+            out.append(fit_local_surfaces(b.shape, patch=float(dl), epsilon_fit=e))
         return out
 
     def _fit_rows(self, i: int) -> np.ndarray:
