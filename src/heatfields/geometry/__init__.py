@@ -63,3 +63,8 @@ from .grid import Grid  # noqa: E402
 from .primitives import Box, Capsule, Line, Plane, Primitive, Sphere  # noqa: E402
 
 __all__ += ["Grid", "Primitive", "Plane", "Sphere", "Line", "Capsule", "Box"]
+
+# ---- virtual depth camera (issue 9) ----
+from .camera import DepthCamera, DepthScan, look_at, shape_mesh, virtual_scan  # noqa: E402
+
+__all__ += ["DepthCamera", "DepthScan", "look_at", "shape_mesh", "virtual_scan"]
