@@ -10,6 +10,7 @@ coverage of Ch. 4. Lengths default to fractions of the object's size (bounding-b
 from __future__ import annotations
 
 import argparse
+import sys
 
 import numpy as np
 
@@ -25,6 +26,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--one-way", action="store_true", help="return in the air instead of peeling back")
     p.add_argument("--lift", type=float, default=None, help="lift height between strokes [m]")
     p.add_argument("--side-step", type=float, default=None, help="side-step between strokes along local y [m]")
+    p.add_argument("--sweep", action="store_true",
+                   help="put each stroke one side-step further to the same side (default: alternate sides "
+                        "around the first stroke, which keeps them on a narrow partial scan)")
     p.set_defaults(func=_run, primitive="peel")
 
     p = sub.add_parser("slice", help="slicing primitive on a point-cloud file", description=__doc__)
@@ -65,7 +69,8 @@ def _run(args) -> int:
         s0, s1 = args.start if args.start is not None else 0.1, args.end if args.end is not None else 0.9
         lift = args.lift or D / 20.0
         pol = Peel(args.n_peels, bidirectional=not args.one_way, start=s0, end=s1, distance=args.distance,
-                   lift_height=max(lift, args.distance + step), side_step=args.side_step or D / 20.0)
+                   lift_height=max(lift, args.distance + step), side_step=args.side_step or D / 20.0,
+                   centred=not args.sweep)
         x0 = start_position(field, s0, lift)
     elif args.primitive == "slice":
         s0, s1 = args.start if args.start is not None else 0.2, args.end if args.end is not None else 0.8
@@ -84,4 +89,8 @@ def _run(args) -> int:
     print(f"{cloud.name}: {pol.name} with {stats['n_steps']} steps (done={stats['done']}, "
           f"{stats['n_phase_changes']} phase changes, path {stats['path_length_m']:.3f} m, {stats['rate_hz']:.0f} Hz)")
     print(f"wrote {out}/field.npz, field.png, index.html, summary.json")
-    return 0 if stats["done"] else 1
+    if not stats["done"]:
+        print(f"heatfields {args.primitive if args.primitive != 'cover' else 'surface-cover'}: FAILED ({tr.status}): "
+              f"{tr.message}", file=sys.stderr)
+        return 1
+    return 0

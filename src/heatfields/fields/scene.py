@@ -40,6 +40,7 @@ import numpy as np
 
 from .._validation import as_finite_array, as_points, as_rng, check_int, check_positive
 from ..errors import GeometryError, InputError
+from .openscan import extrapolated_progress, open_signed_distance, progress_gradient, rim_directions
 
 __all__ = ["FieldScene", "FieldQuery", "numba_threads"]
 
@@ -90,8 +91,9 @@ class FieldQuery:
             outside, along its normal); primitives marked ``enclosing`` are left out.
         smoothed_distance: ``(Q,)`` harmonic-measure distance (module doc) [m].
         progress: ``(Q,)`` harmonic extension of the geodesic progress in [0, 1].
-        surface_progress: ``(Q,)`` progress of the nearest surface point (NaN when the
-            nearest surface is a primitive): the phase-change signal of the primitives,
+        surface_progress: ``(Q,)`` progress of the nearest surface point, extrapolated along
+            its tangent gradient (:func:`~heatfields.fields.openscan.extrapolated_progress`;
+            NaN when the nearest surface is a primitive): the phase-change signal of the primitives,
             since the harmonic average drifts towards the middle value away from the surface.
         inside: ``(Q,)`` bool, the point lies inside an object (signed distance below
             minus the boundary's epsilon-shell).
@@ -225,7 +227,9 @@ class FieldScene:
         about ``h / 2`` off even for a point on the surface): with ``s = (x - p) . n`` and the
         lateral offset ``l = |x - p - s n|``, ``d = sign(s) sqrt(s^2 + max(l - h, 0)^2)`` --
         the point-to-plane distance within one spacing ``h`` of the sample, the distance to
-        the sample beyond (e.g. past the edge of an open scan)."""
+        the sample beyond. Past the open rim of a partial scan (nearest sample on the
+        boundary, query beyond it along the outward rim direction) the distance is unsigned
+        (> 0): there the normal's sign is meaningless (:mod:`heatfields.fields.openscan`)."""
         X = as_points(x, "query points")
         best = np.full(X.shape[0], np.inf)
         which = np.full(X.shape[0], -1, dtype=np.int64)
@@ -240,9 +244,8 @@ class FieldScene:
                     _, i = cl.tree.query(X, k=1)
                 i = np.atleast_1d(i)
                 v = X - cl.points[i]
-                s = np.einsum("ij,ij->i", v, cl.normals[i])
-                lat = np.sqrt(np.maximum(np.einsum("ij,ij->i", v, v) - s * s, 0.0))
-                sd = np.sign(s) * np.sqrt(s * s + np.maximum(lat - cl.h, 0.0) ** 2)
+                # past the open rim of a partial scan: unsigned (see heatfields.fields.openscan)
+                sd, _ = open_signed_distance(v, cl.normals[i], self._open_data(bi)[0][i], cl.h)
             else:
                 if kind[2]:
                     continue
@@ -256,6 +259,15 @@ class FieldScene:
 
     def _small_tree(self, bi: int, cloud):
         return self._kinds[bi][1].small_tree
+
+    def _open_data(self, bi: int):
+        """(rim directions (N, 3), progress gradient (N, 3) or None) of field boundary ``bi``,
+        built on first use (:mod:`heatfields.fields.openscan`)."""
+        cache = self.__dict__.setdefault("_open_cache", {})
+        if bi not in cache:
+            f = self._kinds[bi][1]
+            cache[bi] = (rim_directions(f.cloud), None if f.keypoints is None else progress_gradient(f))
+        return cache[bi]
 
     # ------------------------------------------------------------------ queries
     def _check_queries(self, X: np.ndarray) -> None:
@@ -346,7 +358,10 @@ class FieldScene:
             cl = kind[1].cloud
             tree = self._small_tree(bi, cl) if m.sum() <= _SMALL_BATCH else cl.tree
             _, i = tree.query(X[m], k=1)
-            out[m] = kind[1].progress[np.atleast_1d(i)]
+            i = np.atleast_1d(i)
+            # extrapolated along the surface gradient: smooth, and moving on past an open rim
+            out[m] = extrapolated_progress(kind[1].progress[i], self._open_data(bi)[1][i], X[m] - cl.points[i],
+                                           cl.normals[i])
         return out
 
     def _walk(self, X, W, gen) -> dict:

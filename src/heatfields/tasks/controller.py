@@ -19,7 +19,9 @@ def start_position(field, progress: float, height: float) -> np.ndarray:
     """A start point ``(3,)`` [m] ``height`` above a surface point at the given progress
     level of ``field`` (an :class:`~heatfields.fields.OrientationField`): among the points
     whose progress is within 0.02 of it, the one whose normal points most directly away from
-    the centroid (the outer side of a bent object; deterministic)."""
+    the centroid (the outer side of a bent object; deterministic). On an open scan only the
+    candidates at least half as far from the open boundary as the farthest one compete, so the
+    tool does not start over (or past) the scan's rim."""
     from .._validation import check_nonnegative
 
     h = check_nonnegative(height, "height")
@@ -28,6 +30,12 @@ def start_position(field, progress: float, height: float) -> np.ndarray:
     if cand.size == 0:
         cand = np.array([int(np.argmin(np.abs(p - progress)))])
     P = field.cloud.points
+    rim = np.flatnonzero(field.cloud.boundary)
+    if rim.size and cand.size > 1:
+        from scipy.spatial import cKDTree
+
+        d_rim, _ = cKDTree(P[rim]).query(P[cand], k=1)
+        cand = cand[d_rim >= 0.5 * d_rim.max()]
     n = field.cloud.normals[cand]
     d = P[cand] - P.mean(axis=0)
     score = np.einsum("ij,ij->i", n, d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12))
@@ -48,8 +56,11 @@ class Trajectory:
         phases: ``(T,)`` phase name at each step (the phase the action was taken in).
         events: ``[(step, phase), ...]`` phase changes.
         step: step length ``delta`` [m].
-        done: the primitive finished (else it ran out of steps).
+        done: the primitive finished (else it ran out of steps or lost contact).
         elapsed: wall time of the loop [s] (field queries included).
+        status: "done", "lost_contact" (the surface distance stayed off its commanded value
+            during a tracking phase: see :func:`rollout`) or "max_steps".
+        message: one line saying why the run ended (empty when done).
     """
 
     positions: np.ndarray
@@ -63,6 +74,8 @@ class Trajectory:
     done: bool
     elapsed: float
     name: str = ""
+    status: str = "done"
+    message: str = ""
 
     @property
     def n_steps(self) -> int:
@@ -93,6 +106,8 @@ def rollout(
     rng=None,
     progress: str = "surface",
     threads: int | None = 1,
+    contact_tolerance: float | None = None,
+    lost_contact_steps: int = 10,
 ) -> Trajectory:
     """Run ``policy`` in closed loop on ``field`` from ``x0`` (Eq. 6.7).
 
@@ -112,6 +127,16 @@ def rollout(
             average, smooth but pulled towards mid values away from the surface).
         threads: numba threads for the walks during the loop (default 1, see
             :class:`numba_threads`); None leaves the setting alone.
+        contact_tolerance: lost-contact guard [m]: when ``|d - d_cmd|`` (signed surface
+            distance against the policy's ``commanded_distance``) exceeds it for
+            ``lost_contact_steps`` consecutive steps of the policy's ``tracking_phases``, the
+            run stops with ``done=False``, ``status="lost_contact"`` and a message (e.g. the
+            tool went past the open edge of a partial scan, where no z-action can bring the
+            distance back). In the policy's ``approach_phases`` (approach, descend) the guard
+            fires when the error grows ``contact_tolerance`` above its best value in the phase
+            for that many steps (the tool moves away from a surface it cannot reach). Default
+            ``max(3 mm, 2 step)``; ``inf`` disables the guard.
+        lost_contact_steps: consecutive out-of-tolerance steps that end the run (default 10).
     """
     if progress not in ("surface", "harmonic"):
         raise InputError(f"progress must be 'surface' or 'harmonic', got {progress!r}")
@@ -126,11 +151,18 @@ def rollout(
     if not isinstance(policy, LocalPrimitive):
         raise InputError(f"policy must be a LocalPrimitive (Peel, Slice, Cover, Follow), got {type(policy).__name__}")
     gen = as_rng(rng)
+    if contact_tolerance is None:
+        tol = max(0.003, 2.0 * step)
+    elif contact_tolerance == np.inf:
+        tol = np.inf
+    else:
+        tol = check_positive(contact_tolerance, "contact_tolerance")
+    n_lost = check_int(lost_contact_steps, "lost_contact_steps", minimum=1)
     with numba_threads(threads):
-        return _rollout(field, policy, x, step, max_steps, n_walks, gen, _prog)
+        return _rollout(field, policy, x, step, max_steps, n_walks, gen, _prog, tol, n_lost)
 
 
-def _rollout(field, policy, x, step, max_steps, n_walks, gen, _prog) -> Trajectory:
+def _rollout(field, policy, x, step, max_steps, n_walks, gen, _prog, tol=np.inf, n_lost=10) -> Trajectory:
     P = [x.copy()]
     Fs, A, D, S, ph = [], [], [], [], []
     latched = None
@@ -139,6 +171,9 @@ def _rollout(field, policy, x, step, max_steps, n_walks, gen, _prog) -> Trajecto
     obs = Observation(x.copy(), q.frames[0], float(q.distance[0]), _prog(q), step, 0)
     policy.reset(obs)
     t = 0
+    off = 0  # consecutive guarded steps out of tolerance (see rollout: contact_tolerance)
+    guard_phase, best = None, np.inf
+    status, message = "done", ""
     while not policy.done and t < max_steps:
         a = policy.act(obs)
         if policy.done:
@@ -161,7 +196,32 @@ def _rollout(field, policy, x, step, max_steps, n_walks, gen, _prog) -> Trajecto
         t += 1
         q = field.query(x[None, :], n_walks=n_walks, rng=gen)
         obs = Observation(x.copy(), q.frames[0], float(q.distance[0]), _prog(q), step, t)
+        err = abs(obs.distance - policy.commanded_distance)
+        if phase != guard_phase:
+            guard_phase, off, best = phase, 0, err
+        if phase in policy.tracking_phases:
+            off = off + 1 if not err <= tol else 0  # NaN counts as off
+            what = f"the surface distance stayed beyond the {tol * 1e3:.1f} mm tolerance"
+        elif phase in policy.approach_phases:
+            best = min(best, err)
+            off = off + 1 if not err <= best + tol else 0  # moving away from the surface it should reach
+            what = f"the distance error grew {tol * 1e3:.1f} mm above its best ({best * 1e3:.1f} mm)"
+        else:
+            off = 0
+        if off >= n_lost:
+            status = "lost_contact"
+            message = (
+                f"{policy.name}: lost contact at step {t} in phase {phase!r}: {what} for {n_lost} steps "
+                f"(distance {obs.distance * 1e3:.1f} mm, commanded {policy.commanded_distance * 1e3:.1f} mm, "
+                f"progress {obs.progress:.3f}, tool at {x.round(4).tolist()}); no surface of the scan is under "
+                "the tool (e.g. past the open edge of a partial scan)"
+            )
+            break
     elapsed = time.perf_counter() - t0
+    done = bool(policy.done) and status == "done"
+    if not done and status == "done":
+        status = "max_steps"
+        message = f"{policy.name}: did not finish in {max_steps} steps (phase {policy.phase!r}, progress {obs.progress:.3f})"
     return Trajectory(
         positions=np.asarray(P),
         frames=np.asarray(Fs).reshape(-1, 3, 3),
@@ -171,9 +231,11 @@ def _rollout(field, policy, x, step, max_steps, n_walks, gen, _prog) -> Trajecto
         phases=ph,
         events=list(policy.events),
         step=step,
-        done=bool(policy.done),
+        done=done,
         elapsed=elapsed,
         name=policy.name,
+        status=status,
+        message=message,
     )
 
 
@@ -204,6 +266,8 @@ def trajectory_stats(traj: Trajectory, contact_phases=None, commanded: float | N
         "primitive": traj.name,
         "n_steps": traj.n_steps,
         "done": traj.done,
+        "status": traj.status,
+        "message": traj.message,
         "path_length_m": float(seg.sum()),
         "rate_hz": float(traj.rate_hz),
         "elapsed_s": float(traj.elapsed),

@@ -69,6 +69,9 @@ class LocalPrimitive:
     name = "primitive"
     phases: tuple[str, ...] = ()
     tracking_phases: tuple[str, ...] = ()
+    #: phases that bring the tool to :attr:`commanded_distance` (the rollout's lost-contact
+    #: guard ends the run when the distance error keeps growing in them: no surface to reach)
+    approach_phases: tuple[str, ...] = ()
 
     @property
     def commanded_distance(self) -> float:
@@ -133,12 +136,18 @@ class Peel(LocalPrimitive):
     descends for the next stroke in the opposite direction; one-directional peeling lifts,
     returns along -x at ``lift_height`` to ``start``, side-steps and descends.
 
+    ``centred=False`` (default) puts stroke ``k`` at ``k side_step`` along local y from the
+    first; ``centred=True`` alternates sides around the first stroke (offsets 0, +s, -s, +2s,
+    -2s, ...: side steps of s, 2s, 3s, ... with alternating signs), which keeps the strokes on
+    a partial scan that is narrow across the stroke direction.
+
     Phases: approach, peel, lift, side_step, return, descend, done.
     """
 
     name = "peel"
     phases = ("approach", "peel", "lift", "side_step", "return", "descend", "done")
     tracking_phases = ("peel",)
+    approach_phases = ("approach", "descend")
 
     def __init__(
         self,
@@ -151,8 +160,10 @@ class Peel(LocalPrimitive):
         lift_height: float = 0.01,
         side_step: float = 0.01,
         gain: float = 0.5,
+        centred: bool = False,
     ):
         super().__init__(gain)
+        self.centred = bool(centred)
         self.n_peels = check_int(n_peels, "n_peels", minimum=1)
         self.bidirectional = bool(bidirectional)
         if not 0.0 <= start < end <= 1.0:
@@ -202,10 +213,12 @@ class Peel(LocalPrimitive):
             else:
                 return np.array([-1.0, 0.0, self._hold(obs, self.lift_height)])
         if self.phase == "side_step":
-            if self._moved(obs) >= self.side_step:
+            k = self.peels_done if self.centred else 1
+            sign = (1.0 if self.peels_done % 2 == 1 else -1.0) if self.centred else 1.0
+            if self._moved(obs) >= k * self.side_step:
                 self._enter("descend", obs)
                 return np.array([0.0, 0.0, self._hold(obs, self.distance)])
-            return np.array([0.0, 1.0, self._hold(obs, self.lift_height)])
+            return np.array([0.0, sign, self._hold(obs, self.lift_height)])
         return np.zeros(3)
 
 
@@ -223,6 +236,7 @@ class Slice(LocalPrimitive):
     name = "slice"
     phases = ("approach", "slide", "cut", "lift", "done")
     tracking_phases = ("slide",)
+    approach_phases = ("approach",)
 
     def __init__(self, n_slices: int = 4, *, start: float = 0.2, end: float = 0.8, hover: float = 0.01, depth: float = 0.01, gain: float = 0.5):
         super().__init__(gain)
@@ -285,6 +299,7 @@ class Cover(LocalPrimitive):
     name = "cover"
     phases = ("approach", "loop", "inward", "done")
     tracking_phases = ("loop", "inward")
+    approach_phases = ("approach",)
 
     def __init__(self, *, spacing: float = 0.01, start: float = 0.05, end: float = 0.9, distance: float = 0.0, max_loops: int = 50, gain: float = 0.5, level_gain: float = 5.0):
         super().__init__(gain)
@@ -358,6 +373,7 @@ class Follow(LocalPrimitive):
     name = "follow"
     phases = ("approach", "follow", "done")
     tracking_phases = ("follow",)
+    approach_phases = ("approach",)
 
     def __init__(self, *, end: float = 0.95, distance: float = 0.0, gain: float = 0.5):
         super().__init__(gain)
