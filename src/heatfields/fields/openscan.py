@@ -11,10 +11,13 @@ point). This module gives
 
 * the **outward rim direction** ``b_i`` of each boundary sample: the unit tangent vector
   pointing away from its neighbours, ``b_i = -P_t(mean_j (p_j - p_i)) / |.|`` with ``P_t`` the
-  projection on the tangent plane (zero for interior samples);
+  projection on the tangent plane; samples with a boundary sample among their ``k`` nearest
+  take that one's direction (the boundary mask of a noisy scan has gaps along the rim); zero
+  for the other samples;
 * the **open signed distance**: with ``s = v . n`` and lateral offset ``l = |v - s n|``,
   ``d = sign(s) sqrt(s^2 + max(l - h, 0)^2)`` as before, except past the rim -- the nearest
-  sample is a boundary sample and ``v . b > h`` -- where it is the *unsigned* distance
+  sample is a rim sample and ``v . b > h / 2`` (the sampled surface reaches about half a
+  spacing beyond its last samples) -- where it is the *unsigned* distance
   ``sqrt(s^2 + max(l - h, 0)^2)``: the query is beside the scanned surface, not behind it,
   and the value grows continuously with the distance from the rim, whatever the side;
 * the **extrapolated progress** ``p(x) = clip(p_i + g_i . P_t v, 0, 1)`` with ``g_i`` the
@@ -31,8 +34,8 @@ __all__ = ["rim_directions", "open_signed_distance", "extrapolated_progress", "p
 
 
 def rim_directions(cloud) -> np.ndarray:
-    """``(N, 3)`` outward unit tangent at the boundary samples of ``cloud`` (``cloud.boundary``),
-    zero rows elsewhere (module docstring)."""
+    """``(N, 3)`` outward unit tangent at the boundary samples of ``cloud`` (``cloud.boundary``)
+    and their neighbours, zero rows elsewhere (module docstring)."""
     P, Nrm = cloud.points, cloud.normals
     out = np.zeros_like(P)
     bi = np.flatnonzero(cloud.boundary)
@@ -46,6 +49,13 @@ def rim_directions(cloud) -> np.ndarray:
     ln = np.linalg.norm(m, axis=1)
     ok = ln > 1e-12
     out[bi[ok]] = -m[ok] / ln[ok, None]
+    # the boundary mask of a noisy scan has gaps along the rim: samples next to a boundary
+    # sample take its direction, so a rim sample missed by the mask still counts
+    idx = cloud.knn[1]
+    isb = cloud.boundary[idx]
+    near = ~cloud.boundary & isb.any(axis=1)
+    first = np.argmax(isb[near], axis=1)
+    out[near] = out[idx[near, first]]
     return out
 
 
@@ -56,7 +66,7 @@ def open_signed_distance(v: np.ndarray, normals: np.ndarray, rim: np.ndarray, h:
     s = np.einsum("ij,ij->i", v, normals)
     lat = np.sqrt(np.maximum(np.einsum("ij,ij->i", v, v) - s * s, 0.0))
     mag = np.sqrt(s * s + np.maximum(lat - h, 0.0) ** 2)
-    past = np.einsum("ij,ij->i", v, rim) > h
+    past = np.einsum("ij,ij->i", v, rim) > 0.5 * h
     return np.where(past, mag, np.sign(s) * mag), past
 
 

@@ -102,6 +102,9 @@ class FieldQuery:
         n_terminated, n_escaped: ``(Q,)`` walk counts (after top-up).
         concentration: ``(Q,)`` Markley concentration in [1/4, 1].
         boundary_fraction: ``(Q, B)`` fraction of terminated walks per boundary.
+        rim_direction: ``(Q, 3)`` outward rim direction of the nearest sample when it lies on
+            the open boundary of a scan, zero rows otherwise (:mod:`heatfields.fields.openscan`).
+        past_rim: ``(Q,)`` bool, the query lies beyond that rim (its distance is then unsigned).
     """
 
     frames: np.ndarray
@@ -115,6 +118,8 @@ class FieldQuery:
     n_escaped: np.ndarray
     concentration: np.ndarray
     boundary_fraction: np.ndarray
+    rim_direction: np.ndarray | None = None
+    past_rim: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.frames.shape[0])
@@ -347,7 +352,26 @@ class FieldScene:
             )
         out = self._aggregate(X, walks, sd, is_inside)
         out.surface_progress = self._surface_progress(X, which)
+        out.rim_direction, out.past_rim = self._rim_info(X, which)
         return out
+
+    def _rim_info(self, X, which) -> tuple[np.ndarray, np.ndarray]:
+        """Outward rim direction ``(Q, 3)`` of each query's nearest sample (zero off the rim)
+        and whether the query lies past it ``(Q,)``."""
+        rim = np.zeros_like(X)
+        past = np.zeros(X.shape[0], dtype=bool)
+        for bi, kind in enumerate(self._kinds):
+            m = which == bi
+            if kind[0] != "field" or not np.any(m):
+                continue
+            cl = kind[1].cloud
+            tree = self._small_tree(bi, cl) if m.sum() <= _SMALL_BATCH else cl.tree
+            _, i = tree.query(X[m], k=1)
+            i = np.atleast_1d(i)
+            b = self._open_data(bi)[0][i]
+            rim[m] = b
+            past[m] = np.einsum("ij,ij->i", X[m] - cl.points[i], b) > 0.5 * cl.h
+        return rim, past
 
     def _surface_progress(self, X, which) -> np.ndarray:
         out = np.full(X.shape[0], np.nan)

@@ -482,7 +482,7 @@ _DEFAULTS = {
     "cup": dict(radius=0.04, height=0.09, fillet=0.008),
     "hemisphere": dict(radius=0.06),
     "gaussian_dimple": dict(size=0.1, depth=0.015, sigma=0.012),
-    "bumpy": dict(radius=0.045, amplitude=0.15, frequency=9.0, aspect=1.8),
+    "bumpy": dict(radius=0.045, amplitude=0.08, frequency=6.0, aspect=1.8),
 }
 #: Names accepted by :func:`shape_mesh` and :func:`virtual_scan`.
 SCAN_SHAPES = tuple(_DEFAULTS)

@@ -108,6 +108,7 @@ def rollout(
     threads: int | None = 1,
     contact_tolerance: float | None = None,
     lost_contact_steps: int = 10,
+    keep_on_scan: bool = False,
 ) -> Trajectory:
     """Run ``policy`` in closed loop on ``field`` from ``x0`` (Eq. 6.7).
 
@@ -137,6 +138,13 @@ def rollout(
             for that many steps (the tool moves away from a surface it cannot reach). Default
             ``max(3 mm, 2 step)``; ``inf`` disables the guard.
         lost_contact_steps: consecutive out-of-tolerance steps that end the run (default 10).
+        keep_on_scan: on an open scan, when the nearest sample lies on the open boundary, drop
+            the outward part ``max(dx . b, 0) b`` of each move ``dx`` (``b``: the outward rim
+            direction, :attr:`~heatfields.fields.FieldQuery.rim_direction`), so the tool slides
+            along the rim instead of leaving the scanned surface (not during latched moves such
+            as a knife cut). Off by default: measured on virtual scans it rescues some runs
+            (a bumpy blob seen from the side) but lets others finish with brief 1 cm excursions
+            (below the guard's step count), see issue 9's notes.
     """
     if progress not in ("surface", "harmonic"):
         raise InputError(f"progress must be 'surface' or 'harmonic', got {progress!r}")
@@ -159,10 +167,10 @@ def rollout(
         tol = check_positive(contact_tolerance, "contact_tolerance")
     n_lost = check_int(lost_contact_steps, "lost_contact_steps", minimum=1)
     with numba_threads(threads):
-        return _rollout(field, policy, x, step, max_steps, n_walks, gen, _prog, tol, n_lost)
+        return _rollout(field, policy, x, step, max_steps, n_walks, gen, _prog, tol, n_lost, bool(keep_on_scan))
 
 
-def _rollout(field, policy, x, step, max_steps, n_walks, gen, _prog, tol=np.inf, n_lost=10) -> Trajectory:
+def _rollout(field, policy, x, step, max_steps, n_walks, gen, _prog, tol=np.inf, n_lost=10, keep=False) -> Trajectory:
     P = [x.copy()]
     Fs, A, D, S, ph = [], [], [], [], []
     latched = None
@@ -186,7 +194,13 @@ def _rollout(field, policy, x, step, max_steps, n_walks, gen, _prog, tol=np.inf,
         else:
             latched = None
             F = obs.frame
-        x = x + step * (F @ a)
+        dx = step * (F @ a)
+        rim = getattr(q, "rim_direction", None)
+        if keep and rim is not None and not policy.latched:
+            out = float(dx @ rim[0])
+            if out > 0:
+                dx = dx - out * rim[0]
+        x = x + dx
         Fs.append(F)
         A.append(a)
         D.append(obs.distance)
