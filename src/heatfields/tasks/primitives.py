@@ -291,7 +291,9 @@ class Cover(LocalPrimitive):
     within ``max(spacing / 2, 2 delta)`` of where the loop began, or when it passes that point
     at less than ``1.5 spacing`` (the distance to it starts growing again): loops on coarse or
     noisy clouds drift slightly across progress levels and may not meet their start exactly. ``distance`` [m] is the commanded surface
-    distance (0 = contact, e.g. wiping).
+    distance (0 = contact, e.g. wiping). A loop's level is the progress where it begins, but
+    never below ``start`` (an approach that lands on the rim of an open scan would otherwise
+    circle along the edge, half in the air).
 
     Phases: approach, loop, inward, done.
     """
@@ -359,7 +361,9 @@ class Cover(LocalPrimitive):
 
     def _start_loop(self, obs):
         self._enter("loop", obs)
-        self._level = obs.progress
+        # never loop outside the start level: an approach that lands on the rim of an open
+        # scan (below ``start``) would otherwise circle along the edge, half in the air
+        self._level = max(obs.progress, self.start)
         self._travel = 0.0
         self._prev_gap = None
         self._last = np.array(obs.position)
