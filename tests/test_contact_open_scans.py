@@ -177,3 +177,24 @@ def test_cli_exits_1_with_the_lost_contact_message(narrow_scan, tmp_path, capsys
     # the same scan with strokes that fit on it succeeds
     rc = main(["peel", "--cloud", str(path), "--side-step", "0.005", "--walks", "64", "--out", str(tmp_path / "q")])
     assert rc == 0, capsys.readouterr().err
+
+
+def test_stall_guard_stops_a_tool_that_oscillates_in_place(narrow_scan):
+    """A policy that dithers along local x (+1, -1, ...) forever: the rollout stops it after
+    ``stall_steps`` with status 'stalled' instead of running to max_steps."""
+    from heatfields.tasks import LocalPrimitive
+
+    class Dither(LocalPrimitive):
+        name = "dither"
+        phases = ("dither",)
+
+        def _begin(self, obs):
+            self._enter("dither", obs)
+
+        def _act(self, obs):
+            return np.array([1.0 if obs.t % 2 == 0 else -1.0, 0.0, 0.0])
+
+    cl, f = narrow_scan
+    tr = rollout(f, Dither(), start_position(f, 0.5, 0.01), step=0.002, max_steps=2000, stall_steps=40, rng=0)
+    assert tr.status == "stalled" and not tr.done and tr.n_steps == 40
+    assert "stalled at step 40" in tr.message

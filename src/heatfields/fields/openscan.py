@@ -16,10 +16,14 @@ point). This module gives
   for the other samples;
 * the **open signed distance**: with ``s = v . n`` and lateral offset ``l = |v - s n|``,
   ``d = sign(s) sqrt(s^2 + max(l - h, 0)^2)`` as before, except past the rim -- the nearest
-  sample is a rim sample and ``v . b > h / 2`` (the sampled surface reaches about half a
-  spacing beyond its last samples) -- where it is the *unsigned* distance
-  ``sqrt(s^2 + max(l - h, 0)^2)``: the query is beside the scanned surface, not behind it,
-  and the value grows continuously with the distance from the rim, whatever the side;
+  sample is a rim sample, ``v . b > h / 2`` (the sampled surface reaches about half a
+  spacing beyond its last samples) and ``v . b > |s|`` (the query is more beside the rim than
+  above or below it) -- where it is the *unsigned* distance ``sqrt(s^2 + max(l - h, 0)^2)``:
+  the query is beside the scanned surface, not behind it, and the value grows with the
+  distance from the rim whichever side of the tangent plane it is on. Below the rim (``s <
+  -v . b``) the sign of ``s`` is kept: a tool dipping under the edge is pushed back up. The
+  sign changes only on the cone ``v . b = -s`` below the rim, where ``|d|`` is the distance
+  to the rim, so it is small where a contact controller works;
 * the **extrapolated progress** ``p(x) = clip(p_i + g_i . P_t v, 0, 1)`` with ``g_i`` the
   tangent gradient of the progress at the nearest sample, so the progress keeps changing when
   the tool moves on past the rim (it used to freeze at the rim sample's value) and is smooth
@@ -66,7 +70,8 @@ def open_signed_distance(v: np.ndarray, normals: np.ndarray, rim: np.ndarray, h:
     s = np.einsum("ij,ij->i", v, normals)
     lat = np.sqrt(np.maximum(np.einsum("ij,ij->i", v, v) - s * s, 0.0))
     mag = np.sqrt(s * s + np.maximum(lat - h, 0.0) ** 2)
-    past = np.einsum("ij,ij->i", v, rim) > 0.5 * h
+    out = np.einsum("ij,ij->i", v, rim)
+    past = (out > 0.5 * h) & (out > np.abs(s))
     return np.where(past, mag, np.sign(s) * mag), past
 
 

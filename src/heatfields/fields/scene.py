@@ -370,7 +370,7 @@ class FieldScene:
             i = np.atleast_1d(i)
             b = self._open_data(bi)[0][i]
             rim[m] = b
-            past[m] = np.einsum("ij,ij->i", X[m] - cl.points[i], b) > 0.5 * cl.h
+            _, past[m] = open_signed_distance(X[m] - cl.points[i], cl.normals[i], b, cl.h)
         return rim, past
 
     def _surface_progress(self, X, which) -> np.ndarray:

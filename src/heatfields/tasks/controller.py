@@ -59,7 +59,8 @@ class Trajectory:
         done: the primitive finished (else it ran out of steps or lost contact).
         elapsed: wall time of the loop [s] (field queries included).
         status: "done", "lost_contact" (the surface distance stayed off its commanded value
-            during a tracking phase: see :func:`rollout`) or "max_steps".
+            during a tracking phase: see :func:`rollout`), "stalled" (the tool oscillated in
+            place) or "max_steps".
         message: one line saying why the run ended (empty when done).
     """
 
@@ -109,6 +110,7 @@ def rollout(
     contact_tolerance: float | None = None,
     lost_contact_steps: int = 10,
     keep_on_scan: bool = False,
+    stall_steps: int = 100,
 ) -> Trajectory:
     """Run ``policy`` in closed loop on ``field`` from ``x0`` (Eq. 6.7).
 
@@ -145,6 +147,11 @@ def rollout(
             as a knife cut). Off by default: measured on virtual scans it rescues some runs
             (a bumpy blob seen from the side) but lets others finish with brief 1 cm excursions
             (below the guard's step count), see issue 9's notes.
+        stall_steps: stall guard: when the tool ends up within ``2 step`` of where it was
+            ``stall_steps`` steps before (it oscillates in place, e.g. an inward move of
+            :class:`Cover` on the ridge where the x-axes of both sides of a narrow scan meet),
+            the run stops with ``status="stalled"`` and ``done=False`` instead of running to
+            ``max_steps`` with a tool path metres long.
     """
     if progress not in ("surface", "harmonic"):
         raise InputError(f"progress must be 'surface' or 'harmonic', got {progress!r}")
@@ -167,10 +174,12 @@ def rollout(
         tol = check_positive(contact_tolerance, "contact_tolerance")
     n_lost = check_int(lost_contact_steps, "lost_contact_steps", minimum=1)
     with numba_threads(threads):
-        return _rollout(field, policy, x, step, max_steps, n_walks, gen, _prog, tol, n_lost, bool(keep_on_scan))
+        return _rollout(field, policy, x, step, max_steps, n_walks, gen, _prog, tol, n_lost, bool(keep_on_scan),
+                        check_int(stall_steps, "stall_steps", minimum=2))
 
 
-def _rollout(field, policy, x, step, max_steps, n_walks, gen, _prog, tol=np.inf, n_lost=10, keep=False) -> Trajectory:
+def _rollout(field, policy, x, step, max_steps, n_walks, gen, _prog, tol=np.inf, n_lost=10, keep=False,
+             n_stall=100) -> Trajectory:
     P = [x.copy()]
     Fs, A, D, S, ph = [], [], [], [], []
     latched = None
@@ -229,6 +238,14 @@ def _rollout(field, policy, x, step, max_steps, n_walks, gen, _prog, tol=np.inf,
                 f"(distance {obs.distance * 1e3:.1f} mm, commanded {policy.commanded_distance * 1e3:.1f} mm, "
                 f"progress {obs.progress:.3f}, tool at {x.round(4).tolist()}); no surface of the scan is under "
                 "the tool (e.g. past the open edge of a partial scan)"
+            )
+            break
+        if t >= n_stall and float(np.linalg.norm(x - P[t - n_stall])) < 2.0 * step:
+            status = "stalled"
+            message = (
+                f"{policy.name}: stalled at step {t} in phase {phase!r}: the tool moved less than 2 steps in the last "
+                f"{n_stall} (progress {obs.progress:.3f}, tool at {x.round(4).tolist()}); the local frames send it back "
+                "and forth here (e.g. where the x-axes of both sides of a narrow scan meet)"
             )
             break
     elapsed = time.perf_counter() - t0
