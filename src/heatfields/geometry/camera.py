@@ -403,7 +403,8 @@ def _rows_mesh(rows: np.ndarray, name: str, *, periodic_v: bool = True, periodic
     if periodic_u:
         idx = np.concatenate([idx, idx[:1]], axis=0)
     a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
-    F = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
+    # (u, v) -> wound so that the normal is X_v x X_u: outward for the profiles used here
+    F = np.concatenate([np.stack([a, c, b], -1).reshape(-1, 3), np.stack([a, d, c], -1).reshape(-1, 3)])
     V = rows.reshape(-1, 3)
     scale = float(np.linalg.norm(np.ptp(V, axis=0)))
     V, F = _merge_vertices(V, F, 1e-9 * scale)
