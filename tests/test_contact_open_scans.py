@@ -198,3 +198,30 @@ def test_stall_guard_stops_a_tool_that_oscillates_in_place(narrow_scan):
     tr = rollout(f, Dither(), start_position(f, 0.5, 0.01), step=0.002, max_steps=2000, stall_steps=40, rng=0)
     assert tr.status == "stalled" and not tr.done and tr.n_steps == 40
     assert "stalled at step 40" in tr.message
+    # a bidirectional peel passes its earlier positions again: not a stall
+    pol = Peel(2, start=0.3, end=0.7, lift_height=0.005, side_step=0.001, centred=True)
+    tr = rollout(f, pol, start_position(f, 0.3, 0.005), step=0.002, max_steps=2000, stall_steps=20, rng=0)
+    assert tr.status == "done", tr.message
+
+
+def test_surface_anchors_remove_curvature_bias_and_average_noise():
+    """Noise-free sphere: the quadric anchors lie on the sphere (a centroid plane would sink
+    ~kappa r_k^2 / 4 inside); noisy plane: they average the noise of the neighbourhood."""
+    from heatfields.fields.openscan import surface_anchors
+    from heatfields.geometry import shapes
+
+    R = 0.02
+    sph = shapes.sphere(1500, radius=R)
+    a = surface_anchors(sph)
+    r_plane = np.linalg.norm(sph.points[sph.knn[1]].mean(axis=1), axis=1)
+    assert np.abs(np.linalg.norm(a, axis=1) - R).max() < 2e-6
+    assert np.median(R - r_plane) > 5e-5  # what the centroid plane would have done
+    rng = np.random.default_rng(0)
+    g = np.arange(0.0, 0.1, 0.002)
+    X, Y = np.meshgrid(g, g, indexing="ij")
+    sigma = 0.001
+    P = np.stack([X.ravel(), Y.ravel(), sigma * rng.standard_normal(X.size)], axis=1)
+    cl = PointCloud(P, normals=np.tile([0.0, 0.0, 1.0], (P.shape[0], 1)))
+    z = surface_anchors(cl)[:, 2]
+    assert abs(z.mean()) < 0.1 * sigma
+    assert z.std() < 0.6 * sigma  # 16 neighbours, 6 quadric coefficients (measured 0.43)

@@ -9,6 +9,9 @@ every small move (measured on ``bun270_X.ply``: a sign change every few steps), 
 geodesic progress of the nearest sample freezes (the nearest sample stays the same rim
 point). This module gives
 
+* **surface anchors** ``a_i`` (:func:`surface_anchors`): each sample moved along its normal
+  onto the quadric fitted to its neighbours; the offsets ``v`` below are taken from them,
+  which averages the range noise and removes the nearest-sample selection bias;
 * the **outward rim direction** ``b_i`` of each boundary sample: the unit tangent vector
   pointing away from its neighbours, ``b_i = -P_t(mean_j (p_j - p_i)) / |.|`` with ``P_t`` the
   projection on the tangent plane; samples with a boundary sample among their ``k`` nearest
@@ -34,7 +37,42 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["rim_directions", "open_signed_distance", "extrapolated_progress", "progress_gradient"]
+__all__ = ["rim_directions", "surface_anchors", "open_signed_distance", "extrapolated_progress", "progress_gradient"]
+
+
+def surface_anchors(cloud) -> np.ndarray:
+    """``(N, 3)`` each sample moved along its normal onto the quadric fitted to its ``k``
+    nearest neighbours: in the sample's tangent frame ``(t1, t2, n)``, least squares
+    ``z ~ f + d x + e y + a x^2 + b x y + c y^2`` over the neighbours' offsets, and
+    ``a_i = p_i + f n_i``.
+
+    The signed distance measured from ``a_i`` instead of ``p_i`` averages the range noise of
+    the neighbourhood and removes a bias of the nearest-sample distance on noisy scans: of the
+    samples around the foot of a query, the nearest is preferably one that the noise moved
+    towards the query (measured on virtual scans with 0.8 mm noise: a tool hovering at 1 cm
+    sat 1.4-1.6 mm too high). The quadric (not a plane) keeps the anchors on curved, coarsely
+    sampled surfaces: a plane through the neighbourhood centroid sinks ``~ kappa r_k^2 / 4``
+    inside (1.4 mm at the tip of a 1500-point banana). Neighbourhoods too degenerate for a
+    quadric (rank < 6) keep ``a_i = p_i``."""
+    P, Nrm = cloud.points, cloud.normals
+    F = cloud.frames
+    idx = cloud.knn[1]
+    d = P[idx] - P[:, None, :]  # (N, k, 3)
+    x = np.einsum("nkj,nj->nk", d, F[:, :, 0])
+    y = np.einsum("nkj,nj->nk", d, F[:, :, 1])
+    z = np.einsum("nkj,nj->nk", d, Nrm)
+    A = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=2)  # (N, k, 6)
+    scale = np.maximum(np.sqrt(np.mean(x * x + y * y, axis=1)), 1e-300)  # condition the columns
+    S = np.stack([np.ones_like(scale), scale, scale, scale**2, scale**2, scale**2], axis=1)
+    A = A / S[:, None, :]
+    G = np.einsum("nki,nkj->nij", A, A)
+    r = np.einsum("nki,nk->ni", A, z)
+    out = np.array(P, dtype=np.float64, copy=True)
+    ok = np.linalg.cond(G) < 1e10
+    if np.any(ok):
+        coef = np.linalg.solve(G[ok], r[ok][..., None])[..., 0]
+        out[ok] += coef[:, 0, None] * Nrm[ok]
+    return out
 
 
 def rim_directions(cloud) -> np.ndarray:

@@ -40,7 +40,7 @@ import numpy as np
 
 from .._validation import as_finite_array, as_points, as_rng, check_int, check_positive
 from ..errors import GeometryError, InputError
-from .openscan import extrapolated_progress, open_signed_distance, progress_gradient, rim_directions
+from .openscan import extrapolated_progress, open_signed_distance, progress_gradient, rim_directions, surface_anchors
 
 __all__ = ["FieldScene", "FieldQuery", "numba_threads"]
 
@@ -229,7 +229,9 @@ class FieldScene:
 
         Primitives: their exact signed distance. Point clouds: the distance to the *surface*
         near the nearest sample ``p`` (normal ``n``), not to the sample itself (which is up to
-        about ``h / 2`` off even for a point on the surface): with ``s = (x - p) . n`` and the
+        about ``h / 2`` off even for a point on the surface), measured from ``p``'s anchor on
+        the quadric fitted to its neighbours (:func:`~heatfields.fields.openscan.surface_anchors`,
+        which averages the noise of a scan): with ``s = (x - p) . n`` and the
         lateral offset ``l = |x - p - s n|``, ``d = sign(s) sqrt(s^2 + max(l - h, 0)^2)`` --
         the point-to-plane distance within one spacing ``h`` of the sample, the distance to
         the sample beyond. Past the open rim of a partial scan (nearest sample on the
@@ -248,9 +250,9 @@ class FieldScene:
                 else:
                     _, i = cl.tree.query(X, k=1)
                 i = np.atleast_1d(i)
-                v = X - cl.points[i]
-                # past the open rim of a partial scan: unsigned (see heatfields.fields.openscan)
-                sd, _ = open_signed_distance(v, cl.normals[i], self._open_data(bi)[0][i], cl.h)
+                rim, _, anchor = self._open_data(bi)
+                # from the local plane fit, unsigned past the open rim (heatfields.fields.openscan)
+                sd, _ = open_signed_distance(X - anchor[i], cl.normals[i], rim[i], cl.h)
             else:
                 if kind[2]:
                     continue
@@ -266,12 +268,13 @@ class FieldScene:
         return self._kinds[bi][1].small_tree
 
     def _open_data(self, bi: int):
-        """(rim directions (N, 3), progress gradient (N, 3) or None) of field boundary ``bi``,
-        built on first use (:mod:`heatfields.fields.openscan`)."""
+        """(rim directions (N, 3), progress gradient (N, 3) or None, surface anchors (N, 3)) of
+        field boundary ``bi``, built on first use (:mod:`heatfields.fields.openscan`)."""
         cache = self.__dict__.setdefault("_open_cache", {})
         if bi not in cache:
             f = self._kinds[bi][1]
-            cache[bi] = (rim_directions(f.cloud), None if f.keypoints is None else progress_gradient(f))
+            cache[bi] = (rim_directions(f.cloud), None if f.keypoints is None else progress_gradient(f),
+                         surface_anchors(f.cloud))
         return cache[bi]
 
     # ------------------------------------------------------------------ queries
@@ -370,7 +373,7 @@ class FieldScene:
             i = np.atleast_1d(i)
             b = self._open_data(bi)[0][i]
             rim[m] = b
-            _, past[m] = open_signed_distance(X[m] - cl.points[i], cl.normals[i], b, cl.h)
+            _, past[m] = open_signed_distance(X[m] - self._open_data(bi)[2][i], cl.normals[i], b, cl.h)
         return rim, past
 
     def _surface_progress(self, X, which) -> np.ndarray:

@@ -147,8 +147,9 @@ def rollout(
             as a knife cut). Off by default: measured on virtual scans it rescues some runs
             (a bumpy blob seen from the side) but lets others finish with brief 1 cm excursions
             (below the guard's step count), see issue 9's notes.
-        stall_steps: stall guard: when the tool ends up within ``2 step`` of where it was
-            ``stall_steps`` steps before (it oscillates in place, e.g. an inward move of
+        stall_steps: stall guard: when the tool stayed within ``2 step`` of its current
+            position for the last ``stall_steps`` steps (checked every 10 steps: it oscillates
+            in place, e.g. an inward move of
             :class:`Cover` on the ridge where the x-axes of both sides of a narrow scan meet),
             the run stops with ``status="stalled"`` and ``done=False`` instead of running to
             ``max_steps`` with a tool path metres long.
@@ -240,14 +241,17 @@ def _rollout(field, policy, x, step, max_steps, n_walks, gen, _prog, tol=np.inf,
                 "the tool (e.g. past the open edge of a partial scan)"
             )
             break
-        if t >= n_stall and float(np.linalg.norm(x - P[t - n_stall])) < 2.0 * step:
-            status = "stalled"
-            message = (
-                f"{policy.name}: stalled at step {t} in phase {phase!r}: the tool moved less than 2 steps in the last "
-                f"{n_stall} (progress {obs.progress:.3f}, tool at {x.round(4).tolist()}); the local frames send it back "
-                "and forth here (e.g. where the x-axes of both sides of a narrow scan meet)"
-            )
-            break
+        if t >= n_stall and t % 10 == 0:
+            win = np.asarray(P[t - n_stall :])
+            if float(np.linalg.norm(win - x, axis=1).max()) < 2.0 * step:
+                status = "stalled"
+                message = (
+                    f"{policy.name}: stalled at step {t} in phase {phase!r}: the tool stayed within 2 steps of one "
+                    f"place for the last {n_stall} steps (progress {obs.progress:.3f}, tool at {x.round(4).tolist()}); "
+                    "the local frames send it back and forth here (e.g. where the x-axes of both sides of a narrow "
+                    "scan meet)"
+                )
+                break
     elapsed = time.perf_counter() - t0
     done = bool(policy.done) and status == "done"
     if not done and status == "done":
