@@ -144,9 +144,10 @@ def rollout(
             the outward part ``max(dx . b, 0) b`` of each move ``dx`` (``b``: the outward rim
             direction, :attr:`~heatfields.fields.FieldQuery.rim_direction`), so the tool slides
             along the rim instead of leaving the scanned surface (not during latched moves such
-            as a knife cut). Off by default: measured on virtual scans it rescues some runs
-            (a bumpy blob seen from the side) but lets others finish with brief 1 cm excursions
-            (below the guard's step count), see issue 9's notes.
+            as a knife cut). Off by default: measured on virtual scans (0.8 mm noise) it
+            rescued a slice on a bumpy blob and a coverage of the plate scan, but it stalled
+            peels of banana and bent-capsule scans that reach the rim (the tool slides along
+            it without progressing) and broke the bunny scan's coverage.
         stall_steps: stall guard: when the tool stayed within ``2 step`` of its current
             position for the last ``stall_steps`` steps (checked every 10 steps: it oscillates
             in place, e.g. an inward move of
