@@ -41,6 +41,7 @@ import numpy as np
 from .._validation import as_finite_array, as_points, as_rng, check_int, check_positive, raise_first
 from ..errors import GeometryError, InputError
 from ..wos import WalkStatus
+from .openscan import extrapolated_progress, open_signed_distance, progress_gradient, rim_directions, surface_anchors
 
 __all__ = ["FieldScene", "FieldQuery", "numba_threads"]
 
@@ -91,8 +92,9 @@ class FieldQuery:
             outside, along its normal); primitives marked ``enclosing`` are left out.
         smoothed_distance: ``(Q,)`` harmonic-measure distance (module doc) [m].
         progress: ``(Q,)`` harmonic extension of the geodesic progress in [0, 1].
-        surface_progress: ``(Q,)`` progress of the nearest surface point (NaN when the
-            nearest surface is a primitive): the phase-change signal of the primitives,
+        surface_progress: ``(Q,)`` progress of the nearest surface point, extrapolated along
+            its tangent gradient (:func:`~heatfields.fields.openscan.extrapolated_progress`;
+            NaN when the nearest surface is a primitive): the phase-change signal of the primitives,
             since the harmonic average drifts towards the middle value away from the surface.
         inside: ``(Q,)`` bool, the point lies inside an object (signed distance below
             minus the boundary's epsilon-shell).
@@ -101,6 +103,9 @@ class FieldQuery:
         n_terminated, n_escaped: ``(Q,)`` walk counts (after top-up).
         concentration: ``(Q,)`` Markley concentration in [1/4, 1].
         boundary_fraction: ``(Q, B)`` fraction of terminated walks per boundary.
+        rim_direction: ``(Q, 3)`` outward rim direction of the nearest sample when it lies on
+            the open boundary of a scan, zero rows otherwise (:mod:`heatfields.fields.openscan`).
+        past_rim: ``(Q,)`` bool, the query lies beyond that rim (its distance is then unsigned).
     """
 
     frames: np.ndarray
@@ -114,6 +119,8 @@ class FieldQuery:
     n_escaped: np.ndarray
     concentration: np.ndarray
     boundary_fraction: np.ndarray
+    rim_direction: np.ndarray | None = None
+    past_rim: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.frames.shape[0])
@@ -224,10 +231,14 @@ class FieldScene:
 
         Primitives: their exact signed distance. Point clouds: the distance to the *surface*
         near the nearest sample ``p`` (normal ``n``), not to the sample itself (which is up to
-        about ``h / 2`` off even for a point on the surface): with ``s = (x - p) . n`` and the
+        about ``h / 2`` off even for a point on the surface), measured from ``p``'s anchor on
+        the quadric fitted to its neighbours (:func:`~heatfields.fields.openscan.surface_anchors`,
+        which averages the noise of a scan): with ``s = (x - p) . n`` and the
         lateral offset ``l = |x - p - s n|``, ``d = sign(s) sqrt(s^2 + max(l - h, 0)^2)`` --
         the point-to-plane distance within one spacing ``h`` of the sample, the distance to
-        the sample beyond (e.g. past the edge of an open scan)."""
+        the sample beyond. Past the open rim of a partial scan (nearest sample on the
+        boundary, query beyond it along the outward rim direction) the distance is unsigned
+        (> 0): there the normal's sign is meaningless (:mod:`heatfields.fields.openscan`)."""
         X = as_points(x, "query points")
         best = np.full(X.shape[0], np.inf)
         which = np.full(X.shape[0], -1, dtype=np.int64)
@@ -236,10 +247,9 @@ class FieldScene:
                 cl = kind[1].cloud
                 _, i = cl.tree.query(X, k=1)  # small batches go to scipy (spatial.SMALL_BATCH)
                 i = np.atleast_1d(i)
-                v = X - cl.points[i]
-                s = np.einsum("ij,ij->i", v, cl.normals[i])
-                lat = np.sqrt(np.maximum(np.einsum("ij,ij->i", v, v) - s * s, 0.0))
-                sd = np.sign(s) * np.sqrt(s * s + np.maximum(lat - cl.h, 0.0) ** 2)
+                rim, _, anchor = self._open_data(bi)
+                # from the local plane fit, unsigned past the open rim (heatfields.fields.openscan)
+                sd, _ = open_signed_distance(X - anchor[i], cl.normals[i], rim[i], cl.h)
             else:
                 if kind[2]:
                     continue
@@ -250,6 +260,16 @@ class FieldScene:
         if np.all(which < 0):
             best = np.full(X.shape[0], np.nan)
         return best, which
+
+    def _open_data(self, bi: int):
+        """(rim directions (N, 3), progress gradient (N, 3) or None, surface anchors (N, 3)) of
+        field boundary ``bi``, built on first use (:mod:`heatfields.fields.openscan`)."""
+        cache = self.__dict__.setdefault("_open_cache", {})
+        if bi not in cache:
+            f = self._kinds[bi][1]
+            cache[bi] = (rim_directions(f.cloud), None if f.keypoints is None else progress_gradient(f),
+                         surface_anchors(f.cloud))
+        return cache[bi]
 
     # ------------------------------------------------------------------ queries
     def _check_queries(self, X: np.ndarray) -> None:
@@ -321,7 +341,26 @@ class FieldScene:
             )
         out = self._aggregate(X, walks, sd, is_inside)
         out.surface_progress = self._surface_progress(X, which)
+        out.rim_direction, out.past_rim = self._rim_info(X, which)
         return out
+
+    def _rim_info(self, X, which) -> tuple[np.ndarray, np.ndarray]:
+        """Outward rim direction ``(Q, 3)`` of each query's nearest sample (zero off the rim)
+        and whether the query lies past it ``(Q,)``."""
+        rim = np.zeros_like(X)
+        past = np.zeros(X.shape[0], dtype=bool)
+        for bi, kind in enumerate(self._kinds):
+            m = which == bi
+            if kind[0] != "field" or not np.any(m):
+                continue
+            cl = kind[1].cloud
+            tree = cl.tree  # one small-batch policy: spatial.KDTree sends small batches to scipy
+            _, i = tree.query(X[m], k=1)
+            i = np.atleast_1d(i)
+            b = self._open_data(bi)[0][i]
+            rim[m] = b
+            _, past[m] = open_signed_distance(X[m] - self._open_data(bi)[2][i], cl.normals[i], b, cl.h)
+        return rim, past
 
     def _surface_progress(self, X, which) -> np.ndarray:
         out = np.full(X.shape[0], np.nan)
@@ -331,7 +370,10 @@ class FieldScene:
                 continue
             cl = kind[1].cloud
             _, i = cl.tree.query(X[m], k=1)
-            out[m] = kind[1].progress[np.atleast_1d(i)]
+            i = np.atleast_1d(i)
+            # extrapolated along the surface gradient: smooth, and moving on past an open rim
+            out[m] = extrapolated_progress(kind[1].progress[i], self._open_data(bi)[1][i], X[m] - cl.points[i],
+                                           cl.normals[i])
         return out
 
     def _walk(self, X, W, gen) -> dict:

@@ -53,7 +53,7 @@ class SurfaceGradient:
 
 def surface_gradient_operator(cloud, k: int | None = None) -> SurfaceGradient:
     """The :class:`SurfaceGradient` of a :class:`~heatfields.PointCloud` (cached per ``k`` in
-    ``cloud.operator_cache``; ``cloud.gradient_operator`` is the default-``k`` one).
+    ``cloud.operator_cache``).
 
     Args:
         cloud: the point cloud (its normals define the tangent planes).
