@@ -51,8 +51,8 @@ def test_oriented_keypoints_spin3_diffusion():
     R = Rotation.from_rotvec([[0.2, 0.1, 0.0], [0.0, 0.6, 0.3], [-0.4, 0.0, 0.5]]).as_matrix()
     f = oriented_keypoint_field(c, idx, R, beta=300)
     _ok(f.surface_frames)
-    # the diffused orientation at each keypoint stays close to the one given there
-    assert np.degrees(rotation_angle(f.surface_frames[idx], R)).max() < 20.0
+    # Dirichlet values (App. B.1.3): the field reproduces the given orientation at each keypoint
+    assert np.degrees(rotation_angle(f.surface_frames[idx], R)).max() < 1e-6
     # magnitude compensation (Eq. B.9): equal keypoint orientations give that orientation everywhere
     same = oriented_keypoint_field(c, idx, np.repeat(R[:1], 3, axis=0), beta=300, solver=f.solver)
     assert np.degrees(rotation_angle(same.surface_frames, R[0])).max() < 1e-6
@@ -64,6 +64,29 @@ def test_oriented_keypoints_spin3_diffusion():
         oriented_keypoint_field(c, [1, 1], R[:2])
     with pytest.raises(InputError):
         oriented_keypoint_field(c, idx, R + 0.1)  # not rotations
+
+
+def test_oriented_keypoints_are_held_at_beta_1000():
+    """At the thesis default beta = 1000 the keypoint orientations are reproduced (< 1 deg),
+    the field is continuous next to them, and a keypoint's neighbours are pulled towards it."""
+    from scipy.spatial.transform import Rotation
+
+    c = shapes.banana(1500, rng=2)
+    idx = np.array([50, 700, 1400])
+    R = Rotation.from_rotvec([[0.9, 0.1, 0.0], [0.0, -0.8, 0.3], [-0.4, 0.0, 1.1]]).as_matrix()
+    f = oriented_keypoint_field(c, idx, R, beta=1000.0)
+    _ok(f.surface_frames)
+    assert np.degrees(rotation_angle(f.surface_frames[idx], R)).max() < 1.0
+    _, nb = c.tree.query(c.points[idx], k=6)
+    near = np.degrees(rotation_angle(f.surface_frames[nb[:, 1:]], R[:, None]))
+    far = np.degrees(rotation_angle(f.surface_frames[idx[[1, 2, 0]]], R))  # other keypoints' orientations
+    assert near.max() < 0.5 * far.min()
+    from heatfields.diffusion.dirichlet import DirichletHeatSolver
+
+    with pytest.raises(InputError, match="DirichletHeatSolver"):
+        oriented_keypoint_field(c, idx, R, solver=hf.HeatSolver(hf.laplacian(c), beta=10.0))
+    with pytest.raises(InputError, match="other keypoint"):
+        oriented_keypoint_field(c, idx, R, solver=DirichletHeatSolver(hf.laplacian(c), [1, 2, 3], beta=10.0))
 
 
 def test_poincare_index_on_a_sphere():

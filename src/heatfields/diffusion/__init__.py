@@ -1,5 +1,6 @@
 """Heat diffusion: backward Euler, spectral bases, heat kernels, geodesics, transport."""
 
+from .dirichlet import DirichletHeatSolver
 from .factor import SPDFactor, cholesky_backend
 from .geodesic import GeodesicSolver, geodesic_distance, transport_tangent_vectors
 from .heat import HeatSolver, as_laplacian, diffusion_time
@@ -9,6 +10,7 @@ __all__ = [
     "SPDFactor",
     "cholesky_backend",
     "HeatSolver",
+    "DirichletHeatSolver",
     "as_laplacian",
     "diffusion_time",
     "SpectralBasis",

@@ -59,10 +59,15 @@ def oriented_keypoint_field(geom, indices, rotations, beta: float = 1000.0, *, s
        unit quaternions in one hemisphere: ``r_k = q_bar^{-1} q_k`` relative to their
        Markley mean ``q_bar`` (aligned so ``w >= 0``). Taking the logarithm at the mean
        rather than at the identity makes the result independent of the world frame.
-    2. Logarithms ``u_k = log(r_k)`` (pure quaternions, half-angle times axis, Eq. B.6) are the
-       initial values of three scalar diffusions ``v = (M + tau C)^{-1} M u0`` (Eq. B.3).
-    3. Magnitude compensation (Eq. B.7-B.9): diffuse the indicator ``phi`` of the keypoints
-       and their magnitudes ``|u_k|``; ``v_bar = v u / (|v| phi)``.
+    2. Logarithms ``u_k = log(r_k)`` (pure quaternions, half-angle times axis, Eq. B.6) are
+       imposed as **Dirichlet values** of three scalar diffusions (Eq. B.3, "we then impose
+       these pure quaternions as Dirichlet boundary conditions"): one backward-Euler step
+       ``(M + tau C) v = M v0`` with ``v0 = 0`` on the free points and the keypoint rows held at
+       ``u_k`` (:class:`~heatfields.diffusion.dirichlet.DirichletHeatSolver`).
+    3. Magnitude compensation (Eq. B.7-B.9): the indicator ``phi`` (held at 1 on the keypoints)
+       and the magnitudes (held at ``|u_k|``) are diffused the same way;
+       ``v_bar = v u / (|v| phi)``. At a keypoint ``v = u_k``, ``phi = 1`` and the magnitude is
+       ``|u_k|``, so ``v_bar = u_k``: the field reproduces the given orientation exactly.
     4. ``q = q_bar exp(v_bar)`` (Eq. B.5) gives the frames.
 
     Args:
@@ -70,9 +75,10 @@ def oriented_keypoint_field(geom, indices, rotations, beta: float = 1000.0, *, s
         indices: ``(K,)`` keypoint indices.
         rotations: ``(K, 3, 3)`` keypoint orientations (columns x, y, z in world coordinates).
         beta: diffusion time factor ``tau = beta * h**2``.
-        solver: an existing :class:`~heatfields.HeatSolver` to reuse.
+        solver: an existing :class:`~heatfields.diffusion.dirichlet.DirichletHeatSolver` on this
+            geometry with ``fixed`` equal to ``indices`` (reused across orientations).
     """
-    from ..diffusion.heat import HeatSolver
+    from ..diffusion.dirichlet import DirichletHeatSolver
     from ..lie import (
         markley_mean,
         quat_align,
@@ -93,22 +99,28 @@ def oriented_keypoint_field(geom, indices, rotations, beta: float = 1000.0, *, s
     if R.shape != (idx.size, 3, 3):
         raise InputError(f"rotations must have shape ({idx.size}, 3, 3), got {R.shape}")
     if solver is None:
-        solver = HeatSolver(lap_fn(), beta=check_positive(beta, "beta"))
+        solver = DirichletHeatSolver(lap_fn(), idx, beta=check_positive(beta, "beta"))
+    elif not isinstance(solver, DirichletHeatSolver):
+        raise InputError(
+            f"solver must be a DirichletHeatSolver with fixed=indices (oriented keypoints are Dirichlet values, "
+            f"App. B.1.3), got {type(solver).__name__}"
+        )
+    elif solver.n != cloud.n_points or not np.array_equal(np.sort(solver.fixed), np.sort(idx)):
+        raise InputError("the given solver was built for other points or other keypoint indices")
     q = quat_from_matrix(R)
     qbar = markley_mean(q).quaternion
     rel = quat_align(quat_multiply(quat_conjugate(qbar)[None, :], q))  # w >= 0: one hemisphere
     u = quat_log(rel)  # (K, 3)
-    N = cloud.n_points
-    U0 = np.zeros((N, 5))
-    U0[idx, :3] = u
-    U0[idx, 3] = 1.0  # indicator phi (Eq. B.7)
-    U0[idx, 4] = np.linalg.norm(u, axis=1)  # magnitudes (Eq. B.8)
-    D = solver.solve(U0)
+    G = np.zeros((idx.size, 5))
+    G[:, :3] = u
+    G[:, 3] = 1.0  # indicator phi (Eq. B.7)
+    G[:, 4] = np.linalg.norm(u, axis=1)  # magnitudes (Eq. B.8)
+    G_solver = np.empty_like(G)  # rows of G in the solver's order of fixed points
+    G_solver[np.argsort(solver.fixed)] = G[np.argsort(idx)]
+    D = solver.solve(G_solver)
     v, phi, mag = D[:, :3], D[:, 3], D[:, 4]
     vn = np.linalg.norm(v, axis=1)
-    reached = phi > 1e-12 * phi.max()
-    if not np.any(reached):
-        raise GeometryError("the keypoint indicator did not reach any point")
+    reached = phi > 1e-12  # phi = 1 at the keypoints; 0 only on pieces no keypoint reaches
     with np.errstate(invalid="ignore", divide="ignore"):
         scale = np.where((vn > 1e-300) & reached, mag / (vn * phi), 0.0)
     vbar = v * scale[:, None]  # Eq. B.9
