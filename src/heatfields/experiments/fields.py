@@ -2,6 +2,8 @@
 
 * ``fig6.3``  peeling transferred to randomly deformed pears, action statistics in Cartesian,
   cylindrical, spherical, K body-fixed and local frames;
+* ``figB.4``  kinematic peeling of a progressively bent capsule: peeled / over-peeled area
+  versus number of peels, ours against the axis-symmetric plane-intersection baseline;
 * ``fig6.5``  robustness of trajectories to topological, geometric and keypoint noise versus
   diffusion time;
 * ``figB.5``  nearest-frame baseline versus workspace diffusion (neighbour angles on a slice);
@@ -75,6 +77,16 @@ def _stroke_slices(tr) -> list[np.ndarray]:
     if idx.size == 0:
         return []
     return np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+
+
+def _ci95(values) -> tuple[float, float]:
+    """``(mean, half-width of the two-sided 95% Student-t confidence interval)``."""
+    from scipy import stats
+
+    v = np.asarray(values, dtype=np.float64)
+    if v.size < 2:
+        return float(v.mean()), float("nan")
+    return float(v.mean()), float(stats.t.ppf(0.975, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size))
 
 
 # ====================================================================== fig 6.3
@@ -157,6 +169,103 @@ def fig6_3(ctx: RunContext) -> dict:
     return {"n_objects": n_obj, "n_done": int(done), "avg_std": table, "avg_std_per_stroke": stroke_table,
             "avg_std_body_frames": ktable, "elapsed_s": elapsed,
             "ours_lowest": bool(table["local (ours)"] <= min(table.values()))}
+
+
+# ====================================================================== fig B.4
+def figB_4(ctx: RunContext) -> dict:
+    """Peeling a progressively bent capsule (Fig. B.4, App. B.2.1): peeled and over-peeled area
+    versus the number of peels, ours (x-axis streamlines of the diffused field, beta = 1000)
+    against the axis-symmetric baseline (half-planes about the tip-to-tip axis intersected with
+    the surface, every intersection point counted as peeled). Tool width = circumference / 8,
+    so 8 peels can cover the tube exactly; the area is measured on the tube body (the
+    centreline's middle 84 %) with 30k area-uniform samples; 95 % confidence intervals over
+    random samplings and start angles."""
+    from ..fields import OrientationField
+    from ..geometry import shapes
+    from ..spatial import KDTree
+    from ..tasks.peel_area import axis_symmetric_peel_paths, field_peel_paths, peel_coverage
+    from ..viz.figures import errorbar_figure
+
+    r, L = 0.02, 0.15
+    width = 2.0 * np.pi * r / 8.0
+    curvatures = (0.0, 10.0, 30.0) if ctx.quick else (0.0, 5.0, 10.0, 20.0, 30.0)
+    n_peels = (2, 4, 6, 8, 10, 12) if ctx.quick else tuple(range(1, 17))
+    n_seeds = 3 if ctx.quick else 10
+    n_field = 2500 if ctx.quick else 4000
+    n_dense = 15000 if ctx.quick else 30000
+    raw: dict[str, dict] = {}
+    for k in curvatures:
+        per = {m: {q: {n: [] for n in n_peels} for q in ("peeled", "overpeeled")} for m in ("ours", "baseline")}
+        for seed in range(n_seeds):
+            def run(k=k, seed=seed):
+                g = ctx.rng(seed, int(round(10 * k)))
+                c = shapes.bent_capsule(n_field, radius=r, length=L, curvature=k, rng=g)
+                dense = shapes.bent_capsule(n_dense, radius=r, length=L, curvature=k, rng=g)
+                cl = dense.landmarks["centerline"]  # 65 samples over the arc
+                _, j = KDTree(cl).query(dense.points, k=1)
+                region = (np.asarray(j) >= 5) & (np.asarray(j) <= cl.shape[0] - 6)
+                e = c.ends
+                f = OrientationField(c, keypoints=(e[0], e[1]), beta=1000.0)
+                theta0 = float(g.uniform(0.0, 2.0 * np.pi))
+                out = {}
+                for n in n_peels:
+                    ours = peel_coverage(field_peel_paths(f, n, theta0=theta0, step=0.001), dense.points, width,
+                                         region=region)
+                    base = peel_coverage(axis_symmetric_peel_paths(dense.points, e[0], e[1], n, theta0=theta0),
+                                         dense.points, width, region=region, polyline=False)
+                    out[n] = (ours.peeled, ours.overpeeled, base.peeled, base.overpeeled)
+                return out
+
+            res = ctx.cached(f"figB4_k{k:g}_s{seed}_n{n_field}", run)
+            for n in n_peels:
+                a, b, c_, d = res[n] if n in res else res[str(n)]
+                per["ours"]["peeled"][n].append(a)
+                per["ours"]["overpeeled"][n].append(b)
+                per["baseline"]["peeled"][n].append(c_)
+                per["baseline"]["overpeeled"][n].append(d)
+        raw[f"{k:g}"] = per
+        series = {}
+        for m in ("ours", "baseline"):
+            for q in ("peeled", "overpeeled"):
+                ms = np.array([_ci95(per[m][q][n]) for n in n_peels])
+                series[f"{m} {q}"] = (100 * ms[:, 0], 100 * np.nan_to_num(ms[:, 1]))
+        ctx.save_figure(f"figB_4_curvature_{k:g}.png", errorbar_figure(
+            np.array(n_peels, dtype=float), series, xlabel="number of peels", ylabel="area of the tube body [%]",
+            title=f"capsule bent to curvature {k:g} /m (r k = {r * k:.2f})", logx=False))
+    table = {kk: {m: {q: {str(n): dict(zip(("mean", "ci95"), _ci95(by_n[n]))) for n in n_peels}
+                      for q, by_n in by_q.items()}
+                  for m, by_q in perk.items()} for kk, perk in raw.items()}
+    # the checks of the issue: straight capsule, ours = baseline; highest curvature, ours = straight
+    straight, bent = f"{curvatures[0]:g}", f"{curvatures[-1]:g}"
+
+    def mean(kk, m, n):
+        return float(np.mean(raw[kk][m]["peeled"][n]))
+
+    full = [n for n in n_peels if n * width <= 2.0 * np.pi * r + 1e-12]  # peels that do not have to overlap
+    straight_gap = max(abs(mean(straight, "ours", n) - mean(straight, "baseline", n)) / mean(straight, "baseline", n)
+                       for n in n_peels)
+    ours_drop = max(1.0 - mean(bent, "ours", n) / mean(straight, "ours", n) for n in n_peels)
+    base_drop = max(1.0 - mean(bent, "baseline", n) / mean(straight, "baseline", n) for n in n_peels)
+    ctx.save_json("figB_4_table.json", {"width_m": width, "radius_m": r, "length_m": L, "n_seeds": n_seeds,
+                                        "area_fraction": table})
+    lines = ["curvature [1/m]\tpeels\tours peeled [%]\tours over-peeled [%]\tbaseline peeled [%]\tbaseline over-peeled [%]"]
+    for kk in raw:
+        for n in n_peels:
+            cells = []
+            for m in ("ours", "baseline"):
+                for q in ("peeled", "overpeeled"):
+                    mu, ci = _ci95(raw[kk][m][q][n])
+                    cells.append(f"{100 * mu:.1f} +- {100 * ci:.1f}")
+            lines.append(f"{kk}\t{n}\t" + "\t".join(cells))
+    ctx.save_text("figB_4_table.tsv", "\n".join(lines) + "\n")
+    return {"curvatures_per_m": list(curvatures), "n_peels": list(n_peels), "n_seeds": n_seeds, "width_m": width,
+            "peels_without_forced_overlap": full,
+            "straight_max_relative_gap_ours_vs_baseline": straight_gap,
+            "ours_max_relative_drop_at_highest_curvature": ours_drop,
+            "baseline_max_relative_drop_at_highest_curvature": base_drop,
+            "straight_equal_within_2pct": bool(straight_gap <= 0.02),
+            "ours_within_5pct_of_straight": bool(ours_drop <= 0.05),
+            "baseline_drops": bool(base_drop > 0.05)}
 
 
 # ====================================================================== fig 6.5
@@ -354,6 +463,7 @@ def tableB_3(ctx: RunContext) -> dict:
 
 EXPERIMENTS = {
     "fig6.3": fig6_3,
+    "figB.4": figB_4,
     "fig6.5": fig6_5,
     "figB.5": figB_5,
     "figB.6": figB_6,
