@@ -271,35 +271,57 @@ def figB_4(ctx: RunContext) -> dict:
 # ====================================================================== fig 6.5
 def fig6_5(ctx: RunContext) -> dict:
     """Robustness to topological, geometric and keypoint noise versus diffusion time (Fig. 6.5):
-    RMSE of x-axis streamlines against the noise-free reference (beta = 1000)."""
+    RMSE of x-axis streamlines against the noise-free reference **at the same beta** (so that a
+    small beta is not penalised for differing from the long-time field; the noise-free fields
+    alone differ by a few mm between beta = 1 and 1000).
+
+    The trend over all betas is the Theil-Sen slope of the RMSE against log10(beta) over every
+    trial, with its 95 % confidence interval (robust to the rare lost streamline); "falls" /
+    "rises" means the interval excludes zero, otherwise "flat". Per beta: mean, std, 95 %
+    Student-t interval and median.
+
+    Topological noise keeps the half of the cloud that the camera sees *around the worked
+    side*: the cutting plane's normal is flipped so that the start point lies on the kept side
+    of the tube (measured about its nearest centreline point; the earlier test against the
+    global centroid was dominated by the banana's bend and often left the start point at the
+    cut edge)."""
+    from scipy import stats
+
     from ..fields import OrientationField
     from ..fields.streamline import surface_streamline, trajectory_rmse
     from ..geometry import shapes
     from ..geometry.noise import gaussian_noise, perturb_keypoints, random_holes, remove_half
+    from ..spatial import KDTree
     from ..viz.figures import errorbar_figure
 
     n_trials = 5 if ctx.quick else 50
     betas = (1.0, 10.0, 100.0, 1000.0)
     base = shapes.banana(2000 if ctx.quick else 3000)
     e = base.ends
-    ref_field = OrientationField(base, keypoints=(e[0], e[1]), beta=1000.0)
-    x0 = base.points[int(np.argmin(np.abs(ref_field.progress - 0.05)))]
-    ref = surface_streamline(ref_field, x0, end=0.95, step=0.003)
+    ref_fields = {b: OrientationField(base, keypoints=(e[0], e[1]), beta=b) for b in betas}
+    x0 = base.points[int(np.argmin(np.abs(ref_fields[1000.0].progress - 0.05)))]
+    refs = {b: surface_streamline(ref_fields[b], x0, end=0.95, step=0.003) for b in betas}
+    ref_spread = {str(b): 1e3 * trajectory_rmse(refs[b], refs[1000.0]) for b in betas}
+    cl = base.landmarks["centerline"]
+    x0_radial = x0 - cl[int(KDTree(cl).query(x0[None, :], k=1)[1][0])]
     axis = (e[1] - e[0]) / np.linalg.norm(e[1] - e[0])
-    kinds = ("topological (half + 10 holes)", "holes only (10 x 5 mm)", "geometric (3 mm)", "keypoints (20 mm)")
+    kinds = ("topological (half + 10 holes)", "half only", "holes only (10 x 5 mm)", "geometric (3 mm)",
+             "keypoints (20 mm)")
     results: dict[str, dict[float, list]] = {k: {b: [] for b in betas} for k in kinds}
     angles: dict[float, list] = {b: [] for b in betas}
     for trial in range(n_trials):
         for kind in kinds:
             rng = ctx.rng(trial, kinds.index(kind))
             kp = (e[0], e[1])
-            if kind.startswith("topological"):
+            if kind.startswith("topological") or kind.startswith("half"):
                 v = rng.normal(size=3)
                 v -= (v @ axis) * axis  # a side view: both ends stay visible
                 v /= np.linalg.norm(v)
-                if v @ (x0 - base.points.mean(axis=0)) < 0:
+                if v @ x0_radial < 0:
                     v = -v  # the camera sees the side being worked on
-                cloud = random_holes(remove_half(base, normal=v), 10, 0.005, rng)
+                cloud = remove_half(base, normal=v)
+                if kind.startswith("topological"):
+                    cloud = random_holes(cloud, 10, 0.005, rng)
             elif kind.startswith("holes"):
                 cloud = random_holes(base, 10, 0.005, rng)
             elif kind.startswith("geometric"):
@@ -312,24 +334,51 @@ def fig6_5(ctx: RunContext) -> dict:
                     warnings.simplefilter("ignore")
                     f = OrientationField(cloud, keypoints=kp, beta=b, disconnected="keypoint_piece",
                                          snap_tolerance=0.05)
-                results[kind][b].append(trajectory_rmse(surface_streamline(f, x0, end=0.95, step=0.003), ref))
+                results[kind][b].append(trajectory_rmse(surface_streamline(f, x0, end=0.95, step=0.003), refs[b]))
                 if kind.startswith("geometric"):
                     x = f.surface_frames[:, :, 0]
                     angles[b].append(float(np.degrees(np.arccos(np.clip(
-                        np.einsum("ij,ij->i", x, ref_field.surface_frames[:, :, 0]), -1, 1))).mean()))
-    table = {k: {str(b): {"mean_mm": 1e3 * float(np.mean(v)), "std_mm": 1e3 * float(np.std(v))} for b, v in r.items()}
-             for k, r in results.items()}
-    trend = {k: bool(np.mean(r[betas[-1]]) < np.mean(r[betas[0]])) for k, r in results.items()}
+                        np.einsum("ij,ij->i", x, ref_fields[b].surface_frames[:, :, 0]), -1, 1))).mean()))
+
+    def row(v):
+        mu, ci = _ci95(v)
+        return {"mean_mm": 1e3 * mu, "std_mm": 1e3 * float(np.std(v)), "ci95_mm": 1e3 * ci,
+                "median_mm": 1e3 * float(np.median(v))}
+
+    table = {k: {str(b): row(v) for b, v in r.items()} for k, r in results.items()}
+    trend = {}
+    for k, r in results.items():
+        xs = np.concatenate([np.full(len(r[b]), np.log10(b)) for b in betas])
+        ys = 1e3 * np.concatenate([np.asarray(r[b]) for b in betas])
+        slope, _, lo, hi = stats.theilslopes(ys, xs, alpha=0.95)
+        verdict = "falls" if hi < 0 else "rises" if lo > 0 else "flat"
+        trend[k] = {"slope_mm_per_decade": float(slope), "ci95": [float(lo), float(hi)], "trend": verdict,
+                    "thesis": "falls", "holds": verdict == "falls"}
+    ang_tab = {str(b): dict(zip(("mean_deg", "ci95_deg"), _ci95(a))) for b, a in angles.items()}
+    xs = np.concatenate([np.full(len(angles[b]), np.log10(b)) for b in betas])
+    sl, _, lo, hi = stats.theilslopes(np.concatenate([angles[b] for b in betas]), xs, alpha=0.95)
+    ang_trend = {"slope_deg_per_decade": float(sl), "ci95": [float(lo), float(hi)],
+                 "trend": "falls" if hi < 0 else "rises" if lo > 0 else "flat"}
     ctx.save_figure("fig6_5_rmse.png", errorbar_figure(
         np.array(betas), {k: (1e3 * np.array([np.mean(r[b]) for b in betas]),
-                              1e3 * np.array([np.std(r[b]) for b in betas]))
+                              np.nan_to_num(1e3 * np.array([_ci95(r[b])[1] for b in betas])))
                           for k, r in results.items()},
-        xlabel="diffusion time beta (tau = beta h^2)", ylabel="trajectory RMSE [mm]",
-        title=f"banana, {n_trials} trials per point"))
-    ctx.save_json("fig6_5_table.json", {"rmse": table, "geometric_noise_x_angle_deg":
-                                        {str(b): float(np.mean(a)) for b, a in angles.items()}})
-    return {"n_trials": n_trials, "rmse": table, "falls_with_beta": trend,
-            "geometric_noise_x_angle_deg": {str(b): float(np.mean(a)) for b, a in angles.items()}}
+        xlabel="diffusion time beta (tau = beta h^2)", ylabel="trajectory RMSE [mm] (mean, 95% CI)",
+        title=f"banana, {n_trials} trials; reference = clean field at the same beta"))
+    out = {"n_trials": n_trials, "reference": "noise-free field at the same beta", "rmse": table,
+           "trend": trend, "falls_with_beta": {k: t["trend"] == "falls" for k, t in trend.items()},
+           "reference_spread_vs_beta1000_mm": ref_spread,
+           "geometric_noise_x_angle_deg": ang_tab, "geometric_noise_x_angle_trend": ang_trend}
+    ctx.save_json("fig6_5_table.json", out)
+    lines = ["noise\tbeta\tmean [mm]\t95% CI [mm]\tmedian [mm]"]
+    for k, r in table.items():
+        for b, v in r.items():
+            lines.append(f"{k}\t{b}\t{v['mean_mm']:.2f}\t{v['ci95_mm']:.2f}\t{v['median_mm']:.2f}")
+        t = trend[k]
+        lines.append(f"{k}\ttrend\t{t['slope_mm_per_decade']:+.2f} mm/decade\t[{t['ci95'][0]:+.2f}, "
+                     f"{t['ci95'][1]:+.2f}]\t{t['trend']} (thesis: falls)")
+    ctx.save_text("fig6_5_table.tsv", "\n".join(lines) + "\n")
+    return out
 
 
 # ====================================================================== App. B.2.3
