@@ -189,8 +189,8 @@ def figB_4(ctx: RunContext) -> dict:
     r, L = 0.02, 0.15
     width = 2.0 * np.pi * r / 8.0
     curvatures = (0.0, 10.0, 30.0) if ctx.quick else (0.0, 5.0, 10.0, 20.0, 30.0)
-    n_peels = (2, 4, 6, 8, 10, 12) if ctx.quick else tuple(range(1, 17))
-    n_seeds = 3 if ctx.quick else 10
+    n_peels = (2, 4, 6, 8, 10, 12) if ctx.quick else tuple(range(1, 13))
+    n_seeds = 3 if ctx.quick else 6
     n_field = 2500 if ctx.quick else 4000
     n_dense = 15000 if ctx.quick else 30000
     raw: dict[str, dict] = {}
@@ -284,7 +284,17 @@ def fig6_5(ctx: RunContext) -> dict:
     side*: the cutting plane's normal is flipped so that the start point lies on the kept side
     of the tube (measured about its nearest centreline point; the earlier test against the
     global centroid was dominated by the banana's bend and often left the start point at the
-    cut edge)."""
+    cut edge). The old rule is kept as one more noise kind, "half only, side by centroid (old
+    rule)": there the start point often lies near the cut edge, and the longer the diffusion the
+    more the streamline drifts round the tube towards the middle of the kept half (the long-time
+    field follows the global shape of what is left, not of the whole banana), so its RMSE rises
+    with beta — missing geometry that smoothing cannot restore (Sec. 6.3.4).
+
+    The azimuth of the trajectory about the centreline, relative to the kept half's centre
+    direction, is recorded per kind and beta as ``azimuth_drift_deg``: the angle between the
+    radial direction at the middle of the trajectory and the kept half's centre direction, minus
+    the same angle for the reference (negative: the path moved towards the middle of the kept
+    half)."""
     from scipy import stats
 
     from ..fields import OrientationField
@@ -305,10 +315,18 @@ def fig6_5(ctx: RunContext) -> dict:
     cl = base.landmarks["centerline"]
     x0_radial = x0 - cl[int(KDTree(cl).query(x0[None, :], k=1)[1][0])]
     axis = (e[1] - e[0]) / np.linalg.norm(e[1] - e[0])
-    kinds = ("topological (half + 10 holes)", "half only", "holes only (10 x 5 mm)", "geometric (3 mm)",
-             "keypoints (20 mm)")
+    kinds = ("topological (half + 10 holes)", "half only", "half only, side by centroid (old rule)",
+             "holes only (10 x 5 mm)", "geometric (3 mm)", "keypoints (20 mm)")
     results: dict[str, dict[float, list]] = {k: {b: [] for b in betas} for k in kinds}
     angles: dict[float, list] = {b: [] for b in betas}
+    drift: dict[str, dict[float, list]] = {k: {b: [] for b in betas} for k in kinds if "half" in k}
+    cl_tree = KDTree(cl)
+
+    def azimuth(T, v):
+        _, j = cl_tree.query(T, k=1)
+        rad = T - cl[np.asarray(j)]  # normal to the local centreline tangent on the tube body
+        return np.degrees(np.arccos(np.clip((rad @ v) / np.linalg.norm(rad, axis=1), -1.0, 1.0)))
+
     for trial in range(n_trials):
         for kind in kinds:
             rng = ctx.rng(trial, kinds.index(kind))
@@ -317,7 +335,8 @@ def fig6_5(ctx: RunContext) -> dict:
                 v = rng.normal(size=3)
                 v -= (v @ axis) * axis  # a side view: both ends stay visible
                 v /= np.linalg.norm(v)
-                if v @ x0_radial < 0:
+                side = (x0 - base.points.mean(axis=0)) if "old rule" in kind else x0_radial
+                if v @ side < 0:
                     v = -v  # the camera sees the side being worked on
                 cloud = remove_half(base, normal=v)
                 if kind.startswith("topological"):
@@ -334,7 +353,11 @@ def fig6_5(ctx: RunContext) -> dict:
                     warnings.simplefilter("ignore")
                     f = OrientationField(cloud, keypoints=kp, beta=b, disconnected="keypoint_piece",
                                          snap_tolerance=0.05)
-                results[kind][b].append(trajectory_rmse(surface_streamline(f, x0, end=0.95, step=0.003), refs[b]))
+                T = surface_streamline(f, x0, end=0.95, step=0.003)
+                results[kind][b].append(trajectory_rmse(T, refs[b]))
+                if kind in drift:  # angle from the kept half's centre at mid-trajectory, minus the reference's
+                    a, ar = azimuth(T, v), azimuth(refs[b], v)
+                    drift[kind][b].append(float(a[a.size // 2] - ar[ar.size // 2]))
                 if kind.startswith("geometric"):
                     x = f.surface_frames[:, :, 0]
                     angles[b].append(float(np.degrees(np.arccos(np.clip(
@@ -368,7 +391,9 @@ def fig6_5(ctx: RunContext) -> dict:
     out = {"n_trials": n_trials, "reference": "noise-free field at the same beta", "rmse": table,
            "trend": trend, "falls_with_beta": {k: t["trend"] == "falls" for k, t in trend.items()},
            "reference_spread_vs_beta1000_mm": ref_spread,
-           "geometric_noise_x_angle_deg": ang_tab, "geometric_noise_x_angle_trend": ang_trend}
+           "geometric_noise_x_angle_deg": ang_tab, "geometric_noise_x_angle_trend": ang_trend,
+           "azimuth_drift_deg": {k: {str(b): dict(zip(("mean", "ci95"), _ci95(v))) for b, v in r.items()}
+                                 for k, r in drift.items()}}
     ctx.save_json("fig6_5_table.json", out)
     lines = ["noise\tbeta\tmean [mm]\t95% CI [mm]\tmedian [mm]"]
     for k, r in table.items():
