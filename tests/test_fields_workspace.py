@@ -221,3 +221,28 @@ def test_scene_with_two_surfaces(field):
     qm = scene.query(mid, n_walks=512, rng=1)
     assert 0.2 < qm.boundary_fraction[0, 0] < 0.8  # halfway: walks end on both
     assert orthonormal_check(qm.frames)[0] < 1e-10
+
+
+def test_enclosing_sphere_cost_against_exact_exterior_and_finite_escape():
+    """Sec. 6.3.5: with the exact exterior jump an escape costs one move, so an enclosing
+    sphere cannot save walk steps here (the thesis' 1.5x saving is against walks that must
+    travel out to a far escape radius). With the objects' shell width on the sphere it costs
+    few extra steps, and it is much cheaper than a finite escape sphere (walk counts are
+    deterministic for a seed)."""
+    c = shapes.banana(2000, rng=0)
+    f = OrientationField(c, keypoints=(c.ends[0], c.ends[1]), beta=1000.0)
+    P = c.points
+    sel = np.random.default_rng(0).choice(P.shape[0], 20, replace=False)
+    X = P[sel] + 0.02 * c.normals[sel]
+    ctr = P.mean(axis=0)
+    R0 = float(np.linalg.norm(P - ctr, axis=1).max())
+    alone = FieldScene([f])
+    enc = FieldScene([f], enclosing=Sphere(ctr, 2 * R0))
+    assert enc.wos.epsilon[-1] == pytest.approx(enc.wos.epsilon[0])  # the cloud's shell width
+    far = FieldScene([f], enclosing=Sphere(ctr, 20 * R0))  # a finite escape radius, as without exact exterior
+    steps = {k: s.wos.estimate(X, n_walks=128, rng=1).mean_steps.mean() for k, s in
+             (("alone", alone), ("enclosing", enc), ("far", far))}
+    assert steps["enclosing"] < 1.15 * steps["alone"], steps
+    assert steps["far"] > 1.5 * steps["enclosing"], steps
+    thin = FieldScene([f], enclosing=Sphere(ctr, 2 * R0), epsilon=1e-3 * 2 * R0)  # the old default shell
+    assert thin.wos.estimate(X, n_walks=128, rng=1).mean_steps.mean() > 1.15 * steps["enclosing"]

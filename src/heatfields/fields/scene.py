@@ -133,7 +133,8 @@ class FieldScene:
             left out of :attr:`FieldQuery.distance`, and queries outside it are refused. Its
             frames are given like those of ``primitives`` (default analytic); pass e.g.
             ``(Sphere(...), np.eye(3))`` to regularise the far field towards a constant frame.
-        epsilon: WoS shell width [m] for primitives (default: 1e-3 scene radius). Point clouds
+        epsilon: WoS shell width [m] for primitives (default: 1e-3 scene radius; for the
+            ``enclosing`` primitive the widest point-cloud shell when the scene has clouds). Point clouds
             use ``max(2 h, covering radius / 0.7)``: 2 h as in Table B.3, wider for scans whose
             sampling leaves larger gaps (the estimated covering radius of
             :func:`heatfields.wos.covering.estimate_covering_radius`), so walks cannot slip
@@ -179,12 +180,14 @@ class FieldScene:
         from ..wos.covering import estimate_covering_radius
 
         self.covering = []
+        cloud_eps = []
         for i, f in enumerate(self.fields):
             # the shell is 2 h (Table B.3) unless the sampling has wider gaps (noisy or irregular
             # scans): then it grows so that the step radius keeps a margin over the covering radius
             cov = estimate_covering_radius(f.cloud)
             eps_i = max(2.0 * f.cloud.h, cov / 0.7)
             self.covering.append(cov)
+            cloud_eps.append(eps_i)
             scene.add(f.cloud, f.surface_frames, kind="rotation", epsilon=eps_i, covering_radius=cov,
                       name=f"field{i}:{f.cloud.name or 'cloud'}")
             self._kinds.append(("field", f))
@@ -195,7 +198,12 @@ class FieldScene:
                 payload = "frames"
             else:
                 payload = data if callable(data) else as_finite_array(data, "primitive frames", shape=(3, 3))
-            scene.add(prim, payload, kind="rotation", epsilon=epsilon,
+            # an enclosing primitive gets the objects' shell width by default (not 1e-3 of the
+            # scene radius): walks that reach it would otherwise spend several extra steps, each
+            # with exact cloud queries, closing in on a 0.2 mm shell far from the object
+            # (measured: 17.4 -> 13.5 steps per walk on a banana in a sphere of twice its radius)
+            e_prim = epsilon if (epsilon is not None or not enc or not cloud_eps) else max(cloud_eps)
+            scene.add(prim, payload, kind="rotation", epsilon=e_prim,
                       name=f"{'enclosing' if enc else 'primitive'}{j}:{type(prim).__name__}")
             self._kinds.append(("primitive", prim, enc))
         self.scene = scene
