@@ -1,14 +1,14 @@
 """Robustness to sensing noise versus diffusion time (Fig. 6.5), at a small scale.
 
 Trajectories follow the local x-axis over the surface from the start end (a surface
-streamline); the RMSE is measured against the noise-free reference (beta = 1000), as in the
-thesis. Measured here (banana, 3000 points, 6 trials, beta 1 / 10 / 100 / 1000): keypoint
-noise (sigma 20 mm) 30 / 29 / 28 / 11 mm; holes (10 x 5 mm) 6.1 / 4.0 / 2.3 / 2.0 mm. For
-Gaussian position noise (sigma 3 mm) the trajectory RMSE is flat (10.2 / 9.7 / 8.7 / 9.8 mm,
-dominated by the noise of the sampled positions themselves), but the frames' x-axes get
-closer to the clean ones (mean angle 29 / 24 / 23 / 23 deg), which is tested instead. Removing
-half of the cloud as well (the thesis' topological noise) did *not* reproduce the trend with
-this streamline metric (5.5 / 7.9 / 12.2 / 13.8 mm): see the fig6.5 experiment.
+streamline); the RMSE is measured against the noise-free field **at the same beta** (a
+beta = 1000 reference alone scores 3.3 / 2.2 / 0.5 / 0 mm at beta 1 / 10 / 100 / 1000 without
+any noise, which penalised short diffusion). ``heatfields reproduce fig6.5`` (banana, 3000
+points, 50 trials, Theil-Sen slope over all betas with 95 % CI) gives: keypoint noise falls
+(49.9 / 43.6 / 30.4 / 17.6 mm), holes fall (3.4 / 2.5 / 1.8 / 1.5 mm), half removed plus
+holes falls (25.9 / 19.8 / 14.8 / 13.5 mm), Gaussian position noise is flat
+(10.7 / 9.0 / 10.4 / 10.7 mm, slope CI [-0.71, +0.21] mm/decade) while its frames' x-axes do
+get closer to the clean ones (28.3 / 23.7 / 22.9 / 22.8 deg), which is tested here instead.
 """
 
 from __future__ import annotations
@@ -37,6 +37,12 @@ def _rmse(cloud, kp, x0, ref, beta):
     return trajectory_rmse(surface_streamline(f, x0, end=0.95, step=0.003), ref)
 
 
+def _reference(base, e, x0, beta):
+    """The noise-free streamline at the same beta (the corrected Fig. 6.5 reference)."""
+    f = OrientationField(base, keypoints=(e[0], e[1]), beta=beta)
+    return surface_streamline(f, x0, end=0.95, step=0.003)
+
+
 def test_reference_reaches_the_goal(setup):
     base, e, x0, ref = setup
     assert np.linalg.norm(ref[-1] - e[1]) < 0.03 and ref.shape[0] > 30
@@ -45,8 +51,9 @@ def test_reference_reaches_the_goal(setup):
 
 @pytest.mark.parametrize("noise", ["keypoints", "holes"])
 def test_trajectory_rmse_falls_with_diffusion_time(setup, noise):
-    base, e, x0, ref = setup
+    base, e, x0, _ = setup
     err = {10: [], 1000: []}
+    refs = {beta: _reference(base, e, x0, beta) for beta in err}
     for trial in range(3):
         rng = np.random.default_rng(100 + trial)
         if noise == "keypoints":
@@ -55,16 +62,16 @@ def test_trajectory_rmse_falls_with_diffusion_time(setup, noise):
         else:
             cloud, kp = random_holes(base, 10, 0.005, rng), (e[0], e[1])
         for beta in err:
-            err[beta].append(_rmse(cloud, kp, x0, ref, beta))
+            err[beta].append(_rmse(cloud, kp, x0, refs[beta], beta))
     short, long = np.mean(err[10]), np.mean(err[1000])
     assert long < short, (noise, err)
 
 
 def test_geometric_noise_frames_closer_with_longer_diffusion(setup):
     base, e, _, _ = setup
-    ref = OrientationField(base, keypoints=(e[0], e[1]), beta=1000).surface_frames[:, :, 0]
     ang = {}
     for beta in (1, 1000):
+        ref = OrientationField(base, keypoints=(e[0], e[1]), beta=beta).surface_frames[:, :, 0]  # same beta
         vals = []
         for trial in range(2):
             c = gaussian_noise(base, 0.003, np.random.default_rng(trial))

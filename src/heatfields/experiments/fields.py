@@ -244,8 +244,15 @@ def figB_4(ctx: RunContext) -> dict:
     full = [n for n in n_peels if n * width <= 2.0 * np.pi * r + 1e-12]  # peels that do not have to overlap
     straight_gap = max(abs(mean(straight, "ours", n) - mean(straight, "baseline", n)) / mean(straight, "baseline", n)
                        for n in n_peels)
-    ours_drop = max(1.0 - mean(bent, "ours", n) / mean(straight, "ours", n) for n in n_peels)
-    base_drop = max(1.0 - mean(bent, "baseline", n) / mean(straight, "baseline", n) for n in n_peels)
+    # A single peel's area depends on where round the bent tube it runs (a strip at angle phi
+    # from the outer side has length L (1 + r k cos phi)); only its average over the random
+    # start angle equals the straight one. From two evenly spaced peels on the cos terms cancel,
+    # so the comparison with the straight capsule is made for n >= 2 (n = 1 is reported apart).
+    multi = [n for n in n_peels if n >= 2]
+    ours_drop = max(1.0 - mean(bent, "ours", n) / mean(straight, "ours", n) for n in multi)
+    base_drop = max(1.0 - mean(bent, "baseline", n) / mean(straight, "baseline", n) for n in multi)
+    single = {m: {kk: dict(zip(("mean", "ci95"), _ci95(raw[kk][m]["peeled"][1]))) for kk in raw}
+              for m in ("ours", "baseline")} if 1 in n_peels else None
     ctx.save_json("figB_4_table.json", {"width_m": width, "radius_m": r, "length_m": L, "n_seeds": n_seeds,
                                         "area_fraction": table})
     lines = ["curvature [1/m]\tpeels\tours peeled [%]\tours over-peeled [%]\tbaseline peeled [%]\tbaseline over-peeled [%]"]
@@ -262,6 +269,7 @@ def figB_4(ctx: RunContext) -> dict:
             "peels_without_forced_overlap": full,
             "straight_max_relative_gap_ours_vs_baseline": straight_gap,
             "ours_max_relative_drop_at_highest_curvature": ours_drop,
+            "single_peel_area": single,
             "baseline_max_relative_drop_at_highest_curvature": base_drop,
             "straight_equal_within_2pct": bool(straight_gap <= 0.02),
             "ours_within_5pct_of_straight": bool(ours_drop <= 0.05),

@@ -119,8 +119,8 @@ def field_peel_paths(field, n_peels: int, *, theta0: float = 0.0, reference=(1.0
         th = theta0 + 2.0 * np.pi * i / n
         x0 = c + radius * (np.cos(th) * d0 + np.sin(th) * d1)
         T = surface_streamline(field, x0, step=st, n_steps=n_max, end=end)
-        if field.progress[int(field.cloud.tree.query(T[-1], k=1)[1])] < end:
-            raise GeometryError(f"peel {i} stalled before progress {end} (after {T.shape[0]} steps)")
+        if T.shape[0] > n_max:  # surface_streamline stops early only once the progress reaches `end`
+            raise GeometryError(f"peel {i} stalled before progress {end} (after {n_max} steps of {st:g} m)")
         paths.append(T)
     return paths
 
