@@ -70,3 +70,15 @@ def test_ours_keeps_its_area_when_bent_while_the_baseline_drops(curvature):
         assert base.peeled == pytest.approx(straight, rel=0.03)
     else:
         assert base.peeled < 0.6 * straight
+
+
+@pytest.mark.slow
+def test_quick_figB4_reproduces_the_thesis_comparison(tmp_path):
+    """Fig. B.4 (``heatfields reproduce figB.4 --quick``, about a minute): equal areas within 2 %
+    on the straight capsule, ours within 5 % of straight at the highest curvature, baseline drops."""
+    from heatfields.experiments import run_experiment
+
+    s = run_experiment("figB.4", tmp_path, quick=True)
+    assert s["straight_equal_within_2pct"], s["straight_max_relative_gap_ours_vs_baseline"]
+    assert s["ours_within_5pct_of_straight"], s["ours_max_relative_drop_at_highest_curvature"]
+    assert s["baseline_max_relative_drop_at_highest_curvature"] > 0.3

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from typing import Any
 
 import numpy as np
 
@@ -315,7 +316,7 @@ def fig6_5(ctx: RunContext) -> dict:
     n_trials = 5 if ctx.quick else 50
     betas = (1.0, 10.0, 100.0, 1000.0)
     base = shapes.banana(2000 if ctx.quick else 3000)
-    e = base.ends
+    e: Any = base.ends  # a banana always has its two ends
     ref_fields = {b: OrientationField(base, keypoints=(e[0], e[1]), beta=b) for b in betas}
     x0 = base.points[int(np.argmin(np.abs(ref_fields[1000.0].progress - 0.05)))]
     refs = {b: surface_streamline(ref_fields[b], x0, end=0.95, step=0.003) for b in betas}
