@@ -49,9 +49,12 @@ class DirichletHeatSolver:
                  backend: str | None = None):
         self.L = as_laplacian(laplacian)
         n = self.L.n
-        if (tau is None) == (beta is None):
+        if tau is not None and beta is None:
+            self.tau = check_positive(tau, "tau")
+        elif beta is not None and tau is None:
+            self.tau = diffusion_time(self.L.h, beta)
+        else:
             raise InputError("give exactly one of tau (absolute, m^2) and beta (tau = beta * h**2)")
-        self.tau = check_positive(tau, "tau") if tau is not None else diffusion_time(self.L.h, beta)
         self.beta = self.tau / self.L.h**2
         self.n_steps = check_int(n_steps, "n_steps", minimum=1)
         self.dt = self.tau / self.n_steps

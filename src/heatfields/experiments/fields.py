@@ -196,7 +196,8 @@ def figB_4(ctx: RunContext) -> dict:
     n_dense = 15000 if ctx.quick else 30000
     raw: dict[str, dict] = {}
     for k in curvatures:
-        per = {m: {q: {n: [] for n in n_peels} for q in ("peeled", "overpeeled")} for m in ("ours", "baseline")}
+        per: dict[str, dict[str, dict[int, list[float]]]] = {
+            m: {q: {n: [] for n in n_peels} for q in ("peeled", "overpeeled")} for m in ("ours", "baseline")}
         for seed in range(n_seeds):
             def run(k=k, seed=seed):
                 g = ctx.rng(seed, int(round(10 * k)))
@@ -378,7 +379,7 @@ def fig6_5(ctx: RunContext) -> dict:
                 "median_mm": 1e3 * float(np.median(v))}
 
     table = {k: {str(b): row(v) for b, v in r.items()} for k, r in results.items()}
-    trend = {}
+    trend: dict[str, dict[str, Any]] = {}
     for k, r in results.items():
         xs = np.concatenate([np.full(len(r[b]), np.log10(b)) for b in betas])
         ys = 1e3 * np.concatenate([np.asarray(r[b]) for b in betas])
@@ -405,12 +406,13 @@ def fig6_5(ctx: RunContext) -> dict:
                                  for k, r in drift.items()}}
     ctx.save_json("fig6_5_table.json", out)
     lines = ["noise\tbeta\tmean [mm]\t95% CI [mm]\tmedian [mm]"]
-    for k, r in table.items():
-        for b, v in r.items():
-            lines.append(f"{k}\t{b}\t{v['mean_mm']:.2f}\t{v['ci95_mm']:.2f}\t{v['median_mm']:.2f}")
-        t = trend[k]
-        lines.append(f"{k}\ttrend\t{t['slope_mm_per_decade']:+.2f} mm/decade\t[{t['ci95'][0]:+.2f}, "
-                     f"{t['ci95'][1]:+.2f}]\t{t['trend']} (thesis: falls)")
+    for k, rows_k in table.items():
+        for b_s, cell in rows_k.items():
+            lines.append(f"{k}\t{b_s}\t{cell['mean_mm']:.2f}\t{cell['ci95_mm']:.2f}\t{cell['median_mm']:.2f}")
+        tk = trend[k]
+        lo_hi = tk["ci95"]
+        lines.append(f"{k}\ttrend\t{tk['slope_mm_per_decade']:+.2f} mm/decade\t[{lo_hi[0]:+.2f}, "
+                     f"{lo_hi[1]:+.2f}]\t{tk['trend']} (thesis: falls)")
     ctx.save_text("fig6_5_table.tsv", "\n".join(lines) + "\n")
     return out
 

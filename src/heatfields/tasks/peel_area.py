@@ -35,7 +35,7 @@ def _perpendicular_basis(axis: np.ndarray, reference: np.ndarray) -> tuple[np.nd
     """Unit ``d0`` = ``reference`` projected normal to ``axis``, ``d1 = axis x d0``."""
     a = axis / np.linalg.norm(axis)
     d0 = reference - np.dot(reference, a) * a
-    if np.linalg.norm(d0) < 1e-9 * max(np.linalg.norm(reference), 1e-300):
+    if float(np.linalg.norm(d0)) < 1e-9 * max(float(np.linalg.norm(reference)), 1e-300):
         raise InputError("the reference direction is parallel to the axis: it cannot fix the angle zero")
     d0 /= np.linalg.norm(d0)
     return d0, np.cross(a, d0)
