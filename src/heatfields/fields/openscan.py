@@ -1,0 +1,128 @@
+"""Signed distance and progress that stay meaningful past the open boundary of a partial scan
+(issue 9, Ch. 6 contact on real scans).
+
+A single-view scan is an open surface: beyond its rim there is no surface, and the signed
+distance of :meth:`~heatfields.fields.FieldScene.signed_distance` used to take its sign from
+the nearest sample's normal there. Past the rim the query offset ``v = x - p`` is nearly
+tangent at the rim sample ``p``, so ``s = v . n`` is close to zero and its sign flips with
+every small move (measured on ``bun270_X.ply``: a sign change every few steps), while the
+geodesic progress of the nearest sample freezes (the nearest sample stays the same rim
+point). This module gives
+
+* **surface anchors** ``a_i`` (:func:`surface_anchors`): each sample moved along its normal
+  onto the quadric fitted to its neighbours; the offsets ``v`` below are taken from them,
+  which averages the range noise and removes the nearest-sample selection bias;
+* the **outward rim direction** ``b_i`` of each boundary sample: the unit tangent vector
+  pointing away from its neighbours, ``b_i = -P_t(mean_j (p_j - p_i)) / |.|`` with ``P_t`` the
+  projection on the tangent plane; samples with a boundary sample among their ``k`` nearest
+  take that one's direction (the boundary mask of a noisy scan has gaps along the rim); zero
+  for the other samples;
+* the **open signed distance**: with ``s = v . n`` and lateral offset ``l = |v - s n|``,
+  ``d = sign(s) sqrt(s^2 + max(l - h, 0)^2)`` as before, except past the rim -- the nearest
+  sample is a rim sample, ``v . b > h / 2`` (the sampled surface reaches about half a
+  spacing beyond its last samples) and ``v . b > |s|`` (the query is more beside the rim than
+  above or below it) -- where it is the *unsigned* distance ``sqrt(s^2 + max(l - h, 0)^2)``:
+  the query is beside the scanned surface, not behind it, and the value grows with the
+  distance from the rim whichever side of the tangent plane it is on. Below the rim (``s <
+  -v . b``) the sign of ``s`` is kept: a tool dipping under the edge is pushed back up. The
+  sign changes only on the cone ``v . b = -s`` below the rim, where ``|d|`` is the distance
+  to the rim, so it is small where a contact controller works;
+* the **extrapolated progress** ``p(x) = clip(p_i + g_i . P_t v, 0, 1)`` with ``g_i`` the
+  tangent gradient of the progress at the nearest sample, so the progress keeps changing when
+  the tool moves on past the rim (it used to freeze at the rim sample's value) and is smooth
+  over the surface (piecewise constant before).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..operators import surface_gradient_operator
+
+__all__ = ["rim_directions", "surface_anchors", "open_signed_distance", "extrapolated_progress", "progress_gradient"]
+
+
+def surface_anchors(cloud) -> np.ndarray:
+    """``(N, 3)`` each sample moved along its normal onto the quadric fitted to its ``k``
+    nearest neighbours: in the sample's tangent frame ``(t1, t2, n)``, least squares
+    ``z ~ f + d x + e y + a x^2 + b x y + c y^2`` over the neighbours' offsets, and
+    ``a_i = p_i + f n_i``.
+
+    The signed distance measured from ``a_i`` instead of ``p_i`` averages the range noise of
+    the neighbourhood and removes a bias of the nearest-sample distance on noisy scans: of the
+    samples around the foot of a query, the nearest is preferably one that the noise moved
+    towards the query (measured on virtual scans with 0.8 mm noise: a tool hovering at 1 cm
+    sat 1.4-1.6 mm too high). The quadric (not a plane) keeps the anchors on curved, coarsely
+    sampled surfaces: a plane through the neighbourhood centroid sinks ``~ kappa r_k^2 / 4``
+    inside (1.4 mm at the tip of a 1500-point banana). Neighbourhoods too degenerate for a
+    quadric (rank < 6) keep ``a_i = p_i``."""
+    P, Nrm = cloud.points, cloud.normals
+    F = cloud.frames
+    idx = cloud.knn[1]
+    d = P[idx] - P[:, None, :]  # (N, k, 3)
+    x = np.einsum("nkj,nj->nk", d, F[:, :, 0])
+    y = np.einsum("nkj,nj->nk", d, F[:, :, 1])
+    z = np.einsum("nkj,nj->nk", d, Nrm)
+    A = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=2)  # (N, k, 6)
+    scale = np.maximum(np.sqrt(np.mean(x * x + y * y, axis=1)), 1e-300)  # condition the columns
+    S = np.stack([np.ones_like(scale), scale, scale, scale**2, scale**2, scale**2], axis=1)
+    A = A / S[:, None, :]
+    G = np.einsum("nki,nkj->nij", A, A)
+    r = np.einsum("nki,nk->ni", A, z)
+    out = np.array(P, dtype=np.float64, copy=True)
+    ok = np.linalg.cond(G) < 1e10
+    if np.any(ok):
+        coef = np.linalg.solve(G[ok], r[ok][..., None])[..., 0]
+        out[ok] += coef[:, 0, None] * Nrm[ok]
+    return out
+
+
+def rim_directions(cloud) -> np.ndarray:
+    """``(N, 3)`` outward unit tangent at the boundary samples of ``cloud`` (``cloud.boundary``)
+    and their neighbours, zero rows elsewhere (module docstring)."""
+    P, Nrm = cloud.points, cloud.normals
+    out = np.zeros_like(P)
+    bi = np.flatnonzero(cloud.boundary)
+    if bi.size == 0:
+        return out
+    idx = cloud.knn[1][bi, 1:]
+    d = P[idx] - P[bi, None, :]
+    m = d.mean(axis=1)
+    n = Nrm[bi]
+    m = m - np.einsum("ij,ij->i", m, n)[:, None] * n
+    ln = np.linalg.norm(m, axis=1)
+    ok = ln > 1e-12
+    out[bi[ok]] = -m[ok] / ln[ok, None]
+    # the boundary mask of a noisy scan has gaps along the rim: samples next to a boundary
+    # sample take its direction, so a rim sample missed by the mask still counts
+    idx = cloud.knn[1]
+    isb = cloud.boundary[idx]
+    near = ~cloud.boundary & isb.any(axis=1)
+    first = np.argmax(isb[near], axis=1)
+    out[near] = out[idx[near, first]]
+    return out
+
+
+def open_signed_distance(v: np.ndarray, normals: np.ndarray, rim: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Signed distance ``(Q,)`` [m] of queries with offsets ``v`` ``(Q, 3)`` from their nearest
+    samples (normals ``(Q, 3)``, outward rim directions ``rim`` ``(Q, 3)``, zero for interior
+    samples; spacing ``h`` [m]) and the ``(Q,)`` mask of queries past the rim (module docstring)."""
+    s = np.einsum("ij,ij->i", v, normals)
+    lat = np.sqrt(np.maximum(np.einsum("ij,ij->i", v, v) - s * s, 0.0))
+    mag = np.sqrt(s * s + np.maximum(lat - h, 0.0) ** 2)
+    out = np.einsum("ij,ij->i", v, rim)
+    past = (out > 0.5 * h) & (out > np.abs(s))
+    return np.where(past, mag, np.sign(s) * mag), past
+
+
+def progress_gradient(field) -> np.ndarray:
+    """``(N, 3)`` tangent gradient of ``field.progress`` [1/m] at the samples (least-squares
+    surface gradient of :mod:`heatfields.operators.gradient`)."""
+    return surface_gradient_operator(field.cloud).apply(np.asarray(field.progress, dtype=np.float64))
+
+
+def extrapolated_progress(progress: np.ndarray, grad: np.ndarray, v: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """``clip(p_i + g_i . (v - (v . n_i) n_i), 0, 1)`` for ``(Q,)`` sample progress, ``(Q, 3)``
+    gradients, offsets and normals (module docstring)."""
+    vt = v - np.einsum("ij,ij->i", v, normals)[:, None] * normals
+    return np.clip(progress + np.einsum("ij,ij->i", grad, vt), 0.0, 1.0)
