@@ -1,8 +1,12 @@
 """Shape-invariant local action primitives (thesis Sec. 6.2.4, Eq. 6.7): slicing, peeling and
-coverage as closed-loop policies in the local frames of a diffused orientation field."""
+coverage as closed-loop policies in the local frames of a diffused orientation field; other
+controllers in those frames (Sec. 6.3.3): teleoperation and batch iLQR."""
 
 from .controller import Trajectory, express_in_frames, numba_threads, rollout, start_position, trajectory_stats
+from .ilqr import FieldCost, IlqrResult, batch_ilqr, follow_warm_start
 from .primitives import Cover, Follow, LocalPrimitive, Observation, Peel, Slice
+from .smooth import SmoothedSurface
+from .teleop import TeleopTrajectory, load_twists, map_twist, resample_twists, save_twists, teleoperate
 
 __all__ = [
     "LocalPrimitive",
@@ -17,4 +21,15 @@ __all__ = [
     "express_in_frames",
     "numba_threads",
     "start_position",
+    "map_twist",
+    "teleoperate",
+    "TeleopTrajectory",
+    "load_twists",
+    "save_twists",
+    "resample_twists",
+    "SmoothedSurface",
+    "FieldCost",
+    "IlqrResult",
+    "batch_ilqr",
+    "follow_warm_start",
 ]

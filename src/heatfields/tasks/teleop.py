@@ -130,7 +130,8 @@ class TeleopTrajectory:
         """Distance-tracking errors [m] during x-only and y-only input (the first ``settle``
         steps after each switch of the input axis left out), progress change during y input,
         path length."""
-        out = {"n_steps": self.n_steps, "path_length_m": float(np.linalg.norm(np.diff(self.positions, axis=0), axis=1).sum())}
+        path = float(np.linalg.norm(np.diff(self.positions, axis=0), axis=1).sum())
+        out: dict = {"n_steps": self.n_steps, "path_length_m": path}
         err = self.distance - self.commanded_distance
         for ax in ("x", "y"):
             m = self.mask(ax)
