@@ -172,3 +172,57 @@ def test_ilqr_avoids_an_obstacle(capsule_field):
         batch_ilqr(surf, x0, np.zeros((B + 1, T, 3)), free)
     with pytest.raises(InputError):
         FieldCost(target=1.5)
+
+
+# ---------------------------------------------------------------------------- multi-object scenes
+def test_scoop_lift_carry_pour_reaches_every_phase():
+    from heatfields.tasks.scenes import bowl_scene, scoop_lift_carry_pour
+
+    bs = bowl_scene(800, rng=0)
+    assert len(bs.scene.fields) == 2 and len(bs.scene.primitives) == 2
+    run = scoop_lift_carry_pour(bs, rng=0)
+    assert [p for _, p in run.events] == ["scoop", "lift", "carry", "pour"]
+    assert run.done and all(run.reached[p] for p in ("scoop", "lift", "carry", "pour"))
+    g = run.goals
+    assert g["scoop"]["final_progress"] >= 0.85 and g["scoop"]["distance_max_abs_m"] < 1.5e-3
+    # the scoop went down into the source bowl (below its rim) before coming up
+    sc = run.positions[1:][run.mask("scoop")]
+    assert sc[:, 2].min() < 0.01 and sc[:, 0].min() < -0.02 and sc[:, 0].max() > 0.03
+    lift = run.positions[1:][run.mask("lift")]
+    np.testing.assert_allclose(lift[-5:, :2], np.broadcast_to(bs.lift.start[:2], (5, 2)), atol=1e-4)
+    assert lift[-1, 2] >= bs.carry_height
+    # carried in the plane, tool horizontal (the plane's frame) away from the lift line
+    car = run.mask("carry")
+    assert g["carry"]["plane_distance_max_abs_m"] < 1e-3 and g["carry"]["horizontal_distance_to_pour_point_m"] < 2e-3
+    Zc = run.orientations[1:][car][10:, :, 2]
+    assert np.degrees(np.arccos(np.clip(Zc[:, 2], -1, 1))).max() < 2.0
+    # pour: a rotation about the tool's local x by 120 degrees
+    R0, Rf = run.orientations[1:][car][-1], run.orientations[-1]
+    rel = R0.T @ Rf
+    np.testing.assert_allclose(rel[:, 0], [1, 0, 0], atol=1e-12)
+    assert np.degrees(np.arccos((np.trace(rel) - 1) / 2)) == pytest.approx(120.0)
+
+
+def test_scoop_that_cannot_finish_is_reported():
+    from heatfields.tasks.scenes import bowl_scene, scoop_lift_carry_pour
+
+    bs = bowl_scene(800, rng=0)
+    run = scoop_lift_carry_pour(bs, rng=0, max_steps=10)
+    assert not run.done and run.reached == {"scoop": False} and [p for _, p in run.events] == ["scoop"]
+
+
+def test_piece_report_flags_an_occluder_split():
+    from heatfields.errors import HeatfieldsWarning
+    from heatfields.geometry import PointCloud
+    from heatfields.tasks.scenes import piece_report
+
+    c = shapes.capsule(1000)
+    f = OrientationField(c, keypoints="auto")
+    keep = np.abs(f.progress - 0.5) > 0.05
+    cut = PointCloud(c.points[keep], normals=c.normals[keep])
+    remap = np.cumsum(keep) - 1
+    kp = (remap[f.keypoints.start], remap[f.keypoints.goal])
+    with pytest.warns(HeatfieldsWarning, match="different pieces"):
+        rep = piece_report(cut, kp)
+    assert rep["n_pieces"] == 2 and rep["split_keypoints"] and sum(rep["sizes"]) == int(keep.sum())
+    assert piece_report(c, (f.keypoints.start, f.keypoints.goal))["n_pieces"] == 1

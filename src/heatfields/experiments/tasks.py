@@ -5,7 +5,12 @@
   along y; distance-tracking errors and the progress drift of the y slide;
 * ``fig6.4c`` batch iLQR with costs from the field, cold start (zero controls) versus the
   geodesic-shooting warm start (following local x), iterations to converge over 50 starts
-  (``--quick``: 12).
+  (``--quick``: 12);
+* ``fig6.6d`` a scoop-lift-carry-pour script in one scene of two bowl clouds, a carry plane and a
+  lift line, with each phase's goal;
+* ``figB.8`` clutter and occlusion (App. B.2.4): a distractor touching a banana (one connected
+  cloud) barely moves the x-streamline; an occluder cutting the banana in two splits the
+  keypoints onto different pieces, which is reported and refused.
 """
 
 from __future__ import annotations
@@ -147,4 +152,86 @@ def fig6_4c(ctx: RunContext) -> dict:
             "table": lines}
 
 
-EXPERIMENTS = {"fig6.4b": fig6_4b, "fig6.4c": fig6_4c}
+def fig6_6d(ctx: RunContext) -> dict:
+    """Scoop, lift, carry and pour in a scene of two bowls, a plane and a line (Fig. 6.6D)."""
+    from ..tasks.scenes import bowl_scene, scoop_lift_carry_pour
+
+    bs = bowl_scene(800 if ctx.quick else 2000, rng=ctx.rng(0))
+    run = scoop_lift_carry_pour(bs, rng=ctx.rng(1))
+    lines = ["phase  reached  goal"]
+    for ph in ("scoop", "lift", "carry", "pour"):
+        g = run.goals.get(ph, {})
+        goal = ", ".join(f"{k}={v:.4g}" for k, v in g.items())
+        lines.append(f"{ph:6s} {str(run.reached.get(ph, False)):7s}  {goal}")
+    ctx.save_text("fig6_6d_table.txt", "\n".join(lines) + "\n")
+    ctx.save_npz("fig6_6d_run.npz", positions=run.positions, orientations=run.orientations,
+                 phases=np.array(run.phases), source=bs.source.points, target=bs.target.points)
+    return {"done": run.done, "reached": run.reached, "goals": run.goals, "events": run.events, "table": lines}
+
+
+def figB_8(ctx: RunContext) -> dict:
+    """Clutter and occlusion (App. B.2.4, Fig. B.8A and C) on a banana."""
+    import warnings
+
+    from ..errors import GeometryError, HeatfieldsWarning
+    from ..fields import OrientationField
+    from ..fields.streamline import surface_streamline, trajectory_rmse
+    from ..geometry import PointCloud, shapes
+    from ..tasks.scenes import piece_report
+
+    base = shapes.banana(1500 if ctx.quick else 3000, rng=ctx.rng(0))
+    e = base.ends
+    ref_field = OrientationField(base, keypoints=(e[0], e[1]))
+    x0 = base.points[int(np.argmin(np.abs(ref_field.progress - 0.05)))]
+    ref = surface_streamline(ref_field, x0, end=0.95, step=0.003)
+    P, N = base.points, base.normals
+    mid = P[int(np.argmin(np.abs(ref_field.progress - 0.5)))]
+    nmid = N[int(np.argmin(np.abs(ref_field.progress - 0.5)))]
+    out: dict = {}
+    # (A) clutter: a sphere resting against the banana's side, scanned as one cloud
+    r = 0.02
+    ball = shapes.sphere(600 if ctx.quick else 1200, radius=r, rng=ctx.rng(1))
+    side = np.cross(nmid, (e[1] - e[0]) / np.linalg.norm(e[1] - e[0]))
+    c = mid + (r + 0.5 * base.h) * side / np.linalg.norm(side)
+    bp = ball.points - ball.points.mean(axis=0) + c
+    clutter = PointCloud(np.vstack([P, bp]), normals=np.vstack([N, ball.normals]))
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        rep_a = piece_report(clutter, (ref_field.keypoints.start, ref_field.keypoints.goal))
+    f_a = OrientationField(clutter, keypoints=(e[0], e[1]), disconnected="keypoint_piece")
+    tr_a = surface_streamline(f_a, x0, end=0.95, step=0.003)
+    warned = [str(x.message) for x in w if issubclass(x.category, HeatfieldsWarning)]
+    out["clutter"] = {"pieces": rep_a, "warnings": warned,
+                      "streamline_rmse_mm": 1e3 * trajectory_rmse(tr_a, ref),
+                      "reached_progress": float(f_a.progress[f_a.nearest_index(tr_a[-1:])][0])}
+    # (C) occlusion: a cable across the midsection removes a band of points -> two pieces
+    s = ref_field.progress
+    keep = np.abs(s - 0.5) > 0.04
+    occl = base.subset(np.flatnonzero(keep))
+    remap = -np.ones(base.n_points, dtype=np.int64)
+    remap[keep] = np.arange(int(keep.sum()))
+    kp = (remap[ref_field.keypoints.start], remap[ref_field.keypoints.goal])
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        rep_c = piece_report(occl, kp)
+    try:
+        OrientationField(occl, keypoints=(e[0], e[1]))
+        refused = None
+    except GeometryError as err:
+        refused = str(err)
+    warned = [str(x.message) for x in w if issubclass(x.category, HeatfieldsWarning)]
+    out["occlusion"] = {"pieces": rep_c, "warnings": warned,
+                        "field_refused": refused is not None, "error": refused}
+    lines = ["case       pieces  sizes                 split_keypoints  result",
+             f"clutter    {rep_a['n_pieces']:6d}  {str(rep_a['sizes'][:3]):20s}"
+             f"  {str(rep_a.get('split_keypoints')):15s}"
+             f"  streamline RMSE vs clean {out['clutter']['streamline_rmse_mm']:.2f} mm",
+             f"occlusion  {rep_c['n_pieces']:6d}  {str(rep_c['sizes'][:3]):20s}"
+             f"  {str(rep_c.get('split_keypoints')):15s}"
+             f"  field refused: {refused is not None}"]
+    ctx.save_text("figB_8_table.txt", "\n".join(lines) + "\n")
+    out["table"] = lines
+    return out
+
+
+EXPERIMENTS = {"fig6.4b": fig6_4b, "fig6.4c": fig6_4c, "fig6.6d": fig6_6d, "figB.8": figB_8}
