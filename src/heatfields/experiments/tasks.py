@@ -6,6 +6,9 @@
 * ``fig6.4c`` batch iLQR with costs from the field, cold start (zero controls) versus the
   geodesic-shooting warm start (following local x), iterations to converge over 50 starts
   (``--quick``: 12);
+* ``fig6.4d`` PPO in local frames versus a body frame on a 2-D circle (behaviour-cloning
+  pretraining on 10 demonstrations, then PPO), zero-shot transfer to a rectangle and a 3-D
+  cloud; needs the ``rl`` extra and reports itself skipped without it;
 * ``fig6.6d`` a scoop-lift-carry-pour script in one scene of two bowl clouds, a carry plane and a
   lift line, with each phase's goal;
 * ``figB.8`` clutter and occlusion (App. B.2.4): a distractor touching a banana (one connected
@@ -152,6 +155,49 @@ def fig6_4c(ctx: RunContext) -> dict:
             "table": lines}
 
 
+def fig6_4d(ctx: RunContext) -> dict:
+    """RL in local frames (Fig. 6.4D): train on a circle, transfer zero-shot."""
+    from ..errors import MissingDependencyError
+    from ..tasks.rl import Circle, CloudSurface, Polygon, evaluate_policy, require_rl, train_ppo
+
+    try:
+        require_rl()
+    except MissingDependencyError as e:
+        msg = f"fig6.4d skipped: {e}"
+        ctx.save_text("fig6_4d_table.txt", msg + "\n")
+        return {"skipped": True, "reason": str(e)}
+    from ..fields import OrientationField
+    from ..geometry import PointCloud, shapes
+
+    steps = 4096 if ctx.quick else 200_000
+    n_eval = 20 if ctx.quick else 100
+    c = shapes.bent_capsule(1000 if ctx.quick else 2000, rng=ctx.rng(0))
+    cloud = PointCloud(10.0 * c.points, normals=c.normals, name="bent_capsule_x10")  # the circle's scale (1 m)
+    surfaces = {"circle": Circle(1.0), "rectangle": Polygon.rectangle(2.0, 1.2),
+                "cloud_3d": CloudSurface(OrientationField(cloud, keypoints="auto"))}
+    rows: dict = {}
+    curves = {}
+    lines = ["frame  trained_on  eval_on     success  mean_return  mean_steps  mean_|d|_on_surface"]
+    for k, frame in enumerate(("local", "body")):
+        model, rets = train_ppo(surfaces["circle"], frame, total_timesteps=steps, seed=ctx.seed + k)
+        curves[frame] = np.asarray(rets)
+        rows[frame] = {"training_returns_first10": float(np.mean(rets[:10])) if rets else None,
+                       "training_returns_last10": float(np.mean(rets[-10:])) if rets else None, "eval": {}}
+        for name, S in surfaces.items():
+            if frame == "body" and S.dim != 2:
+                rows[frame]["eval"][name] = None  # the body-frame observation has no 3-D version
+                lines.append(f"{frame:5s}  circle      {name:10s}  n/a (body-frame observation is 2-D)")
+                continue
+            ev = evaluate_policy(model, S, frame, n_episodes=n_eval, seed=ctx.seed + 100)
+            rows[frame]["eval"][name] = ev
+            lines.append(f"{frame:5s}  circle      {name:10s}  {ev['success_rate']:7.2f}  {ev['mean_return']:11.2f}"
+                         f"  {ev['mean_steps']:10.1f}  {ev['mean_abs_distance_on_surface']:19.4f}")
+    ctx.save_text("fig6_4d_table.txt", "\n".join(lines) + "\n")
+    ctx.save_npz("fig6_4d_training_returns.npz", **curves)
+    return {"timesteps_per_policy": steps, "eval_episodes": n_eval, "pretraining_demos": 10, "runs": rows,
+            "table": lines}
+
+
 def fig6_6d(ctx: RunContext) -> dict:
     """Scoop, lift, carry and pour in a scene of two bowls, a plane and a line (Fig. 6.6D)."""
     from ..tasks.scenes import bowl_scene, scoop_lift_carry_pour
@@ -234,4 +280,4 @@ def figB_8(ctx: RunContext) -> dict:
     return out
 
 
-EXPERIMENTS = {"fig6.4b": fig6_4b, "fig6.4c": fig6_4c, "fig6.6d": fig6_6d, "figB.8": figB_8}
+EXPERIMENTS = {"fig6.4b": fig6_4b, "fig6.4c": fig6_4c, "fig6.4d": fig6_4d, "fig6.6d": fig6_6d, "figB.8": figB_8}
