@@ -18,6 +18,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from . import RunContext
@@ -173,7 +175,7 @@ def fig6_4d(ctx: RunContext) -> dict:
     n_eval = 20 if ctx.quick else 100
     c = shapes.bent_capsule(1000 if ctx.quick else 2000, rng=ctx.rng(0))
     cloud = PointCloud(10.0 * c.points, normals=c.normals, name="bent_capsule_x10")  # the circle's scale (1 m)
-    surfaces = {"circle": Circle(1.0), "rectangle": Polygon.rectangle(2.0, 1.2),
+    surfaces: dict[str, Any] = {"circle": Circle(1.0), "rectangle": Polygon.rectangle(2.0, 1.2),
                 "cloud_3d": CloudSurface(OrientationField(cloud, keypoints="auto"))}
     rows: dict = {}
     curves = {}
@@ -227,6 +229,8 @@ def figB_8(ctx: RunContext) -> dict:
 
     base = shapes.banana(1500 if ctx.quick else 3000, rng=ctx.rng(0))
     e = base.ends
+    if e is None:  # the banana generator always sets its two ends
+        raise GeometryError("the banana cloud has no 'ends' landmarks")
     ref_field = OrientationField(base, keypoints=(e[0], e[1]))
     x0 = base.points[int(np.argmin(np.abs(ref_field.progress - 0.05)))]
     ref = surface_streamline(ref_field, x0, end=0.95, step=0.003)

@@ -256,7 +256,7 @@ def make_env(surface, frame: str = "local", **kwargs):
     gym, _ = require_rl()
     from gymnasium import spaces
 
-    class _ReachEnv(gym.Env):
+    class _ReachEnv(gym.Env):  # type: ignore[name-defined]
         metadata: dict = {"render_modes": []}
 
         def __init__(self):
@@ -286,9 +286,8 @@ def train_ppo(surface, frame: str = "local", *, total_timesteps: int = 20000, se
     ``n_demos`` expert episodes pretrain the policy by behaviour cloning first (App. B.1.2;
     0 = none)."""
     _, sb3 = require_rl()
-    from stable_baselines3.common.monitor import Monitor
-
     import torch
+    from stable_baselines3.common.monitor import Monitor
 
     if threads is not None:
         torch.set_num_threads(check_int(threads, "threads", minimum=1))
@@ -330,7 +329,8 @@ def pretrain_from_demos(model, task: ReachTask, n_demos: int = 10, epochs: int =
     return float(loss.detach())
 
 
-def evaluate_policy(policy, surface, frame: str = "local", *, n_episodes: int = 20, seed: int = 0, **task_kwargs) -> dict:
+def evaluate_policy(policy, surface, frame: str = "local", *, n_episodes: int = 20, seed: int = 0,
+                    **task_kwargs) -> dict:
     """Success rate, mean return and mean steps of ``policy`` (a model with
     ``predict(obs, deterministic=True)`` or a callable ``obs -> action``) on ``surface``;
     also the mean ``|d|`` while on the surface (distance tracking)."""

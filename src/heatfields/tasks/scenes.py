@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -44,11 +45,11 @@ class BowlScene:
     """The scene of :func:`bowl_scene`: ``scene`` (the FieldScene), the two bowl fields, the
     carry ``plane``, the ``lift`` capsule and the ``pour_point`` [m] above the target bowl."""
 
-    scene: object
-    source: object
-    target: object
-    plane: object
-    lift: object
+    scene: Any
+    source: Any
+    target: Any
+    plane: Any
+    lift: Any
     pour_point: np.ndarray
     carry_height: float
 

@@ -186,8 +186,8 @@ def teleoperate(field, x0, inputs, *, dt: float = 0.02, gain: float = 0.5, hold_
     for t in range(n):
         F = q.frames[0]
         d = float(q.distance[0])
-        _, _, s, gs = surf(x[None, :])
-        s, gs = float(s[0]), gs[0]
+        _, _, s_arr, g_arr = surf(x[None, :])
+        s, gs = float(s_arr[0]), g_arr[0]
         u = U[t]
         v = np.where(np.abs(u[:3]) > deadband, u[:3], 0.0)
         d_cmd = max(d_cmd + v[2] * dt, min_distance)
