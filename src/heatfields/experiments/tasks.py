@@ -92,8 +92,10 @@ def _ilqr_starts(field, n: int, rng) -> np.ndarray:
 
 def fig6_4c(ctx: RunContext) -> dict:
     """Batch iLQR (Fig. 6.4C v): iterations to converge from a cold start (zero controls) and
-    from the geodesic-shooting warm start, over 50 starts (quick: 12) on a bent capsule; plus
-    the same problem with a spherical obstacle on the way (Fig. 6.4C ii)."""
+    from the geodesic-shooting warm start, over 50 starts (quick: 12) on a bent capsule, with
+    the field (costs and shooting) at beta = 10 (x follows geodesics, Sec. 6.2.2) and at
+    beta = 1000 (x follows the global symmetry); plus the beta = 10 problem with a spherical
+    obstacle on the way (Fig. 6.4C ii)."""
     from ..fields import OrientationField
     from ..geometry import shapes
     from ..geometry.primitives import Sphere
@@ -102,17 +104,23 @@ def fig6_4c(ctx: RunContext) -> dict:
 
     B = 12 if ctx.quick else 50
     T, dt = 60, 0.1
-    f = OrientationField(shapes.bent_capsule(1000 if ctx.quick else 1500), keypoints="auto")
-    surf = SmoothedSurface(f)
-    x0 = _ilqr_starts(f, B, ctx.rng(0))
+    cloud = shapes.bent_capsule(1000 if ctx.quick else 1500)
     cost = FieldCost(d_cmd=0.01, target=0.9)
-    U_warm = follow_warm_start(f, x0, T, dt=dt, speed=0.03, d_cmd=cost.d_cmd, target=cost.target, rng=ctx.rng(1),
-                               surface=surf)
-    runs = {"cold": batch_ilqr(surf, x0, np.zeros((B, T, 3)), cost, dt=dt, max_iter=100),
-            "warm": batch_ilqr(surf, x0, U_warm, cost, dt=dt, max_iter=100)}
+    runs = {}
+    for beta in (10.0, 1000.0):
+        f = OrientationField(cloud, keypoints="auto", beta=beta)
+        surf = SmoothedSurface(f)
+        x0 = _ilqr_starts(f, B, ctx.rng(0))
+        U_w = follow_warm_start(f, x0, T, dt=dt, speed=0.03, d_cmd=cost.d_cmd, target=cost.target, rng=ctx.rng(1),
+                                surface=surf)
+        runs[f"cold b={beta:g}"] = batch_ilqr(surf, x0, np.zeros((B, T, 3)), cost, dt=dt, max_iter=100)
+        runs[f"warm b={beta:g}"] = batch_ilqr(surf, x0, U_w, cost, dt=dt, max_iter=100)
+        if beta == 10.0:
+            f10, surf10, x0_10, U_warm = f, surf, x0, U_w
+    f, surf, x0 = f10, surf10, x0_10
     rows = {}
-    lines = ["start  median_iter  95%CI_median  iter_to_1%_of_final  converged  stalled  cost0_median  cost_median  "
-             "final_progress_median  distance_rmse_mm_median  monotone"]
+    lines = ["start           median_iter  95%CI_median  iter_to_1%_of_final  converged  stalled  cost0_median  "
+             "cost_median  final_progress_median  distance_rmse_mm_median  monotone"]
     for i, (name, r) in enumerate(runs.items()):
         hist = r.cost_history
         within = hist <= 1.01 * r.cost[:, None]
@@ -129,7 +137,7 @@ def fig6_4c(ctx: RunContext) -> dict:
             "median_distance_rmse_mm": 1e3 * float(np.median(drms)), "costs_monotone": mono,
         }
         q = rows[name]
-        lines.append(f"{name:5s}  {q['median_iterations']:11.1f}"
+        lines.append(f"{name:14s}  {q['median_iterations']:11.1f}"
                      f"  [{q['median_ci95'][0]:4.1f}, {q['median_ci95'][1]:4.1f}]"
                      f"  {q['median_iterations_to_1pct_of_final_cost']:19.1f}  {q['converged']:4d}/{B:<4d}"
                      f"  {q['stalled']:7d}  {q['median_initial_cost']:12.3f}  {q['median_final_cost']:11.3f}"
@@ -148,10 +156,13 @@ def fig6_4c(ctx: RunContext) -> dict:
     }
     lines.append(f"obstacle (warm): median_iter {rows['warm_with_obstacle']['median_iterations']:.1f}, converged "
                  f"{ro.converged.sum()}/{B}, min clearance {1e3 * clear.min():.2f} mm (margin 5 mm)")
-    ratio = rows["warm"]["median_iterations"] / max(rows["cold"]["median_iterations"], 1e-12)
-    lines.append(f"warm/cold median iterations: {ratio:.2f} (thesis: warm typically 1 iteration)")
+    ratio = {str(b): rows[f"warm b={b:g}"]["median_iterations"] / max(rows[f"cold b={b:g}"]["median_iterations"], 1e-12)
+             for b in (10.0, 1000.0)}
+    lines.append(f"warm/cold median iterations: beta=10 {ratio['10.0']:.2f}, beta=1000 {ratio['1000.0']:.2f} "
+                 "(thesis: warm typically 1 iteration)")
     ctx.save_text("fig6_4c_table.txt", "\n".join(lines) + "\n")
-    ctx.save_npz("fig6_4c_trajectories.npz", cold=runs["cold"].states, warm=runs["warm"].states, obstacle=ro.states,
+    ctx.save_npz("fig6_4c_trajectories.npz", cold=runs["cold b=10"].states, warm=runs["warm b=10"].states,
+                 obstacle=ro.states,
                  warm_start=np.concatenate([x0[:, None, :], x0[:, None, :] + dt * np.cumsum(U_warm, axis=1)], axis=1))
     return {"n_starts": B, "horizon": T, "dt_s": dt, "runs": rows, "warm_over_cold_median_iterations": ratio,
             "table": lines}
