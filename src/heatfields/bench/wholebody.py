@@ -1,4 +1,8 @@
-"""Whole-body ergodic control: Franka control rate (1/2/3 active links, 50^3 grid, N_k=3) and 2D HEDAC steps/s."""
+"""Whole-body ergodic control: Franka control rate (1/2/3 active links, 50^3 grid, N_k=3) and 2D HEDAC steps/s.
+
+The 2D HEDAC baseline is the numpy-vectorised stencil (``backend="numpy"``, the same control
+step otherwise); the pure-Python double loop is kept as a second, clearly named record.
+"""
 
 from __future__ import annotations
 
@@ -72,10 +76,11 @@ def _hedac_records(quick: bool) -> list[BenchRecord]:
             np.clip(ab.positions, g.origin, g.upper, out=ab.positions)
 
         rate_naive = _rate(naive_step, 2 if n_k == 100 else 5, warmup=1)
+        # the headline record: compiled stepper against the numpy-vectorised stencil
         recs.append(BenchRecord(SUITE, f"hedac2d_100x100_Nk{n_k}_steps_per_s", g.n_cells, rate, "steps/s",
-                                baseline=rate_naive, higher_is_better=True))
-        recs.append(BenchRecord(SUITE, f"hedac2d_100x100_Nk{n_k}_numpy_stencil_steps_per_s", g.n_cells, rate_np, "steps/s",
-                                baseline=rate_naive, higher_is_better=True))
+                                baseline=rate_np, higher_is_better=True))
+        recs.append(BenchRecord(SUITE, f"hedac2d_100x100_Nk{n_k}_numpy_stencil_vs_python_loop_steps_per_s", g.n_cells,
+                                rate_np, "steps/s", baseline=rate_naive, higher_is_better=True))
     return recs
 
 

@@ -1,8 +1,10 @@
-"""Robots as tactile sensors: DH chains, link shapes and virtual agents (Ch. 3); the whole-body
+"""Robots as tactile sensors: DH and URDF chains, link shapes and virtual agents (Ch. 3); the whole-body
 ergodic controllers that drive them are :mod:`heatfields.ergodic.wholebody`."""
 
 from .chain import SerialChain, damped_pinv, manipulability
 from .robot import (
+    FRANKA_ACCELERATION,
+    FRANKA_JERK,
     FRANKA_LOWER,
     FRANKA_MDH,
     FRANKA_SENSING_LINKS,
@@ -15,6 +17,7 @@ from .robot import (
     sample_franka_configurations,
 )
 from .shapes import Capsule, LinkGeometry, poisson_disk_sample
+from .urdf import BUNDLED_URDFS, JointChain, bundled_urdf, load_urdf
 
 __all__ = [
     "SerialChain",
@@ -27,6 +30,12 @@ __all__ = [
     "FRANKA_LOWER",
     "FRANKA_UPPER",
     "FRANKA_VELOCITY",
+    "FRANKA_ACCELERATION",
+    "FRANKA_JERK",
+    "JointChain",
+    "load_urdf",
+    "bundled_urdf",
+    "BUNDLED_URDFS",
     "Capsule",
     "LinkGeometry",
     "poisson_disk_sample",

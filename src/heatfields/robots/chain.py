@@ -29,6 +29,16 @@ from ..errors import InputError
 __all__ = ["SerialChain", "manipulability", "damped_pinv"]
 
 
+def _rate_limit(value, name: str, n: int) -> np.ndarray:
+    """``(n,)`` positive limits (``inf`` allowed: unlimited); None gives ``inf``."""
+    if value is None:
+        return np.full(n, np.inf)
+    arr = np.array(value, dtype=np.float64).reshape(-1)
+    if arr.shape != (n,) or np.any(np.isnan(arr)) or np.any(arr <= 0):
+        raise InputError(f"{name} must be ({n},) positive limits (inf for none), got {value!r}")
+    return arr
+
+
 class SerialChain:
     """A serial chain of revolute joints described by DH parameters.
 
@@ -40,12 +50,13 @@ class SerialChain:
         offset: ``(n,)`` joint angle offsets [rad], default zeros.
         lower, upper: ``(n,)`` joint limits [rad]; default unlimited (``-inf, inf``).
         velocity_limit: ``(n,)`` joint speed limits [rad/s]; default ones.
+        acceleration_limit, jerk_limit: ``(n,)`` [rad/s^2], [rad/s^3]; default unlimited (inf).
         base: ``(4, 4)`` ``T_world_base``; default identity.
         link_names: ``n + 1`` names for links ``0..n``; default ``"link0" .. "link{n}"``.
     """
 
     def __init__(self, a, d, alpha, *, convention: str = "standard", offset=None, lower=None, upper=None,
-                 velocity_limit=None, base=None, link_names=None):
+                 velocity_limit=None, acceleration_limit=None, jerk_limit=None, base=None, link_names=None):
         self.a = as_finite_array(a, "a", shape=(None,)).copy()
         n = self.a.shape[0]
         if n < 1:
@@ -56,6 +67,13 @@ class SerialChain:
             raise InputError(f"convention must be 'standard' or 'modified', got {convention!r}")
         self.convention = convention
         self.offset = np.zeros(n) if offset is None else as_finite_array(offset, "offset", shape=(n,)).copy()
+        self._setup(n, lower, upper, velocity_limit, acceleration_limit, jerk_limit, base, link_names)
+        for arr in (self.a, self.d, self.alpha, self.offset):
+            arr.setflags(write=False)
+
+    def _setup(self, n, lower, upper, velocity_limit, acceleration_limit, jerk_limit, base, link_names) -> None:
+        """Validate and store the limits, the base transform and the link names (shared by all chains)."""
+        self._n = int(n)
         self.lower = np.full(n, -np.inf) if lower is None else np.asarray(lower, dtype=np.float64).copy()
         self.upper = np.full(n, np.inf) if upper is None else np.asarray(upper, dtype=np.float64).copy()
         if self.lower.shape != (n,) or self.upper.shape != (n,) or np.any(np.isnan(self.lower)) or np.any(np.isnan(self.upper)):
@@ -65,18 +83,25 @@ class SerialChain:
         self.velocity_limit = np.ones(n) if velocity_limit is None else as_finite_array(velocity_limit, "velocity_limit", shape=(n,)).copy()
         if np.any(self.velocity_limit <= 0):
             raise InputError("velocity_limit must be positive")
+        self.acceleration_limit = _rate_limit(acceleration_limit, "acceleration_limit", n)
+        self.jerk_limit = _rate_limit(jerk_limit, "jerk_limit", n)
         self.base = np.eye(4) if base is None else as_finite_array(base, "base", shape=(4, 4)).copy()
         names = [f"link{i}" for i in range(n + 1)] if link_names is None else [str(s) for s in link_names]
         if len(names) != n + 1 or len(set(names)) != n + 1:
             raise InputError(f"link_names must be {n + 1} unique names (links 0..{n}), got {link_names!r}")
         self.link_names = names
-        for arr in (self.a, self.d, self.alpha, self.offset, self.lower, self.upper, self.velocity_limit, self.base):
+        for arr in (self.lower, self.upper, self.velocity_limit, self.acceleration_limit, self.jerk_limit, self.base):
             arr.setflags(write=False)
 
     # ------------------------------------------------------------------ basics
+    #: joint kinds, ``"revolute"`` or ``"prismatic"`` per joint (DH chains are all revolute)
+    @property
+    def joint_types(self) -> tuple[str, ...]:
+        return ("revolute",) * self.n_joints
+
     @property
     def n_joints(self) -> int:
-        return self.a.shape[0]
+        return self._n
 
     def __repr__(self) -> str:
         return f"SerialChain({self.n_joints} joints, {self.convention} DH)"
@@ -220,6 +245,24 @@ class SerialChain:
         J[..., :3, :] = np.swapaxes(lin, -1, -2)
         J[..., 3:, :] = np.swapaxes(np.broadcast_to(zm[..., None, :, :], r.shape), -1, -2)
         return J[..., 0, :, :] if single else J
+
+    def point_jacobian(self, frames: np.ndarray, link, points_world) -> np.ndarray:
+        """Linear Jacobians ``(P, 3, n)`` of world points ``(P, 3)`` [m] rigidly attached to ``link``
+        at the configuration of ``frames`` ``(n + 1, 4, 4)`` (``v = J qdot``, columns of joints
+        beyond the link are zero)."""
+        i = self.link_index(link)
+        z, o = self.joint_axes(frames)
+        p = np.atleast_2d(np.asarray(points_world, dtype=np.float64))
+        J = np.zeros((p.shape[0], 3, self.n_joints))
+        for j in range(i):
+            if self.joint_types[j] == "prismatic":
+                J[:, :, j] = z[j]
+            else:
+                r = p - o[j]
+                J[:, 0, j] = z[j, 1] * r[:, 2] - z[j, 2] * r[:, 1]
+                J[:, 1, j] = z[j, 2] * r[:, 0] - z[j, 0] * r[:, 2]
+                J[:, 2, j] = z[j, 0] * r[:, 1] - z[j, 1] * r[:, 0]
+        return J
 
     def reach(self) -> float:
         """Upper bound [m] on the distance of any link origin from the base origin."""

@@ -19,7 +19,8 @@ from ..errors import InputError
 from .chain import SerialChain
 from .shapes import Capsule, LinkGeometry
 
-__all__ = ["Robot", "planar_arm", "franka_panda", "FRANKA_MDH", "FRANKA_LOWER", "FRANKA_UPPER", "FRANKA_VELOCITY"]
+__all__ = ["Robot", "planar_arm", "franka_panda", "FRANKA_MDH", "FRANKA_LOWER", "FRANKA_UPPER", "FRANKA_VELOCITY",
+           "FRANKA_ACCELERATION", "FRANKA_JERK"]
 
 
 class Robot:
@@ -34,7 +35,7 @@ class Robot:
 
     def __init__(self, chain: SerialChain, links: dict, name: str = "robot", planar: bool = False):
         if not isinstance(chain, SerialChain):
-            raise InputError(f"chain must be a SerialChain, got {type(chain).__name__}")
+            raise InputError(f"chain must be a SerialChain (DH) or a JointChain (URDF), got {type(chain).__name__}")
         self.chain = chain
         self.links: dict[str, LinkGeometry] = {}
         for key, geom in links.items():
@@ -76,6 +77,13 @@ class Robot:
         ``min(B_i + |p|, B_{i-1} + max_theta |T_{i-1,i}(theta) p|)`` (exact for planar arms).
         """
         ch = self.chain
+        if ch.convention == "urdf":  # origin offsets of the joints (rotations keep lengths)
+            B = np.concatenate([[0.0], np.cumsum(np.linalg.norm(ch.origins[:, :3, 3], axis=1))])
+            travel = np.concatenate([[0.0], np.cumsum([max(abs(ch.lower[i]), abs(ch.upper[i])) if t == "prismatic" else 0.0
+                                                        for i, t in enumerate(ch.joint_types)])])
+            B = B + travel
+            return float(max((B[ch.link_index(nm)] + np.linalg.norm(p) + c.radius
+                              for nm, g in self.links.items() for c in g.capsules for p in (c.p0, c.p1)), default=B[-1]))
         B = np.concatenate([[0.0], np.cumsum(np.hypot(ch.a, ch.d))])
         best = 0.0
         for name, geom in self.links.items():
@@ -139,6 +147,10 @@ FRANKA_MDH = np.array([
 FRANKA_LOWER = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
 FRANKA_UPPER = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
 FRANKA_VELOCITY = np.array([2.1750, 2.1750, 2.1750, 2.1750, 2.6100, 2.6100, 2.6100])
+#: Joint acceleration [rad/s^2] and jerk [rad/s^3] limits of the Panda (Franka control parameters;
+#: the same values as libfranka's ``kMaxJointAcceleration`` / ``kMaxJointJerk`` of the Panda releases)
+FRANKA_ACCELERATION = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
+FRANKA_JERK = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
 #: Flange offset along z7 [m].
 FRANKA_FLANGE = 0.107
 
@@ -151,7 +163,8 @@ def franka_panda(base=None) -> Robot:
     ``T_link7 @ Tz(0.107)``; at ``q = 0`` it sits at ``(0.088, 0, 0.926)`` m.
     """
     chain = SerialChain(FRANKA_MDH[:, 0], FRANKA_MDH[:, 1], FRANKA_MDH[:, 2], convention="modified",
-                        lower=FRANKA_LOWER, upper=FRANKA_UPPER, velocity_limit=FRANKA_VELOCITY, base=base)
+                        lower=FRANKA_LOWER, upper=FRANKA_UPPER, velocity_limit=FRANKA_VELOCITY,
+                        acceleration_limit=FRANKA_ACCELERATION, jerk_limit=FRANKA_JERK, base=base)
     C = Capsule
     links = {
         "link0": LinkGeometry([C([-0.05, 0.0, 0.05], [0.0, 0.0, 0.14], 0.07)]),
