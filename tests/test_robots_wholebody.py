@@ -45,7 +45,7 @@ def test_link_wrench_matches_eq_3_5_to_3_8_on_a_linear_field():
 
 def test_controller_solves_the_weighted_least_squares_of_eq_3_13():
     """Two active links on a 3-joint planar arm: 6 task rows, (J^T W J)^-1 J^T W v is defined."""
-    ex = _planar(active_links=["link3", "link2"], coverage_links=["link3", "link2"])
+    ex = _planar(active_links=["link3", "link2"], coverage_links=["link3", "link2"], command="constant_speed")
     for _ in range(5):
         ex.step()
     q_before = ex.q.copy()

@@ -25,8 +25,16 @@ Virtual agents are points rigidly attached to the robot's links (Eq. 3.4). Every
    minimum-norm solution when the stacked task has fewer rows than joints;
 6. kinematic simulation ``q <- clamp(q + qdot dt)`` to the joint limits.
 
-Speed: HEDAC agents move at constant speed, so the joint velocity is rescaled to move the most
-limited joint at ``speed`` times its velocity limit (the direction of Eq. 3.13 is kept).
+Commands (``command=``):
+
+- ``"smooth"`` (default of :class:`WholeBodyExplorer`): :class:`~heatfields.ergodic.arm_command.SmoothJointCommand`,
+  the Eq. 3.13 velocity times a gain (no renormalisation), saturated at ``speed`` times the
+  velocity limits, rate-limited to the chain's acceleration and jerk limits, braking before the
+  joint limits, with a floor (``floor`` [m], None for none) and self-collision barrier on the link
+  capsules;
+- ``"constant_speed"`` (the thesis; default of :class:`TipExplorer`, whose drivers give a unit
+  direction): HEDAC agents move at constant speed, so the joint velocity is rescaled to move
+  the most limited joint at ``speed`` times its velocity limit (the direction of Eq. 3.13 is kept).
 
 Documented behaviours:
 
@@ -52,6 +60,7 @@ from .._validation import as_finite_array, check_positive
 from ..errors import GeometryError, InputError
 from ..robots.chain import damped_pinv, manipulability
 from ..robots.robot import FRANKA_SENSING_LINKS, Robot
+from .arm_command import SmoothJointCommand
 from .coverage import GridCoverage
 from .hedac import HEDAC
 from .metrics import normalized_ergodicity
@@ -73,7 +82,7 @@ class _ArmBase:
     """Shared state: robot, configuration, coverage agents, speed scaling, joint limits."""
 
     def __init__(self, robot: Robot, grid, q0, *, coverage_links, agents, agent_spacing, dt, speed, damping, reach,
-                 field_length, rng):
+                 field_length, rng, command="constant_speed", gain=None, floor=0.0, self_collision=True):
         if not isinstance(robot, Robot):
             raise InputError(f"robot must be a heatfields Robot, got {type(robot).__name__}")
         self.robot = robot
@@ -115,6 +124,11 @@ class _ArmBase:
         self.coverage_links = names
         self._link_idx = {name: self.chain.link_index(name) for name in self.agents}
         self.n_steps = 0
+        if command not in ("smooth", "constant_speed"):
+            raise InputError(f"command must be 'smooth' or 'constant_speed', got {command!r}")
+        self.command_kind = command
+        self.command = (SmoothJointCommand(robot, self.dt, speed=self.speed, gain=gain, floor=floor,
+                                           self_collision=self_collision) if command == "smooth" else None)
 
     def _check_reach(self):
         g = self.grid
@@ -163,12 +177,15 @@ class _ArmBase:
             val[out] = val[out] * dec
         return val, grad
 
-    def _apply(self, qdot: np.ndarray) -> np.ndarray:
-        s = np.max(np.abs(qdot) / self.chain.velocity_limit)
-        if not np.isfinite(s) or s <= 0:
-            qdot = np.zeros_like(qdot)
+    def _apply(self, qdot: np.ndarray, frames: np.ndarray) -> np.ndarray:
+        if self.command is not None:
+            qdot, self.command_info = self.command(self.q, qdot, frames)
         else:
-            qdot = qdot * (self.speed / s)
+            s = np.max(np.abs(qdot) / self.chain.velocity_limit)
+            if not np.isfinite(s) or s <= 0:
+                qdot = np.zeros_like(qdot)
+            else:
+                qdot = qdot * (self.speed / s)
         self.q = self.chain.clamp(self.q + qdot * self.dt)
         self.n_steps += 1
         return qdot
@@ -186,7 +203,11 @@ class WholeBodyExplorer(_ArmBase):
         agents: optional ``{link: (P, 3)}`` link-frame agent positions; missing coverage links
             are sampled with ``agent_spacing`` (default ``grid.dx``): evenly on segments,
             Poisson-disk on capsules.
-        dt: control period [s]. speed: fraction of the joint velocity limits (0, 1].
+        dt: control period [s]. speed: fraction of the joint velocity limits (0, 1] (the constant
+            speed, or the saturation of the smooth command).
+        command: ``"smooth"`` or ``"constant_speed"`` (module docstring); gain, floor,
+            self_collision: of the smooth command
+            (:class:`~heatfields.ergodic.arm_command.SmoothJointCommand`).
         local_weighting: Eq. 3.6 (True) or uniform agent weights.
         link_weighting: ``"volume_manipulability"`` (Eq. 3.9) or ``"uniform"``.
         manipulability: ``"task"`` (thesis) or ``"translational"`` (see module docstring).
@@ -204,6 +225,7 @@ class WholeBodyExplorer(_ArmBase):
                  agent_spacing=None, dt: float = 1.0, speed: float = 0.5, local_weighting: bool = True,
                  link_weighting: str = "volume_manipulability", manipulability: str = "task",
                  damping=(1e-2, 1e-1), reach: str = "require", length_scale: float | None = None, twist: str = "identity",
+                 command: str = "smooth", gain: float | None = None, floor: float | None = 0.0, self_collision: bool = True,
                  rng=None):
         if not isinstance(hedac, HEDAC):
             raise InputError(f"hedac must be a HEDAC field, got {type(hedac).__name__}")
@@ -213,7 +235,8 @@ class WholeBodyExplorer(_ArmBase):
         cov = act if coverage_links is None else [robot.link_name(l) for l in coverage_links]
         cov = list(dict.fromkeys(cov + [a for a in act if a not in cov]))
         super().__init__(robot, hedac.grid, q0, coverage_links=cov, agents=agents, agent_spacing=agent_spacing,
-                         dt=dt, speed=speed, damping=damping, reach=reach, field_length=np.sqrt(hedac.alpha), rng=rng)
+                         dt=dt, speed=speed, damping=damping, reach=reach, field_length=np.sqrt(hedac.alpha), rng=rng,
+                         command=command, gain=gain, floor=floor, self_collision=self_collision)
         self.hedac = hedac
         self.active_links = act
         self.local_weighting = bool(local_weighting)
@@ -285,7 +308,7 @@ class WholeBodyExplorer(_ArmBase):
         A = sw[:, None] * np.concatenate(Js)
         b = sw * np.concatenate(vs)
         qdot, lam = damped_pinv(A, b, *self.damping)
-        qdot = self._apply(qdot)
+        qdot = self._apply(qdot, F)
         self.last = {"qdot": qdot, "link_weights": w, "manipulability": np.asarray(mus), "damping": lam,
                      "jacobians": Js, "twists": vs}
         return self.last
@@ -316,7 +339,7 @@ class TipExplorer(_ArmBase):
 
     def __init__(self, robot: Robot, driver, q0, *, link=None, tip=(0.0, 0.0, 0.0), coverage_links=None, agents=None,
                  agent_spacing=None, dt: float = 1.0, speed: float = 0.5, damping=(1e-2, 1e-1), reach: str = "require",
-                 footprint_sigma=None, rng=None):
+                 footprint_sigma=None, command: str = "constant_speed", rng=None):
         if not isinstance(driver, (HEDAC, SMC)):
             raise InputError(f"driver must be a HEDAC or an SMC, got {type(driver).__name__}")
         link = robot.chain.n_joints if link is None else link
@@ -324,7 +347,7 @@ class TipExplorer(_ArmBase):
         cov = [name] if coverage_links is None else [robot.link_name(l) for l in coverage_links]
         ell = np.sqrt(driver.alpha) if isinstance(driver, HEDAC) else driver.grid.dx
         super().__init__(robot, driver.grid, q0, coverage_links=cov, agents=agents, agent_spacing=agent_spacing,
-                         dt=dt, speed=speed, damping=damping, reach=reach, field_length=ell, rng=rng)
+                         dt=dt, speed=speed, damping=damping, reach=reach, field_length=ell, rng=rng, command=command)
         self.driver = driver
         self.link = name
         self.tip = as_finite_array(tip, "tip", shape=(3,))
@@ -348,7 +371,7 @@ class TipExplorer(_ArmBase):
             direction = self.driver.direction(np.clip(x, self.grid.origin, self.grid.upper))[0]
         J = self.chain.jacobian(self.q, self.link, self.tip[None, :], frames=F)[0][self._rows]
         qdot, lam = damped_pinv(J, direction, *self.damping)
-        qdot = self._apply(qdot)
+        qdot = self._apply(qdot, F)
         self.last = {"qdot": qdot, "damping": lam, "direction": direction}
         return self.last
 
@@ -358,8 +381,8 @@ class TipExplorer(_ArmBase):
 
 
 def franka_explorer(grid, robot: Robot, agents, q0, active_links, *, alpha_cells: float = 4.0, n_k: int = 3,
-                    coverage_gain: float = 0.2, dt: float = 0.05, speed: float = 0.5,
-                    manipulability: str = "task") -> WholeBodyExplorer:
+                    coverage_gain: float = 0.2, dt: float = 0.05, speed: float | None = None,
+                    manipulability: str = "task", command: str = "smooth") -> WholeBodyExplorer:
     """The Franka whole-body explorer of thesis Fig. 3.4-3.5: uniform target on ``grid``,
     non-stationary HEDAC with ``alpha = alpha_cells dx^2`` and ``n_k`` explicit steps, coverage
     by the agents on :data:`~heatfields.robots.FRANKA_SENSING_LINKS` (links 5-7), the given
@@ -367,8 +390,11 @@ def franka_explorer(grid, robot: Robot, agents, q0, active_links, *, alpha_cells
 
     The defaults are the tuned values of the experiments (coverage gain 0.2, ``alpha`` 4 cell^2,
     ``n_k`` 3, ``dt`` 0.05 s, half the joint-velocity limits); ``agents`` as from
-    :func:`heatfields.robots.franka_sensing_agents`.
+    :func:`heatfields.robots.franka_sensing_agents`. ``speed`` defaults to 0.5 for
+    ``command="constant_speed"`` (the thesis) and to 1 (saturation at the limits only) for the
+    smooth command, whose speed follows the field's pull.
     """
+    speed = (1.0 if command == "smooth" else 0.5) if speed is None else speed
     h = HEDAC(grid, np.ones(grid.shape), alpha=alpha_cells * grid.dx**2, n_k=n_k, coverage_gain=coverage_gain)
     return WholeBodyExplorer(robot, h, q0, active_links=active_links, coverage_links=list(FRANKA_SENSING_LINKS),
-                             agents=agents, dt=dt, speed=speed, reach="allow", manipulability=manipulability)
+                             agents=agents, dt=dt, speed=speed, reach="allow", manipulability=manipulability, command=command)

@@ -15,11 +15,12 @@ units of the sensing links' size (see :mod:`heatfields.ergodic.wholebody`). The 
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
 from .._progress import progress
+from ..ergodic.arm_command import motion_statistics
 from ..ergodic.hedac import HEDAC
 from ..ergodic.smc import SMC
 from ..ergodic.wholebody import TipExplorer, WholeBodyExplorer, franka_explorer
@@ -34,9 +35,10 @@ __all__ = [
     "EXPERIMENTS",
 ]
 
-METHODS = ("smc", "passive", "active_stationary", "active_nonstationary")
+METHODS = ("smc", "passive", "active_stationary", "active_nonstationary", "active_stationary_equal_alpha")
 LABELS = {"smc": "SMC", "passive": "passive", "active_stationary": "active / stationary",
-          "active_nonstationary": "active / non-stationary"}
+          "active_nonstationary": "active / non-stationary",
+          "active_stationary_equal_alpha": "active / stationary, equal α"}
 
 
 # =============================================================================== planar (Fig. 3.3)
@@ -54,8 +56,10 @@ class PlanarConfig:
     speed: float = 0.5
     coverage_gain: float = 0.2
     alpha_nonstationary: float = 16.0  # [cell^2]
-    alpha_stationary: float = 400.0  # [cell^2]
+    alpha_stationary: float = 400.0  # [cell^2] (the thesis's tuned value)
     n_k: int = 1
+    #: joint command of the active planar runs: the thesis's constant speed keeps Fig. 3.3 comparable
+    command: str = "constant_speed"
 
 
 def planar_setup(cfg: PlanarConfig):
@@ -95,12 +99,14 @@ def _planar_explorer(method: str, cfg: PlanarConfig, grid, robot, target, q0):
         return TipExplorer(robot, h, q0, **kw)
     if method == "active_stationary":
         h = HEDAC(grid, target, stationary=True, alpha=cfg.alpha_stationary * cells2, coverage_gain=cfg.coverage_gain)
+    elif method == "active_stationary_equal_alpha":  # the fair comparison: the non-stationary run's alpha
+        h = HEDAC(grid, target, stationary=True, alpha=cfg.alpha_nonstationary * cells2, coverage_gain=cfg.coverage_gain)
     elif method == "active_nonstationary":
         h = HEDAC(grid, target, alpha=cfg.alpha_nonstationary * cells2, n_k=cfg.n_k, coverage_gain=cfg.coverage_gain)
     else:
         raise ValueError(f"unknown method {method!r}; choose one of {METHODS}")
     last = robot.chain.link_names[-1]
-    return WholeBodyExplorer(robot, h, q0, active_links=[last], **kw)
+    return WholeBodyExplorer(robot, h, q0, active_links=[last], command=cfg.command, **kw)
 
 
 def run_planar(method: str, target, q0, cfg: PlanarConfig | None = None, *, keep_path: bool = False) -> dict:
@@ -194,15 +200,25 @@ def fig3_3(ctx: RunContext) -> dict:
         for m in METHODS:
             arr = np.asarray(results[tname][m])
             mid = len(steps) // 2 - 1
-            rows.append((tname, LABELS[m], f"{arr[:, mid].mean():.4f} ± {arr[:, mid].std():.4f}",
-                         f"{arr[:, -1].mean():.4f} ± {arr[:, -1].std():.4f}"))
+            ci = 1.96 * arr[:, -1].std(ddof=1) / np.sqrt(len(arr)) if len(arr) > 1 else float("nan")
+            alpha_m = {"active_stationary": cfg.alpha_stationary, "smc": "-"}.get(m, cfg.alpha_nonstationary)
+            rows.append((tname, LABELS[m], alpha_m, f"{arr[:, mid].mean():.4f} ± {arr[:, mid].std():.4f}",
+                         f"{arr[:, -1].mean():.4f} ± {arr[:, -1].std():.4f}",
+                         f"[{arr[:, -1].mean() - ci:.4f}, {arr[:, -1].mean() + ci:.4f}]"))
             summary[f"{tname}_{m}_final_mean"] = float(arr[:, -1].mean())
             summary[f"{tname}_{m}_final_std"] = float(arr[:, -1].std())
         fin = {m: np.asarray(results[tname][m])[:, -1] for m in METHODS}
         summary[f"{tname}_best"] = min(fin, key=lambda m: fin[m].mean())
         summary[f"{tname}_nonstationary_beats_smc_and_passive_fraction"] = float(
             np.mean((fin["active_nonstationary"] < fin["smc"]) & (fin["active_nonstationary"] < fin["passive"])))
-    table = _table(rows, ("target", "method", f"ε at t={steps[len(steps) // 2 - 1]}", f"ε at t={steps[-1]}"))
+        # paired differences stationary - non-stationary (positive: non-stationary better), 95% CI
+        for st in ("active_stationary", "active_stationary_equal_alpha"):
+            dlt = fin[st] - fin["active_nonstationary"]
+            half = 1.96 * dlt.std(ddof=1) / np.sqrt(len(dlt)) if len(dlt) > 1 else float("nan")
+            summary[f"{tname}_{st}_minus_nonstationary_mean"] = float(dlt.mean())
+            summary[f"{tname}_{st}_minus_nonstationary_ci95"] = [float(dlt.mean() - half), float(dlt.mean() + half)]
+    table = _table(rows, ("target", "method", "α [cell²]", f"ε at t={steps[len(steps) // 2 - 1]}", f"ε at t={steps[-1]}",
+                          f"95% CI of mean ε at t={steps[-1]}"))
     ctx.save_text("table_fig3_3.md", f"# Fig. 3.3: normalised ergodicity, mean ± std over {cfg.n_configs} initial configurations\n\n" + table)
     ctx.save_json("results_fig3_3.json", {"steps": steps, "results": results})
 
@@ -217,7 +233,7 @@ def fig3_3(ctx: RunContext) -> dict:
 
     # Fig. 3.2-style trajectories for the first configuration on the fine target
     paths = {m: run_planar(m, targets["fine"], q0s[0], cfg, keep_path=True) for m in METHODS}
-    fig, axs = plt.subplots(1, 4, figsize=(16, 4.2))
+    fig, axs = plt.subplots(1, len(METHODS), figsize=(4 * len(METHODS), 4.2))
     for ax, m in zip(axs, METHODS):
         ax.imshow(targets["fine"].T, origin="lower", cmap="Greys", extent=[0, 1, 0, 1], alpha=0.6)
         Fs = robot.chain.fk(paths[m]["q"])
@@ -238,7 +254,8 @@ def fig3_3(ctx: RunContext) -> dict:
     x, y = grid.axes()
     figh.add_trace(go.Surface(x=x, y=y, z=np.zeros_like(targets["fine"]).T - 0.01, surfacecolor=targets["fine"].T,
                               colorscale="Greys", showscale=False, opacity=0.6, name="fine target"))
-    colors = {"smc": "orange", "passive": "green", "active_stationary": "purple", "active_nonstationary": "blue"}
+    colors = {"smc": "orange", "passive": "green", "active_stationary": "purple", "active_nonstationary": "blue",
+              "active_stationary_equal_alpha": "red"}
     for m in METHODS:
         Fs = robot.chain.fk(paths[m]["q"])
         t = np.arange(len(Fs)) / len(Fs)
@@ -265,9 +282,10 @@ class FrankaConfig:
     n_configs: int = 30
     record_every: int = 25
     dt: float = 0.05
-    speed: float = 0.5
+    speed: float | None = None  # None: 0.5 (constant speed) / 1 (smooth: saturation at the limits)
     n_k: int = 3
     alpha: float = 4.0  # [cell^2]
+    command: str = "smooth"  # or "constant_speed" (the thesis)
     coverage_gain: float = 0.2
     sphere_radius: float = 0.033
     n_spheres: int = 30
@@ -285,7 +303,8 @@ def franka_setup(cfg: FrankaConfig):
 def franka_config_explorer(cfg: FrankaConfig, grid, robot, agents, q0, active, manip="task"):
     """:func:`heatfields.ergodic.wholebody.franka_explorer` with the settings of ``cfg``."""
     return franka_explorer(grid, robot, agents, q0, active, alpha_cells=cfg.alpha, n_k=cfg.n_k,
-                           coverage_gain=cfg.coverage_gain, dt=cfg.dt, speed=cfg.speed, manipulability=manip)
+                           coverage_gain=cfg.coverage_gain, dt=cfg.dt, speed=cfg.speed, manipulability=manip,
+                           command=cfg.command)
 
 
 SETTINGS = {
@@ -293,6 +312,8 @@ SETTINGS = {
     "2 links (6, 7)": (["link7", "link6"], "task"),
     "3 links (5, 6, 7)": (["link7", "link6", "link5"], "task"),
     "3 links, translational mu": (["link7", "link6", "link5"], "translational"),
+    # the thesis's constant-speed command, for the before/after comparison of the smooth command
+    "3 links, constant speed": (["link7", "link6", "link5"], "task", "constant_speed"),
 }
 
 
@@ -300,7 +321,9 @@ def run_franka(setting: str, q0, cfg: FrankaConfig | None = None, *, keep_path: 
     """One Franka exploration run; ergodicity of the coverage of links 5-7 over time and the rate [Hz]."""
     cfg = cfg or FrankaConfig()
     grid, robot, agents = franka_setup(cfg)
-    active, manip = SETTINGS[setting]
+    active, manip, *command = SETTINGS[setting]
+    if command:
+        cfg = replace(cfg, command=command[0])
     ex = franka_config_explorer(cfg, grid, robot, agents, np.asarray(q0, dtype=float), active, manip)
     steps, vals, qs, weights = [], [], [ex.q.copy()], []
     t_ctrl = 0.0
@@ -308,13 +331,13 @@ def run_franka(setting: str, q0, cfg: FrankaConfig | None = None, *, keep_path: 
         t0 = time.perf_counter()
         ex.step()
         t_ctrl += time.perf_counter() - t0
-        if keep_path:
-            qs.append(ex.q.copy())
+        qs.append(ex.q.copy())
         if t % cfg.record_every == 0 or t == cfg.n_steps:
             steps.append(t)
             vals.append(ex.ergodicity())
             weights.append(ex.last["link_weights"].tolist())
-    out = {"steps": steps, "ergodicity": vals, "rate_hz": cfg.n_steps / t_ctrl, "link_weights": weights}
+    out = {"steps": steps, "ergodicity": vals, "rate_hz": cfg.n_steps / t_ctrl, "link_weights": weights,
+           "motion": motion_statistics(np.asarray(qs), cfg.dt, robot, point=(0.0, 0.0, FRANKA_FLANGE))}
     if keep_path:
         out["q"] = np.asarray(qs)
         out["coverage"] = ex.hedac.coverage.raw.copy()
@@ -335,6 +358,7 @@ def fig3_4(ctx: RunContext) -> dict:
     q0s = sample_franka_configurations(robot, grid, cfg.n_configs, ctx.rng(1000))
     res = {s: [] for s in SETTINGS}
     rates = {s: [] for s in SETTINGS}
+    motion = {s: [] for s in SETTINGS}
     jobs = [(s, i) for i in range(cfg.n_configs) for s in SETTINGS]
     steps = None
     for s, i in progress(jobs, desc="fig3.4", enabled=ctx.progress):
@@ -342,6 +366,7 @@ def fig3_4(ctx: RunContext) -> dict:
         r = ctx.cached(key, lambda: run_franka(s, q0s[i], cfg))
         res[s].append(r["ergodicity"])
         rates[s].append(r["rate_hz"])
+        motion[s].append(r["motion"])
         steps = r["steps"]
     i500 = min(range(len(steps)), key=lambda k: abs(steps[k] - 500))
     rows, summary = [], {"config": asdict(cfg)}
@@ -352,8 +377,24 @@ def fig3_4(ctx: RunContext) -> dict:
         key = s.split(" (")[0].replace(" ", "_").replace(",", "")
         summary[f"{key}_final_mean"] = float(arr[:, -1].mean())
         summary[f"{key}_rate_hz"] = float(np.median(rates[s]))
+    mrows = []
+    for s in SETTINGS:
+        M = motion[s]
+        fin = np.asarray(res[s])[:, -1]
+        ci = 1.96 * fin.std(ddof=1) / np.sqrt(len(fin)) if len(fin) > 1 else float("nan")
+        mrows.append((s, f"{fin.mean():.5f} [{fin.mean() - ci:.5f}, {fin.mean() + ci:.5f}]",
+                      *(f"{100 * np.mean([m[k] for m in M]):.1f}" for k in
+                        ("flange_reversal_fraction", "velocity_sign_flip_fraction", "acceleration_exceed_fraction")),
+                      f"{np.median([m['acceleration_exceed_median_factor'] for m in M]):.2f}",
+                      f"{min(m['min_floor_clearance'] for m in M) * 100:.1f}"))
+        key = s.split(" (")[0].replace(" ", "_").replace(",", "")
+        summary[f"{key}_motion"] = {k: float(np.mean([m[k] for m in M])) for k in M[0]}
     ctx.save_text("table_fig3_4.md", f"# Fig. 3.4: Franka, normalised ergodicity (mean ± std, {cfg.n_configs} configurations)\n\n"
-                  + _table(rows, ("active links", f"ε at t={steps[i500]}", f"ε at t={steps[-1]}", "control rate [Hz]")))
+                  + _table(rows, ("active links", f"ε at t={steps[i500]}", f"ε at t={steps[-1]}", "control rate [Hz]"))
+                  + "\n## Smoothness of the joint paths (mean over configurations)\n\n"
+                  + _table(mrows, ("active links", f"ε at t={steps[-1]} [95% CI]", "flange reversals [%]",
+                                   "joint-velocity sign flips [%]", "acceleration-limit exceedances [%]",
+                                   "median exceedance factor", "lowest capsule above floor [cm]")))
     ctx.save_json("results_fig3_4.json", {"steps": steps, "results": res, "rates_hz": rates})
     fig, axs = plt.subplots(1, 2, figsize=(12, 4.5), gridspec_kw=dict(width_ratios=[2, 1]))
     _mean_std_plot(axs[0], steps, res, f"Franka, uniform cube ({cfg.n_configs} configurations)")
@@ -523,7 +564,7 @@ def fig3_5(ctx: RunContext) -> dict:
     ee_speed = float(np.mean(np.linalg.norm(np.diff(fl, axis=0), axis=1)) / cfg.dt)
     for pname, w, q0 in (("path 1-2", wps, pose1), ("path 2-1", wps[::-1], pose2)):
         qs = np.asarray(ctx.cached(f"planned_{pname.replace(' ', '')}", lambda w=w, q0=q0: {
-            "q": track_path(robot, w, q0, ee_speed, cfg.dt, cfg.speed, cfg.contact_steps).tolist()})["q"])
+            "q": track_path(robot, w, q0, ee_speed, cfg.dt, 0.5 if cfg.speed is None else cfg.speed, cfg.contact_steps).tolist()})["q"])
         paths[f"planned {pname}"] = qs
         results[f"planned {pname}"] = first_contact(robot, qs, centers, r)
     rows, summary = [], {"config": asdict(cfg), "ee_speed_m_per_s": ee_speed}
