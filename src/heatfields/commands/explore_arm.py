@@ -1,8 +1,20 @@
-"""``heatfields explore-arm TARGET.npy``: whole-body ergodic exploration of your own target grid.
+"""``heatfields explore-arm``: whole-body ergodic exploration of your own target.
 
-A 2D target (``(nx, ny)`` array) is explored by a planar arm, a 3D target (``(nx, ny, nz)``) by
-the Franka Panda with agents on links 5-7. The target is any non-negative array; cell ``[i, j(, k)]``
-is centred at ``origin + (index + 0.5) * dx``.
+- ``explore-arm TARGET.npy --dx DX``: a 2D target (``(nx, ny)`` array) is explored by a planar
+  arm, a 3D target (``(nx, ny, nz)``) by the Franka Panda with agents on links 5-7. The target is
+  any non-negative array; cell ``[i, j(, k)]`` is centred at ``origin + (index + 0.5) * dx``.
+- ``explore-arm --cloud SCAN.ply [--urdf ROBOT.urdf | --robot panda|ur5]``: a 3D target from a
+  point cloud, voxelised on a grid of cell ``--dx`` (default: the cloud's largest extent / 30)
+  around the cloud moved so that its bounding-box centre sits at ``--place`` (robot base frame,
+  default ``0.5 0 0.3`` m); a cloud with a red channel weights its points by it (the scans in
+  ``../shared/data`` mark their target in red), otherwise all points weigh the same. The robot
+  is read from the URDF (``--urdf``; capsule / cylinder / sphere / box collision shapes become
+  the sensing shapes) or a shipped model (``--robot``, default the Panda's URDF); the last three
+  shaped links sense and drive (``--active`` to choose).
+
+A target out of the arm's reach (no target voxel within the ball the arm's shapes can reach)
+exits with status 2 and a message before any control step; finding the initial configuration
+is capped at ``--attempts`` batches of 256 random draws.
 """
 
 from __future__ import annotations
@@ -15,8 +27,16 @@ from pathlib import Path
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("explore-arm",
                        help="whole-body ergodic exploration of a target grid (.npy) with a planar arm or a Franka")
-    p.add_argument("target", type=Path, help=".npy file with a non-negative 2D (planar arm) or 3D (Franka) target")
-    p.add_argument("--dx", type=float, required=True, help="cell size [m]")
+    p.add_argument("target", type=Path, nargs="?", default=None,
+                   help=".npy file with a non-negative 2D (planar arm) or 3D (Franka) target (or give --cloud)")
+    p.add_argument("--cloud", type=Path, default=None, help="point cloud / mesh file (.ply, .obj, .xyz, .pcd, .npy) as the 3D target")
+    p.add_argument("--urdf", type=Path, default=None, help="robot URDF file (serial chain, primitive collision shapes)")
+    p.add_argument("--robot", choices=("panda", "ur5"), default=None, help="a shipped URDF robot (default with --cloud: panda)")
+    p.add_argument("--place", type=float, nargs=3, default=(0.5, 0.0, 0.3),
+                   help="where the cloud's bounding-box centre goes in the robot base frame [m] (default 0.5 0 0.3)")
+    p.add_argument("--attempts", type=int, default=40,
+                   help="batches of 256 random draws when searching the initial configuration (default 40)")
+    p.add_argument("--dx", type=float, default=None, help="cell size [m] (required for a .npy target)")
     p.add_argument("--origin", type=float, nargs="+", default=None, help="lower corner of the grid [m] (default 0s)")
     p.add_argument("--steps", type=int, default=1000, help="control steps (default 1000)")
     p.add_argument("--active", nargs="+", default=None, help="active links (default: last link planar, link5-7 Franka)")
@@ -32,7 +52,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--alpha", type=float, default=None,
                    help="diffusion coefficient in cell^2 (default 16 planar, 4 Franka)")
     p.add_argument("--gain", type=float, default=0.2, help="coverage gain inside exp(-p_s) (default 0.2)")
-    p.add_argument("--speed", type=float, default=0.5, help="fraction of the joint velocity limits (default 0.5)")
+    p.add_argument("--speed", type=float, default=None,
+                   help="fraction of the joint velocity limits (default 0.5 with a .npy target, 1 with --cloud: the "
+                        "smooth command saturates there)")
     p.add_argument("--dt", type=float, default=None, help="control period [s] (default 0.05 planar, 0.02 Franka)")
     p.add_argument("--seed", type=int, default=0, help="seed for the initial configuration and agent sampling")
     p.add_argument("--out", type=Path, default=Path("heatfields-out/explore-arm"), help="output folder")
@@ -42,13 +64,18 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _run(args) -> int:
     import numpy as np
 
-    from .._io import save_figure, save_npz, write_json, write_text
     from ..ergodic.hedac import HEDAC
     from ..ergodic.wholebody import WholeBodyExplorer
     from ..errors import FileFormatError, InputError
     from ..geometry.grid import Grid
-    from ..robots.robot import FRANKA_FLANGE, franka_panda, planar_arm, sample_franka_configurations
+    from ..robots.robot import franka_panda, planar_arm, sample_franka_configurations
 
+    if args.cloud is not None or args.urdf is not None or args.robot is not None:
+        return _run_model(args)
+    if args.target is None:
+        raise InputError("give a target: a .npy grid (with --dx) or --cloud FILE")
+    if args.dx is None:
+        raise InputError("a .npy target needs --dx (the cell size in metres)")
     if not args.target.is_file():
         raise FileFormatError(f"target file {args.target} not found; give a .npy array saved with numpy.save")
     try:
@@ -73,20 +100,107 @@ def _run(args) -> int:
         q0 = rng.uniform(-np.pi, np.pi, robot.chain.n_joints) if args.q0 is None else np.asarray(args.q0)
         active = args.active or [robot.chain.link_names[-1]]
         ex = WholeBodyExplorer(robot, h, q0, active_links=active, coverage_links=active, dt=args.dt or 0.05,
-                               speed=args.speed, rng=rng)
+                               speed=0.5 if args.speed is None else args.speed, rng=rng)
     else:
         robot = franka_panda()
+        _check_reachable(robot, grid, h.target)
         if args.q0 is not None:
             q0 = np.asarray(args.q0)
         else:
-            try:
-                q0 = sample_franka_configurations(robot, grid, 1, rng)[0]
-            except Exception:  # pragma: no cover - grid out of reach
-                q0 = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])
+            q0 = sample_franka_configurations(robot, grid, 1, rng, max_batches=args.attempts)[0]
         active = args.active or ["link7", "link6", "link5"]
         ex = WholeBodyExplorer(robot, h, q0, active_links=active, coverage_links=["link5", "link6", "link7"],
-                               agent_spacing=max(2 * grid.dx, 0.01), dt=args.dt or 0.02, speed=args.speed,
+                               agent_spacing=max(2 * grid.dx, 0.01), dt=args.dt or 0.02, speed=1.0 if args.speed is None else args.speed,
                                reach="allow", rng=rng)
+    return _explore_and_write(args, ex, h, grid, robot, planar, str(args.target))
+
+
+def _check_reachable(robot, grid, target) -> None:
+    """GeometryError unless some target cell lies within the robot's reach ball (fast, before any step)."""
+    import numpy as np
+
+    from ..errors import GeometryError
+
+    c = grid.centers()[target > 0]
+    base = robot.base_position()[: grid.dim]
+    R = robot.reach()
+    d = np.linalg.norm(c - base, axis=-1)
+    if d.size == 0 or d.min() > R:
+        raise GeometryError(
+            f"the target is out of {robot.name}'s reach: its nearest cell is {d.min():.2f} m from the base at "
+            f"{np.round(base, 3).tolist()}, the arm reaches at most {R:.2f} m; move the target closer "
+            "(--place / --origin) or use a larger robot")
+
+
+def _voxelise(points, weights, dx, pad: int = 2):
+    """A grid around ``points`` (cell ``dx``) and the target: per-cell sums of ``weights``."""
+    import numpy as np
+
+    from ..geometry.grid import Grid
+
+    lo = points.min(0) - pad * dx
+    shape = tuple(int(v) for v in np.ceil((points.max(0) + pad * dx - lo) / dx).astype(int))
+    grid = Grid(shape, dx, origin=lo)
+    idx = np.clip(np.floor((points - lo) / dx).astype(int), 0, np.array(shape) - 1)
+    target = np.zeros(shape)
+    np.add.at(target, tuple(idx.T), weights)
+    return grid, target
+
+
+def _run_model(args) -> int:
+    import numpy as np
+
+    from ..ergodic.hedac import HEDAC
+    from ..ergodic.wholebody import WholeBodyExplorer
+    from ..errors import InputError
+    from ..geometry.io import load_data
+    from ..robots.robot import sample_configurations
+    from ..robots.urdf import bundled_urdf, load_urdf
+
+    if args.cloud is None:
+        raise InputError("--urdf / --robot explore a point-cloud target: give --cloud FILE")
+    if args.urdf is not None and args.robot is not None:
+        raise InputError("give either --urdf FILE or --robot NAME, not both")
+    robot = load_urdf(args.urdf if args.urdf is not None else bundled_urdf(args.robot or "panda"))
+    data = load_data(args.cloud)
+    P = np.asarray(data.points, dtype=np.float64)
+    if P.ndim != 2 or P.shape[1] != 3 or len(P) < 1:
+        raise InputError(f"{args.cloud} has no 3D points")
+    w = np.ones(len(P))
+    if data.colors is not None:
+        from ..geometry.io.targets import target_weights
+
+        red = target_weights(data)
+        if red.sum() > 0:
+            w = red
+    P = P - 0.5 * (P.min(0) + P.max(0)) + np.asarray(args.place, dtype=np.float64)
+    dx = float(np.max(np.ptp(P, axis=0))) / 30 if args.dx is None else args.dx
+    if not dx > 0:
+        raise InputError(f"--dx must be positive, got {dx}")
+    grid, target = _voxelise(P, w, dx)
+    _check_reachable(robot, grid, target)
+    rng = np.random.default_rng(args.seed)
+    shaped = [n for n in robot.chain.link_names if n in robot.links]
+    active = args.active or shaped[-3:]
+    alpha = 4.0 if args.alpha is None else args.alpha
+    h = HEDAC(grid, target, stationary=args.stationary, alpha=alpha * grid.dx**2, n_k=3 if args.n_k is None else args.n_k,
+              coverage_gain=args.gain)
+    if args.q0 is not None:
+        q0 = np.asarray(args.q0, dtype=float)
+    else:
+        last = max(robot.chain.link_index(a) for a in active)  # its origin starts inside the grid
+        q0 = sample_configurations(robot, grid, 1, rng, link=last, max_batches=args.attempts)[0]
+    ex = WholeBodyExplorer(robot, h, q0, active_links=active, coverage_links=active,
+                           agent_spacing=max(2 * grid.dx, 0.01), dt=args.dt or 0.05, speed=1.0 if args.speed is None else args.speed,
+                           reach="allow", rng=rng)
+    return _explore_and_write(args, ex, h, grid, robot, False, str(args.cloud))
+
+
+def _explore_and_write(args, ex, h, grid, robot, planar, target_name) -> int:
+    import numpy as np
+
+    from .._io import save_figure, save_npz, write_json, write_text
+
     q_list = [ex.q.copy()]
     steps, metric = [], []
     every = max(args.steps // 40, 1)
@@ -101,11 +215,17 @@ def _run(args) -> int:
     qs = np.asarray(q_list)
     out = args.out
     summary = {
-        "target": str(args.target), "grid_shape": list(grid.shape), "dx": grid.dx, "origin": grid.origin.tolist(),
+        "target": target_name, "grid_shape": list(grid.shape), "dx": grid.dx, "origin": grid.origin.tolist(),
         "robot": robot.name, "active_links": ex.active_links, "steps": args.steps,
         "ergodicity_start": metric[0] if metric else None, "ergodicity_final": metric[-1] if metric else None,
         "control_rate_hz": args.steps / wall, "n_agents": int(sum(len(v) for v in ex.agents.values())),
+        "command": ex.command_kind,
     }
+    if ex.command is not None:
+        from ..ergodic.arm_command import motion_statistics
+
+        summary["motion"] = motion_statistics(qs, ex.dt, robot)
+        summary["barrier_unmet_steps"] = ex.command.n_barrier_unmet
     write_json(out / "summary.json", summary)
     save_npz(out / "run.npz", q=qs, coverage=h.coverage.raw, target=h.target, steps=np.asarray(steps),
              ergodicity=np.asarray(metric))
@@ -125,7 +245,7 @@ def _run(args) -> int:
     else:
         axs[0].imshow(h.coverage.raw.max(axis=2).T, origin="lower",
                       extent=[grid.origin[0], grid.upper[0], grid.origin[1], grid.upper[1]])
-        fl = F[:, 7, :3, 3] + FRANKA_FLANGE * F[:, 7, :3, 2]
+        fl = F[:, -1, :3, 3]
         axs[0].plot(fl[:, 0], fl[:, 1], "r-", lw=0.6)
     axs[0].set_title("coverage (top view)")
     axs[1].plot(steps, metric)
@@ -158,7 +278,7 @@ def _run(args) -> int:
                 ys += [a[1], b[1], None]
                 zs += [a[2], b[2], None]
         figh.add_trace(go.Scatter3d(x=xs, y=ys, z=zs, mode="lines", line=dict(width=8), name=f"robot at step {idx}"))
-    figh.update_layout(title=f"explore-arm: {args.target.name}", scene=dict(aspectmode="data"))
+    figh.update_layout(title=f"explore-arm: {target_name}", scene=dict(aspectmode="data"))
     write_text(out / "view.html", figh.to_html(include_plotlyjs=True, full_html=True))
     print(f"explore-arm: {robot.name}, {args.steps} steps at {summary['control_rate_hz']:.0f} Hz, "
           f"ergodicity {summary['ergodicity_start']:.4g} -> {summary['ergodicity_final']:.4g}; wrote {out}")

@@ -63,7 +63,7 @@ class SmoothJointCommand:
 
     def __init__(self, robot: Robot, dt: float, *, speed: float = 1.0, gain: float | None = None, floor: float | None = 0.0,
                  self_collision: bool = True, margin: float = 0.01, activation: float = 0.15, gamma: float = 0.2,
-                 time_constant: float = 0.25, gain_memory: float = 2.0, floor_links=None):
+                 time_constant: float = 0.25, gain_memory: float = 0.5, floor_links=None):
         self.robot = robot
         ch = robot.chain
         self.dt = check_positive(dt, "dt")

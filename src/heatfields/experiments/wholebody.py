@@ -300,11 +300,11 @@ def franka_setup(cfg: FrankaConfig):
     return grid, robot, agents
 
 
-def franka_config_explorer(cfg: FrankaConfig, grid, robot, agents, q0, active, manip="task"):
+def franka_config_explorer(cfg: FrankaConfig, grid, robot, agents, q0, active, manip="task", command=None):
     """:func:`heatfields.ergodic.wholebody.franka_explorer` with the settings of ``cfg``."""
     return franka_explorer(grid, robot, agents, q0, active, alpha_cells=cfg.alpha, n_k=cfg.n_k,
                            coverage_gain=cfg.coverage_gain, dt=cfg.dt, speed=cfg.speed, manipulability=manip,
-                           command=cfg.command)
+                           command=cfg.command if command is None else command)
 
 
 SETTINGS = {

@@ -19,7 +19,7 @@ from ..errors import InputError
 from .chain import SerialChain
 from .shapes import Capsule, LinkGeometry
 
-__all__ = ["Robot", "planar_arm", "franka_panda", "FRANKA_MDH", "FRANKA_LOWER", "FRANKA_UPPER", "FRANKA_VELOCITY",
+__all__ = ["Robot", "sample_configurations", "planar_arm", "franka_panda", "FRANKA_MDH", "FRANKA_LOWER", "FRANKA_UPPER", "FRANKA_VELOCITY",
            "FRANKA_ACCELERATION", "FRANKA_JERK"]
 
 
@@ -192,15 +192,44 @@ def franka_sensing_agents(robot: Robot, spacing: float = 0.02, rng=0) -> dict[st
     return robot.sample_agents(list(FRANKA_SENSING_LINKS), spacing, rng=rng)
 
 
-def sample_franka_configurations(robot: Robot, grid, n: int, rng, margin: float = 0.05) -> np.ndarray:
+def sample_franka_configurations(robot: Robot, grid, n: int, rng, margin: float = 0.05, max_batches: int = 400) -> np.ndarray:
     """``(n, 7)`` random Panda configurations (within limits, 0.2 rad margin) whose flange lies
     in ``grid`` (a :class:`~heatfields.geometry.grid.Grid`) shrunk by ``margin`` [m] and whose
-    wrist (frame 5) is above ``z = 0.1`` m (rejection sampling)."""
-    out = []
-    while len(out) < n:
-        qs = robot.chain.random_configurations(256, rng, margin=0.2)
-        F = robot.chain.fk(qs)
-        flange = F[:, 7, :3, 3] + FRANKA_FLANGE * F[:, 7, :3, 2]
-        ok = grid.contains(flange, margin=margin) & (F[:, 5, 2, 3] > 0.1)
+    wrist (frame 5) is above ``z = 0.1`` m (rejection sampling, at most ``max_batches`` batches
+    of 256 draws, then :class:`~heatfields.GeometryError`)."""
+    return sample_configurations(robot, grid, n, rng, link=7, point=(0.0, 0.0, FRANKA_FLANGE), margin=margin,
+                                 min_height=(5, 0.1), max_batches=max_batches)
+
+
+def sample_configurations(robot: Robot, grid, n: int, rng, *, link=None, point=(0.0, 0.0, 0.0), margin: float = 0.0,
+                          min_height=None, q_margin: float = 0.2, max_batches: int = 400) -> np.ndarray:
+    """``(n, n_joints)`` random configurations (joint limits shrunk by ``q_margin`` [rad]) that put
+    ``point`` (in ``link``'s frame, default the last link) inside ``grid`` shrunk by ``margin`` [m].
+
+    ``min_height=(frame, z)`` also requires that frame's origin above ``z`` [m]. Rejection
+    sampling in batches of 256; after ``max_batches`` batches it raises
+    :class:`~heatfields.GeometryError` naming how many were found (the grid is out of reach
+    or too small for the arm, or the constraints too tight).
+    """
+    from ..errors import GeometryError
+
+    rng = as_rng(rng)
+    ch = robot.chain
+    i = ch.n_joints if link is None else ch.link_index(link)
+    p = np.asarray(point, dtype=np.float64)
+    out: list = []
+    for _ in range(int(max_batches)):
+        qs = ch.random_configurations(256, rng, margin=q_margin)
+        F = ch.fk(qs)
+        x = F[:, i, :3, :3] @ p + F[:, i, :3, 3]
+        ok = grid.contains(x[:, : grid.dim], margin=margin)
+        if min_height is not None:
+            ok &= F[:, int(min_height[0]), 2, 3] > float(min_height[1])
         out.extend(qs[ok][: n - len(out)])
-    return np.asarray(out)
+        if len(out) >= n:
+            return np.asarray(out)
+    raise GeometryError(
+        f"found {len(out)} of {n} configurations with {ch.link_names[i]} inside the grid "
+        f"[{np.round(grid.origin, 3).tolist()}, {np.round(grid.upper, 3).tolist()}] in {256 * int(max_batches)} draws; "
+        f"the grid is out of the arm's reach (radius about {robot.reach():.2f} m around the base at "
+        f"{np.round(robot.base_position(), 3).tolist()}) or too small: move the target closer to the base or enlarge it")
