@@ -29,9 +29,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                        help="whole-body ergodic exploration of a target grid (.npy) with a planar arm or a Franka")
     p.add_argument("target", type=Path, nargs="?", default=None,
                    help=".npy file with a non-negative 2D (planar arm) or 3D (Franka) target (or give --cloud)")
-    p.add_argument("--cloud", type=Path, default=None, help="point cloud / mesh file (.ply, .obj, .xyz, .pcd, .npy) as the 3D target")
+    p.add_argument("--cloud", type=Path, default=None,
+                   help="point cloud / mesh file (.ply, .obj, .xyz, .pcd, .npy) as the 3D target")
     p.add_argument("--urdf", type=Path, default=None, help="robot URDF file (serial chain, primitive collision shapes)")
-    p.add_argument("--robot", choices=("panda", "ur5"), default=None, help="a shipped URDF robot (default with --cloud: panda)")
+    p.add_argument("--robot", choices=("panda", "ur5"), default=None,
+                   help="a shipped URDF robot (default with --cloud: panda)")
     p.add_argument("--place", type=float, nargs=3, default=(0.5, 0.0, 0.3),
                    help="where the cloud's bounding-box centre goes in the robot base frame [m] (default 0.5 0 0.3)")
     p.add_argument("--attempts", type=int, default=40,
@@ -110,7 +112,8 @@ def _run(args) -> int:
             q0 = sample_franka_configurations(robot, grid, 1, rng, max_batches=args.attempts)[0]
         active = args.active or ["link7", "link6", "link5"]
         ex = WholeBodyExplorer(robot, h, q0, active_links=active, coverage_links=["link5", "link6", "link7"],
-                               agent_spacing=max(2 * grid.dx, 0.01), dt=args.dt or 0.02, speed=1.0 if args.speed is None else args.speed,
+                               agent_spacing=max(2 * grid.dx, 0.01), dt=args.dt or 0.02,
+                               speed=1.0 if args.speed is None else args.speed,
                                reach="allow", rng=rng)
     return _explore_and_write(args, ex, h, grid, robot, planar, str(args.target))
 
@@ -183,15 +186,16 @@ def _run_model(args) -> int:
     shaped = [n for n in robot.chain.link_names if n in robot.links]
     active = args.active or shaped[-3:]
     alpha = 4.0 if args.alpha is None else args.alpha
-    h = HEDAC(grid, target, stationary=args.stationary, alpha=alpha * grid.dx**2, n_k=3 if args.n_k is None else args.n_k,
-              coverage_gain=args.gain)
+    n_k = 3 if args.n_k is None else args.n_k
+    h = HEDAC(grid, target, stationary=args.stationary, alpha=alpha * grid.dx**2, n_k=n_k, coverage_gain=args.gain)
     if args.q0 is not None:
         q0 = np.asarray(args.q0, dtype=float)
     else:
         last = max(robot.chain.link_index(a) for a in active)  # its origin starts inside the grid
         q0 = sample_configurations(robot, grid, 1, rng, link=last, max_batches=args.attempts)[0]
     ex = WholeBodyExplorer(robot, h, q0, active_links=active, coverage_links=active,
-                           agent_spacing=max(2 * grid.dx, 0.01), dt=args.dt or 0.05, speed=1.0 if args.speed is None else args.speed,
+                           agent_spacing=max(2 * grid.dx, 0.01), dt=args.dt or 0.05,
+                           speed=1.0 if args.speed is None else args.speed,
                            reach="allow", rng=rng)
     return _explore_and_write(args, ex, h, grid, robot, False, str(args.cloud))
 

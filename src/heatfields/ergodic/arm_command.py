@@ -61,7 +61,8 @@ class SmoothJointCommand:
         gain_memory: decay time [s] of the automatic gain's peak.
     """
 
-    def __init__(self, robot: Robot, dt: float, *, speed: float = 1.0, gain: float | None = None, floor: float | None = 0.0,
+    def __init__(self, robot: Robot, dt: float, *, speed: float = 1.0, gain: float | None = None,
+                 floor: float | None = 0.0,
                  self_collision: bool = True, margin: float = 0.01, activation: float = 0.15, gamma: float = 0.2,
                  time_constant: float = 0.25, gain_memory: float = 0.5, floor_links=None):
         self.robot = robot
@@ -215,7 +216,8 @@ def motion_statistics(qs: np.ndarray, dt: float, robot: Robot, point=None) -> di
     rev = (np.sum(d[1:] * d[:-1], axis=1) < 0) & both
     vv = np.where(np.abs(v) > 1e-9, np.sign(v), 0)
     flips = np.any(vv[1:] * vv[:-1] < 0, axis=1)
-    ratio = np.max(np.abs(a) / ch.acceleration_limit, axis=1) if np.all(np.isfinite(ch.acceleration_limit)) else np.zeros(len(a))
+    limited = np.all(np.isfinite(ch.acceleration_limit))
+    ratio = np.max(np.abs(a) / ch.acceleration_limit, axis=1) if limited else np.zeros(len(a))
     jr = np.max(np.abs(j) / ch.jerk_limit, axis=1) if np.all(np.isfinite(ch.jerk_limit)) else np.zeros(len(j))
     exceed = ratio > 1 + 1e-9
     lows = []

@@ -106,7 +106,10 @@ def clearances(robot: Robot, F: np.ndarray, *, floor: float | None = 0.0, floor_
     ch = robot.chain
     out = []
     if floor is not None:
-        links = [n for n in ch.link_names[1:] if n in robot.links] if floor_links is None else [robot.link_name(l) for l in floor_links]
+        if floor_links is None:
+            links = [n for n in ch.link_names[1:] if n in robot.links]
+        else:
+            links = [robot.link_name(l) for l in floor_links]
         for name in links:
             for k, (p0, p1, r) in enumerate(_world_caps(robot, F, name)):
                 low = p0 if p0[2] <= p1[2] else p1
