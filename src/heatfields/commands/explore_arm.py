@@ -5,7 +5,7 @@
   any non-negative array; cell ``[i, j(, k)]`` is centred at ``origin + (index + 0.5) * dx``.
 - ``explore-arm --cloud SCAN.ply [--urdf ROBOT.urdf | --robot panda|ur5]``: a 3D target from a
   point cloud, voxelised on a grid of cell ``--dx`` (default: the cloud's largest extent / 30)
-  around the cloud moved so that its bounding-box centre sits at ``--place`` (robot base frame,
+  around the cloud (``--pad`` metres of free space, default 0.1) moved so that its bounding-box centre sits at ``--place`` (robot base frame,
   default ``0.5 0 0.3`` m); a cloud with a red channel weights its points by it (the scans in
   ``../shared/data`` mark their target in red), otherwise all points weigh the same. The robot
   is read from the URDF (``--urdf``; capsule / cylinder / sphere / box collision shapes become
@@ -36,6 +36,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="a shipped URDF robot (default with --cloud: panda)")
     p.add_argument("--place", type=float, nargs=3, default=(0.5, 0.0, 0.3),
                    help="where the cloud's bounding-box centre goes in the robot base frame [m] (default 0.5 0 0.3)")
+    p.add_argument("--pad", type=float, default=0.1,
+                   help="free space around the cloud inside the grid [m] (default 0.1: the sensing links stay in the field)")
     p.add_argument("--attempts", type=int, default=40,
                    help="batches of 256 random draws when searching the initial configuration (default 40)")
     p.add_argument("--dx", type=float, default=None, help="cell size [m] (required for a .npy target)")
@@ -180,7 +182,9 @@ def _run_model(args) -> int:
     dx = float(np.max(np.ptp(P, axis=0))) / 30 if args.dx is None else args.dx
     if not dx > 0:
         raise InputError(f"--dx must be positive, got {dx}")
-    grid, target = _voxelise(P, w, dx)
+    if args.pad < 0:
+        raise InputError(f"--pad must be >= 0 [m], got {args.pad}")
+    grid, target = _voxelise(P, w, dx, pad=int(np.ceil(args.pad / dx)) + 2)
     _check_reachable(robot, grid, target)
     rng = np.random.default_rng(args.seed)
     shaped = [n for n in robot.chain.link_names if n in robot.links]

@@ -73,15 +73,29 @@ def _world_caps(robot, F, name):
     return [(R @ c.p0 + p, R @ c.p1 + p, c.radius) for c in robot.geometry(name).capsules]
 
 
-def _pair(robot, F, a, b, grad=True):
+def _closest(caps_a, caps_b, within=np.inf):
+    """Smallest clearance between two capsule lists and its closest points (None if surely >= within)."""
     best, arg = np.inf, None
-    for a0, a1, ra in _world_caps(robot, F, a):
-        for b0, b1, rb in _world_caps(robot, F, b):
+    for a0, a1, ra in caps_a:
+        ma, ha = 0.5 * (a0 + a1), 0.5 * float(np.sqrt((a1 - a0) @ (a1 - a0)))
+        for b0, b1, rb in caps_b:
+            mb, hb = 0.5 * (b0 + b1), 0.5 * float(np.sqrt((b1 - b0) @ (b1 - b0)))
+            dm = ma - mb
+            if float(np.sqrt(dm @ dm)) - ha - hb - ra - rb >= min(best, within):  # bounding spheres
+                continue
             ca, cb = segment_closest_points(a0, a1, b0, b1)
-            h = float(np.linalg.norm(ca - cb)) - ra - rb
+            dv = ca - cb
+            h = float(np.sqrt(dv @ dv)) - ra - rb
             if h < best:
                 best, arg = h, (ca, cb)
-    if not grad:
+    return best, arg
+
+
+def _pair(robot, F, a, b, grad=True, caps=None, within=np.inf):
+    ca_list = caps[a] if caps is not None else _world_caps(robot, F, a)
+    cb_list = caps[b] if caps is not None else _world_caps(robot, F, b)
+    best, arg = _closest(ca_list, cb_list, within)
+    if not grad or arg is None:
         return best, None
     ca, cb = arg
     dvec = ca - cb
@@ -116,11 +130,14 @@ def clearances(robot: Robot, F: np.ndarray, *, floor: float | None = 0.0, floor_
                 h = float(low[2] - r - floor)
                 if h < within:
                     out.append((f"floor:{name}:{k}", h, ch.point_jacobian(F, name, low)[0][2]))
+    caps = {}
     for a, b in pairs:
         if a not in robot.links or b not in robot.links:
             raise InputError(f"collision pair {(a, b)} needs two shaped links; shaped links are {list(robot.links)}")
-        h, _ = _pair(robot, F, a, b, grad=False)
+        for n in (a, b):
+            if n not in caps:
+                caps[n] = _world_caps(robot, F, n)
+        h, g = _pair(robot, F, a, b, caps=caps, within=within)
         if h < within:
-            h, g = _pair(robot, F, a, b)
             out.append((f"self:{a}:{b}", h, g))
     return out
