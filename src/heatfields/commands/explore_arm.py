@@ -5,7 +5,8 @@
   any non-negative array; cell ``[i, j(, k)]`` is centred at ``origin + (index + 0.5) * dx``.
 - ``explore-arm --cloud SCAN.ply [--urdf ROBOT.urdf | --robot panda|ur5]``: a 3D target from a
   point cloud, voxelised on a grid of cell ``--dx`` (default: the cloud's largest extent / 30)
-  around the cloud (``--pad`` metres of free space, default 0.1) moved so that its bounding-box centre sits at ``--place`` (robot base frame,
+  around the cloud (``--pad`` metres of free space, default 0.1) moved so that its bounding-box
+  centre sits at ``--place`` (robot base frame,
   default ``0.5 0 0.3`` m); a cloud with a red channel weights its points by it (the scans in
   ``../shared/data`` mark their target in red), otherwise all points weigh the same. The robot
   is read from the URDF (``--urdf``; capsule / cylinder / sphere / box collision shapes become
@@ -37,7 +38,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--place", type=float, nargs=3, default=(0.5, 0.0, 0.3),
                    help="where the cloud's bounding-box centre goes in the robot base frame [m] (default 0.5 0 0.3)")
     p.add_argument("--pad", type=float, default=0.1,
-                   help="free space around the cloud inside the grid [m] (default 0.1: the sensing links stay in the field)")
+                   help="free space around the cloud inside the grid [m] (default 0.1: the sensing links stay "
+                        "in the field)")
     p.add_argument("--attempts", type=int, default=40,
                    help="batches of 256 random draws when searching the initial configuration (default 40)")
     p.add_argument("--dx", type=float, default=None, help="cell size [m] (required for a .npy target)")
