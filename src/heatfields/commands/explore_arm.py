@@ -198,7 +198,7 @@ def _run_model(args) -> int:
         q0 = np.asarray(args.q0, dtype=float)
     else:
         last = max(robot.chain.link_index(a) for a in active)  # its origin starts inside the grid
-        q0 = sample_configurations(robot, grid, 1, rng, link=last, max_batches=args.attempts)[0]
+        q0 = sample_configurations(robot, grid, 1, rng, link=last, floor=0.0, max_batches=args.attempts)[0]
     ex = WholeBodyExplorer(robot, h, q0, active_links=active, coverage_links=active,
                            agent_spacing=max(2 * grid.dx, 0.01), dt=args.dt or 0.05,
                            speed=1.0 if args.speed is None else args.speed,

@@ -225,7 +225,8 @@ class WholeBodyExplorer(_ArmBase):
                  agent_spacing=None, dt: float = 1.0, speed: float = 0.5, local_weighting: bool = True,
                  link_weighting: str = "volume_manipulability", manipulability: str = "task",
                  damping=(1e-2, 1e-1), reach: str = "require", length_scale: float | None = None, twist: str = "identity",
-                 command: str = "smooth", gain: float | None = None, floor: float | None = 0.0, self_collision: bool = True,
+                 command: str = "smooth", gain: float | None = None, floor: float | None = 0.0,
+                 self_collision: bool = True,
                  rng=None):
         if not isinstance(hedac, HEDAC):
             raise InputError(f"hedac must be a HEDAC field, got {type(hedac).__name__}")
@@ -397,4 +398,5 @@ def franka_explorer(grid, robot: Robot, agents, q0, active_links, *, alpha_cells
     speed = (1.0 if command == "smooth" else 0.5) if speed is None else speed
     h = HEDAC(grid, np.ones(grid.shape), alpha=alpha_cells * grid.dx**2, n_k=n_k, coverage_gain=coverage_gain)
     return WholeBodyExplorer(robot, h, q0, active_links=active_links, coverage_links=list(FRANKA_SENSING_LINKS),
-                             agents=agents, dt=dt, speed=speed, reach="allow", manipulability=manipulability, command=command)
+                             agents=agents, dt=dt, speed=speed, reach="allow", manipulability=manipulability,
+                             command=command)

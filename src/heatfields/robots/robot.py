@@ -19,7 +19,8 @@ from ..errors import InputError
 from .chain import SerialChain
 from .shapes import Capsule, LinkGeometry
 
-__all__ = ["Robot", "sample_configurations", "planar_arm", "franka_panda", "FRANKA_MDH", "FRANKA_LOWER", "FRANKA_UPPER", "FRANKA_VELOCITY",
+__all__ = ["Robot", "sample_configurations", "planar_arm", "franka_panda", "FRANKA_MDH", "FRANKA_LOWER", "FRANKA_UPPER",
+           "FRANKA_VELOCITY",
            "FRANKA_ACCELERATION", "FRANKA_JERK"]
 
 
@@ -79,11 +80,11 @@ class Robot:
         ch = self.chain
         if ch.convention == "urdf":  # origin offsets of the joints (rotations keep lengths)
             B = np.concatenate([[0.0], np.cumsum(np.linalg.norm(ch.origins[:, :3, 3], axis=1))])
-            travel = np.concatenate([[0.0], np.cumsum([max(abs(ch.lower[i]), abs(ch.upper[i])) if t == "prismatic" else 0.0
-                                                        for i, t in enumerate(ch.joint_types)])])
-            B = B + travel
-            return float(max((B[ch.link_index(nm)] + np.linalg.norm(p) + c.radius
-                              for nm, g in self.links.items() for c in g.capsules for p in (c.p0, c.p1)), default=B[-1]))
+            travel = [max(abs(ch.lower[i]), abs(ch.upper[i])) if t == "prismatic" else 0.0
+                      for i, t in enumerate(ch.joint_types)]
+            B = B + np.concatenate([[0.0], np.cumsum(travel)])
+            return float(max((B[ch.link_index(nm)] + np.linalg.norm(p) + c.radius for nm, g in self.links.items()
+                              for c in g.capsules for p in (c.p0, c.p1)), default=B[-1]))
         B = np.concatenate([[0.0], np.cumsum(np.hypot(ch.a, ch.d))])
         best = 0.0
         for name, geom in self.links.items():
@@ -192,7 +193,8 @@ def franka_sensing_agents(robot: Robot, spacing: float = 0.02, rng=0) -> dict[st
     return robot.sample_agents(list(FRANKA_SENSING_LINKS), spacing, rng=rng)
 
 
-def sample_franka_configurations(robot: Robot, grid, n: int, rng, margin: float = 0.05, max_batches: int = 400) -> np.ndarray:
+def sample_franka_configurations(robot: Robot, grid, n: int, rng, margin: float = 0.05,
+                                 max_batches: int = 400) -> np.ndarray:
     """``(n, 7)`` random Panda configurations (within limits, 0.2 rad margin) whose flange lies
     in ``grid`` (a :class:`~heatfields.geometry.grid.Grid`) shrunk by ``margin`` [m] and whose
     wrist (frame 5) is above ``z = 0.1`` m (rejection sampling, at most ``max_batches`` batches
@@ -202,11 +204,13 @@ def sample_franka_configurations(robot: Robot, grid, n: int, rng, margin: float 
 
 
 def sample_configurations(robot: Robot, grid, n: int, rng, *, link=None, point=(0.0, 0.0, 0.0), margin: float = 0.0,
-                          min_height=None, q_margin: float = 0.2, max_batches: int = 400) -> np.ndarray:
+                          min_height=None, floor: float | None = None, q_margin: float = 0.2,
+                          max_batches: int = 400) -> np.ndarray:
     """``(n, n_joints)`` random configurations (joint limits shrunk by ``q_margin`` [rad]) that put
     ``point`` (in ``link``'s frame, default the last link) inside ``grid`` shrunk by ``margin`` [m].
 
-    ``min_height=(frame, z)`` also requires that frame's origin above ``z`` [m]. Rejection
+    ``min_height=(frame, z)`` also requires that frame's origin above ``z`` [m]; ``floor`` [m]
+    requires every link shape but the root's above that height. Rejection
     sampling in batches of 256; after ``max_batches`` batches it raises
     :class:`~heatfields.GeometryError` naming how many were found (the grid is out of reach
     or too small for the arm, or the constraints too tight).
@@ -225,6 +229,14 @@ def sample_configurations(robot: Robot, grid, n: int, rng, *, link=None, point=(
         ok = grid.contains(x[:, : grid.dim], margin=margin)
         if min_height is not None:
             ok &= F[:, int(min_height[0]), 2, 3] > float(min_height[1])
+        if floor is not None:
+            for name, geom in robot.links.items():
+                k = ch.link_index(name)
+                if k == 0:
+                    continue
+                for c in geom.capsules:
+                    z = np.minimum(F[:, k, 2, :3] @ c.p0, F[:, k, 2, :3] @ c.p1) + F[:, k, 2, 3] - c.radius
+                    ok &= z > float(floor)
         out.extend(qs[ok][: n - len(out)])
         if len(out) >= n:
             return np.asarray(out)
@@ -232,4 +244,5 @@ def sample_configurations(robot: Robot, grid, n: int, rng, *, link=None, point=(
         f"found {len(out)} of {n} configurations with {ch.link_names[i]} inside the grid "
         f"[{np.round(grid.origin, 3).tolist()}, {np.round(grid.upper, 3).tolist()}] in {256 * int(max_batches)} draws; "
         f"the grid is out of the arm's reach (radius about {robot.reach():.2f} m around the base at "
-        f"{np.round(robot.base_position(), 3).tolist()}) or too small: move the target closer to the base or enlarge it")
+        f"{np.round(robot.base_position(), 3).tolist()}) or too small: move the target closer to the base or "
+        "enlarge it")

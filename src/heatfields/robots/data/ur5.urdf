@@ -7,7 +7,7 @@
     <collision><origin xyz="0 0 0.0275" rpy="0 0 0"/><geometry><cylinder radius="0.075" length="0.045000000000000005"/></geometry></collision>
   </link>
   <link name="shoulder_link">
-    <collision><origin xyz="0 0 0.0445795" rpy="0 0 0"/><geometry><cylinder radius="0.06" length="0.089159000000000002"/></geometry></collision>
+    <collision><origin xyz="0 0 0.092" rpy="0 0 0"/><geometry><cylinder radius="0.06" length="0.054"/></geometry></collision>
   </link>
   <link name="upper_arm_link">
     <collision><origin xyz="-0.2125 0 0" rpy="0 1.5707963267948966 3.1415926535897931"/><geometry><cylinder radius="0.055" length="0.34500000000000003"/></geometry></collision>
