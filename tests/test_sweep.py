@@ -176,7 +176,7 @@ def test_spec_from_file_and_builtin(tmp_path):
     assert s.seeds == [10, 11, 12] and s.cells() == [{"method": "smc", "target": "fine"}]
     assert s.task is builtin_spec("fig3.3").task
     full, quick = builtin_spec("fig3.3"), builtin_spec("fig3.3", quick=True)
-    assert len(full.seeds) == 100 and len(full.cells()) == 8 and len(quick.seeds) < len(full.seeds)
+    assert len(full.seeds) == 100 and len(full.cells()) == 10 and len(quick.seeds) < len(full.seeds)  # 2 targets x 5 methods (incl. stationary at equal alpha)
     assert len(builtin_spec("table4.1").cells()) == 9 and len(builtin_spec("fig5.9").seeds) == 50
     with pytest.raises(InputError, match="no sweep definition"):
         builtin_spec("fig3.4")

@@ -19,7 +19,9 @@ from ..errors import InputError
 from .chain import SerialChain
 from .shapes import Capsule, LinkGeometry
 
-__all__ = ["Robot", "planar_arm", "franka_panda", "FRANKA_MDH", "FRANKA_LOWER", "FRANKA_UPPER", "FRANKA_VELOCITY"]
+__all__ = ["Robot", "sample_configurations", "planar_arm", "franka_panda", "FRANKA_MDH", "FRANKA_LOWER", "FRANKA_UPPER",
+           "FRANKA_VELOCITY",
+           "FRANKA_ACCELERATION", "FRANKA_JERK"]
 
 
 class Robot:
@@ -34,7 +36,7 @@ class Robot:
 
     def __init__(self, chain: SerialChain, links: dict, name: str = "robot", planar: bool = False):
         if not isinstance(chain, SerialChain):
-            raise InputError(f"chain must be a SerialChain, got {type(chain).__name__}")
+            raise InputError(f"chain must be a SerialChain (DH) or a JointChain (URDF), got {type(chain).__name__}")
         self.chain = chain
         self.links: dict[str, LinkGeometry] = {}
         for key, geom in links.items():
@@ -76,6 +78,13 @@ class Robot:
         ``min(B_i + |p|, B_{i-1} + max_theta |T_{i-1,i}(theta) p|)`` (exact for planar arms).
         """
         ch = self.chain
+        if ch.convention == "urdf":  # origin offsets of the joints (rotations keep lengths)
+            B = np.concatenate([[0.0], np.cumsum(np.linalg.norm(ch.origins[:, :3, 3], axis=1))])
+            travel = [max(abs(ch.lower[i]), abs(ch.upper[i])) if t == "prismatic" else 0.0
+                      for i, t in enumerate(ch.joint_types)]
+            B = B + np.concatenate([[0.0], np.cumsum(travel)])
+            return float(max((B[ch.link_index(nm)] + np.linalg.norm(p) + c.radius for nm, g in self.links.items()
+                              for c in g.capsules for p in (c.p0, c.p1)), default=B[-1]))
         B = np.concatenate([[0.0], np.cumsum(np.hypot(ch.a, ch.d))])
         best = 0.0
         for name, geom in self.links.items():
@@ -139,6 +148,10 @@ FRANKA_MDH = np.array([
 FRANKA_LOWER = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
 FRANKA_UPPER = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
 FRANKA_VELOCITY = np.array([2.1750, 2.1750, 2.1750, 2.1750, 2.6100, 2.6100, 2.6100])
+#: Joint acceleration [rad/s^2] and jerk [rad/s^3] limits of the Panda (Franka control parameters;
+#: the same values as libfranka's ``kMaxJointAcceleration`` / ``kMaxJointJerk`` of the Panda releases)
+FRANKA_ACCELERATION = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
+FRANKA_JERK = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
 #: Flange offset along z7 [m].
 FRANKA_FLANGE = 0.107
 
@@ -151,7 +164,8 @@ def franka_panda(base=None) -> Robot:
     ``T_link7 @ Tz(0.107)``; at ``q = 0`` it sits at ``(0.088, 0, 0.926)`` m.
     """
     chain = SerialChain(FRANKA_MDH[:, 0], FRANKA_MDH[:, 1], FRANKA_MDH[:, 2], convention="modified",
-                        lower=FRANKA_LOWER, upper=FRANKA_UPPER, velocity_limit=FRANKA_VELOCITY, base=base)
+                        lower=FRANKA_LOWER, upper=FRANKA_UPPER, velocity_limit=FRANKA_VELOCITY,
+                        acceleration_limit=FRANKA_ACCELERATION, jerk_limit=FRANKA_JERK, base=base)
     C = Capsule
     links = {
         "link0": LinkGeometry([C([-0.05, 0.0, 0.05], [0.0, 0.0, 0.14], 0.07)]),
@@ -179,15 +193,56 @@ def franka_sensing_agents(robot: Robot, spacing: float = 0.02, rng=0) -> dict[st
     return robot.sample_agents(list(FRANKA_SENSING_LINKS), spacing, rng=rng)
 
 
-def sample_franka_configurations(robot: Robot, grid, n: int, rng, margin: float = 0.05) -> np.ndarray:
+def sample_franka_configurations(robot: Robot, grid, n: int, rng, margin: float = 0.05,
+                                 max_batches: int = 400) -> np.ndarray:
     """``(n, 7)`` random Panda configurations (within limits, 0.2 rad margin) whose flange lies
     in ``grid`` (a :class:`~heatfields.geometry.grid.Grid`) shrunk by ``margin`` [m] and whose
-    wrist (frame 5) is above ``z = 0.1`` m (rejection sampling)."""
+    wrist (frame 5) is above ``z = 0.1`` m (rejection sampling, at most ``max_batches`` batches
+    of 256 draws, then :class:`~heatfields.GeometryError`)."""
+    return sample_configurations(robot, grid, n, rng, link=7, point=(0.0, 0.0, FRANKA_FLANGE), margin=margin,
+                                 min_height=(5, 0.1), max_batches=max_batches)
+
+
+def sample_configurations(robot: Robot, grid, n: int, rng, *, link=None, point=(0.0, 0.0, 0.0), margin: float = 0.0,
+                          min_height=None, floor: float | None = None, q_margin: float = 0.2,
+                          max_batches: int = 400) -> np.ndarray:
+    """``(n, n_joints)`` random configurations (joint limits shrunk by ``q_margin`` [rad]) that put
+    ``point`` (in ``link``'s frame, default the last link) inside ``grid`` shrunk by ``margin`` [m].
+
+    ``min_height=(frame, z)`` also requires that frame's origin above ``z`` [m]; ``floor`` [m]
+    requires every link shape but the root's above that height. Rejection
+    sampling in batches of 256; after ``max_batches`` batches it raises
+    :class:`~heatfields.GeometryError` naming how many were found (the grid is out of reach
+    or too small for the arm, or the constraints too tight).
+    """
+    from ..errors import GeometryError
+
+    rng = as_rng(rng)
+    ch = robot.chain
+    i = ch.n_joints if link is None else ch.link_index(link)
+    p = np.asarray(point, dtype=np.float64)
     out: list = []
-    while len(out) < n:
-        qs = robot.chain.random_configurations(256, rng, margin=0.2)
-        F = robot.chain.fk(qs)
-        flange = F[:, 7, :3, 3] + FRANKA_FLANGE * F[:, 7, :3, 2]
-        ok = grid.contains(flange, margin=margin) & (F[:, 5, 2, 3] > 0.1)
+    for _ in range(int(max_batches)):
+        qs = ch.random_configurations(256, rng, margin=q_margin)
+        F = ch.fk(qs)
+        x = F[:, i, :3, :3] @ p + F[:, i, :3, 3]
+        ok = grid.contains(x[:, : grid.dim], margin=margin)
+        if min_height is not None:
+            ok &= F[:, int(min_height[0]), 2, 3] > float(min_height[1])
+        if floor is not None:
+            for name, geom in robot.links.items():
+                k = ch.link_index(name)
+                if k == 0:
+                    continue
+                for c in geom.capsules:
+                    z = np.minimum(F[:, k, 2, :3] @ c.p0, F[:, k, 2, :3] @ c.p1) + F[:, k, 2, 3] - c.radius
+                    ok &= z > float(floor)
         out.extend(qs[ok][: n - len(out)])
-    return np.asarray(out)
+        if len(out) >= n:
+            return np.asarray(out)
+    raise GeometryError(
+        f"found {len(out)} of {n} configurations with {ch.link_names[i]} inside the grid "
+        f"[{np.round(grid.origin, 3).tolist()}, {np.round(grid.upper, 3).tolist()}] in {256 * int(max_batches)} draws; "
+        f"the grid is out of the arm's reach (radius about {robot.reach():.2f} m around the base at "
+        f"{np.round(robot.base_position(), 3).tolist()}) or too small: move the target closer to the base or "
+        "enlarge it")
