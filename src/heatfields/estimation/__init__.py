@@ -4,15 +4,18 @@ simulated closed-loop tactile exploration of stiffness phantoms."""
 
 from .bo import LocalBOController, ucb_acquisition
 from .explore import (
+    COVERAGE_POLICIES,
     METHODS,
     ExplorationConfig,
     ExplorationResult,
     TactileProbe,
     asymptotic_reference,
     explore,
+    high_region,
+    leave_one_out_rmse,
     make_controller,
 )
-from .gp import HeatKernelGP, expected_information_density, heat_kernel_features, rmse
+from .gp import DenseBasis, HeatKernelGP, expected_information_density, heat_kernel_features, kernel_truncation_error, rmse
 
 __all__ = [
     "HeatKernelGP",
@@ -28,4 +31,9 @@ __all__ = [
     "make_controller",
     "asymptotic_reference",
     "METHODS",
+    "COVERAGE_POLICIES",
+    "DenseBasis",
+    "kernel_truncation_error",
+    "high_region",
+    "leave_one_out_rmse",
 ]

@@ -9,9 +9,45 @@ posterior (for the BO baseline: by the UCB acquisition). The run stops at the fi
 * ``"rmse"``: the posterior-mean RMSE (Eq. 4.32) against the reference map drops below
   ``rmse_threshold`` (Table 4.1: 2 kPa);
 * ``"time"``: ``max_time`` seconds of control time (Table 4.1: 400 s);
-* ``"plateau"``: the ergodic metric varied by less than ``plateau_tol`` over the last
-  ``plateau_window`` seconds and is below ``plateau_max`` (Sec. 4.4.2: 20 s, 1e-3, 0.3; the
-  absolute values refer to the thesis' metric scale, set them for this library's convention).
+* ``"plateau"``: the *relative* ergodic metric varied by less than ``plateau_tol`` over the
+  last ``plateau_window`` seconds and is below ``plateau_max`` (Sec. 4.4.2: 20 s, 1e-3, 0.3).
+
+**Metric units of the stopping rule.** The library's metric (Eq. 3.14 with probability masses,
+:func:`heatfields.ergodic.surface.coverage_ergodicity`) is ``|max(qbar - pbar, 0)|_2``; with no
+coverage it equals ``|qbar|_2``, about ``1/sqrt(N_eff)`` (0.03-0.07 on the phantoms), so the
+thesis's "below 0.3" holds from the first step. The rule therefore uses the metric divided by
+its own no-coverage value against the same target, ``metric_rel = metric / |qbar|_2``, which is
+1 before any coverage and 0 at perfect coverage: the scale on which the thesis's thresholds
+read as "70 % of the target's mass gap closed, and changing by less than 0.1 % of it over
+20 s". Both values are recorded (:attr:`ExplorationResult.metric`, ``metric_rel``). The
+metric always compares the *cumulative* coverage of the whole run with the current target,
+whatever the coverage policy below.
+
+**Coverage across target updates** (``coverage_policy``). At every GP update the target is
+replaced by a new EID (Eq. 4.31). The controller's own coverage is the ``p`` in its source
+``q exp(-p)`` (Eq. 2.27); if it is kept across updates (``"keep"``) the regions visited before
+stay suppressed whatever the new target says, the agent is driven by ``q`` only through
+``log q - p``, and alpha barely changes where it samples (measured on the dimple phantom: 3.4 %
+of samples on the inclusions at alpha 0, 7.4 % at 0.8). The thesis describes the EID as the
+*target for the ergodic controller* recomputed from each posterior (Sec. 4.3.3) and shows the
+agent dwelling on high-stiffness regions for large alpha (Fig. 4.3); its Eq. 4.31 already
+contains the memory of the samples, through the posterior variance ``sigma`` (the exploration
+term) and the mean. Counting the same samples a second time in ``p`` is what flattens the
+effect of alpha. The default is therefore ``"reset"``: the controller's coverage is cleared at
+each update, so each batch is an ergodic search of the current EID (3.9 % -> 66 % of samples on
+the inclusions from alpha 0 to 0.8). ``"decay"`` multiplies it by ``coverage_decay`` instead (a
+compromise: a short memory of where the agent has just been). The policy is applied through
+the controller's public ``coverage`` / ``set_coverage``; controllers without a coverage-driven
+command (local BO, which forgets its visited set at every acquisition update anyway, and the
+UV-map SMC, whose statistics live in the UV map) are not affected.
+
+**GP kernel** (``gp_kernel``). ``"full"`` (default) uses every eigenpair of the cloud
+Laplacian (:class:`~heatfields.estimation.gp.DenseBasis`, the table form): the kernel then is
+the discrete heat kernel and the posterior stays at its prior away from the data. The
+``"truncated"`` kernel of ``n_eigs`` pairs is a weight-space model: on the 3,000-point phantom
+at the thesis's 5 mm lengthscale with 300 pairs (last weight 0.02, kernel error 3 % in
+Frobenius norm) 1,000 samples on one inclusion move the mean 6 lengthscales away by up to 38 kPa
+(full kernel: 0.001 kPa). The same GP serves every method.
 
 **Reference map.** A GP with a truncated heat kernel cannot represent features finer than its
 lengthscale and basis (the phantom's 1 mm wide U lesion, the 2 mm edge of the flat
@@ -36,12 +72,13 @@ import numpy as np
 from .._validation import as_finite_array, as_rng, check_int, check_nonnegative, check_positive
 from ..errors import InputError
 from ..operators import laplacian
-from .gp import HeatKernelGP, expected_information_density, rmse
+from .gp import DenseBasis, HeatKernelGP, expected_information_density, rmse
 
 __all__ = ["ExplorationConfig", "ExplorationResult", "TactileProbe", "explore", "make_controller",
-           "asymptotic_reference", "METHODS"]
+           "asymptotic_reference", "METHODS", "COVERAGE_POLICIES", "leave_one_out_rmse", "high_region"]
 
 METHODS = ("hedac", "smc_poly", "smc_exp", "uv_smc", "bo")
+COVERAGE_POLICIES = ("reset", "decay", "keep")
 
 
 @dataclass
@@ -74,7 +111,12 @@ class ExplorationConfig:
         dt: control period [s]; max_speed: speed limit [m/s].
         max_time: time budget [s] (400); rmse_threshold: [kPa] (2).
         stop_rules: active stopping rules, a subset of ("rmse", "time", "plateau").
-        plateau_window [s], plateau_tol, plateau_max: the metric-plateau rule.
+        plateau_window [s], plateau_tol, plateau_max: the metric-plateau rule, on the relative
+            metric (module docstring; the thesis's 20 s, 1e-3, 0.3).
+        coverage_policy: "reset", "decay" or "keep" (module docstring); coverage_decay: the
+            factor of "decay" in [0, 1).
+        gp_kernel: "full" (all eigenpairs, table form) or "truncated" (``n_eigs`` pairs, form
+            ``gp_form``).
         noise_std: measurement noise [kPa].
         lengthscale [m], signal_variance [kPa^2], noise_variance [kPa^2] (None: ``noise_std^2``),
         prior_mean, mean_offset, gp_form: the GP (Table A.2 lengthscale, prior mean rule).
@@ -98,6 +140,9 @@ class ExplorationConfig:
     plateau_window: float = 20.0
     plateau_tol: float = 1e-3
     plateau_max: float = 0.3
+    coverage_policy: str = "reset"
+    coverage_decay: float = 0.5
+    gp_kernel: str = "full"
     noise_std: float = 0.5
     lengthscale: float = 0.005
     signal_variance: float = 400.0
@@ -141,6 +186,16 @@ class ExplorationConfig:
         if bad:
             raise InputError(f"unknown stop rules {sorted(bad)}; choose from 'rmse', 'time', 'plateau'")
         check_nonnegative(self.noise_std, "noise_std")
+        if self.coverage_policy not in COVERAGE_POLICIES:
+            raise InputError(f"coverage_policy must be one of {COVERAGE_POLICIES}, got {self.coverage_policy!r}")
+        d = check_nonnegative(self.coverage_decay, "coverage_decay")
+        if d >= 1:
+            raise InputError(f"coverage_decay must lie in [0, 1), got {self.coverage_decay!r}")
+        if self.gp_kernel not in ("full", "truncated"):
+            raise InputError(f"gp_kernel must be 'full' or 'truncated', got {self.gp_kernel!r}")
+        check_positive(self.plateau_window, "plateau_window")
+        check_nonnegative(self.plateau_tol, "plateau_tol")
+        check_positive(self.plateau_max, "plateau_max")
         return self
 
 
@@ -151,7 +206,13 @@ class ExplorationResult:
     Attributes:
         times: ``(m,)`` control time [s]; rmse: ``(m,)`` [kPa] against the reference map (see
             the module docstring); rmse_truth: ``(m,)`` against the raw ground truth; metric:
-            ``(m,)`` ergodic metric (Eq. 3.14, coverage vs the current target); n_samples: ``(m,)``.
+            ``(m,)`` ergodic metric (Eq. 3.14, the run's cumulative coverage vs the current
+            target); metric_rel: ``(m,)`` the metric over its no-coverage value (the plateau
+            rule's units); n_samples: ``(m,)``; share_high: fraction of the samples on the
+            high region :func:`high_region` of the ground truth (the inclusions).
+        plateau_time: [s] the first update at which the plateau condition held (whether or
+            not "plateau" is a stop rule; NaN if never); maps: ``(m, N)`` posterior means at
+            every update when ``explore(..., record_maps=True)``, else None.
         stop_reason: "rmse", "time" or "plateau"; t_stop: [s].
         estimate: ``(N,)`` final posterior mean [kPa]; variance: ``(N,)`` [kPa^2].
         trajectory: ``(n, 3)`` agent positions [m] (every control step).
@@ -171,6 +232,10 @@ class ExplorationResult:
     trajectory: np.ndarray
     samples: np.ndarray
     config: dict = field(default_factory=dict)
+    metric_rel: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    share_high: float = float("nan")
+    plateau_time: float = float("nan")
+    maps: np.ndarray | None = None
 
     @property
     def final_rmse(self) -> float:
@@ -183,7 +248,10 @@ class ExplorationResult:
     def summary(self) -> dict:
         return {"stop_reason": self.stop_reason, "t_stop": self.t_stop, "final_rmse": self.final_rmse,
                 "final_rmse_truth": float(self.rmse_truth[-1]) if self.rmse_truth.size else float("nan"),
-                "final_metric": self.final_metric, "n_samples": int(self.samples.size)}
+                "final_metric": self.final_metric,
+                "final_metric_rel": float(self.metric_rel[-1]) if self.metric_rel.size else float("nan"),
+                "share_high": self.share_high, "plateau_time": self.plateau_time,
+                "n_samples": int(self.samples.size)}
 
 
 def make_controller(method: str, cloud, basis, target, cfg: ExplorationConfig, start=None):
@@ -213,19 +281,51 @@ def make_controller(method: str, cloud, basis, target, cfg: ExplorationConfig, s
     raise InputError(f"method must be one of {METHODS}, got {method!r}")
 
 
+def high_region(truth, fraction: float = 0.1) -> np.ndarray:
+    """``(N,)`` bool: points whose value exceeds the minimum by more than ``fraction`` of the
+    range (on the phantoms: the inclusions, about 4 % of the dimple's surface)."""
+    q = as_finite_array(truth, "truth")
+    return q > q.min() + fraction * float(np.ptp(q))
+
+
 def asymptotic_reference(gp: HeatKernelGP, truth) -> np.ndarray:
-    """The posterior mean of ``gp``'s model after a noise-free sample of ``truth`` at every cloud
-    point (weight-space solve, ``O(N n_eigs^2)``): the best map this GP can converge to."""
+    """The posterior mean of ``gp``'s model after a sample of ``truth`` at every cloud point
+    (with ``gp``'s noise variance; the GP's own form, one batch): the best map this GP
+    converges to."""
     ref = HeatKernelGP(gp.basis, lengthscale=gp.lengthscale, signal_variance=gp.signal_variance,
                        noise_variance=gp.noise_variance,
                        prior_mean=gp._fixed_mean if gp._fixed_mean is not None else "min_offset",
-                       mean_offset=gp.mean_offset, form="lowrank")
+                       mean_offset=gp.mean_offset, form=gp.form)
     ref.add(np.arange(gp.n), as_finite_array(truth, "truth", shape=(gp.n,)))
     return ref.mean
 
 
+def leave_one_out_rmse(final_maps, maps=None) -> np.ndarray:
+    """Leave-one-out reconstruction error (Eq. 4.33-4.34).
+
+    The reference of run ``k`` is the mean of the *other* runs' final maps,
+    ``q_GT^(-k) = sum_{j != k} q_j(t_f) / (K - 1)``, and its error ``RMSE_k = sqrt(|q_k -
+    q_GT^(-k)|^2 / N)``.
+
+    Args:
+        final_maps: ``(K, N)`` final maps of ``K >= 2`` runs on the same cloud.
+        maps: optional ``(K, N)`` maps to score against those references (default: the final
+            maps themselves; pass e.g. the maps at the stopping time).
+
+    Returns ``(K,)`` RMSEs.
+    """
+    Q = as_finite_array(final_maps, "final_maps")
+    if Q.ndim != 2 or Q.shape[0] < 2:
+        raise InputError(f"final_maps must be (K, N) with K >= 2 runs, got shape {Q.shape}")
+    X = Q if maps is None else as_finite_array(maps, "maps", shape=Q.shape)
+    K = Q.shape[0]
+    ref = (Q.sum(axis=0)[None, :] - Q) / (K - 1)
+    return np.sqrt(np.mean((X - ref) ** 2, axis=1))
+
+
 def explore(cloud, truth, config: ExplorationConfig | None = None, *, basis=None, rng=None, start=None,
-            gp: HeatKernelGP | None = None, reference=None) -> ExplorationResult:
+            gp: HeatKernelGP | None = None, reference=None, gp_basis=None,
+            record_maps: bool = False) -> ExplorationResult:
     """Simulate closed-loop tactile exploration of ``truth`` on ``cloud`` (module docstring).
 
     Args:
@@ -233,15 +333,21 @@ def explore(cloud, truth, config: ExplorationConfig | None = None, *, basis=None
         truth: ``(N,)`` ground-truth stiffness [kPa] (e.g.
             :func:`heatfields.geometry.shapes.phantom_stiffness`).
         config: :class:`ExplorationConfig` (default settings when None).
-        basis: a precomputed :class:`~heatfields.diffusion.spectral.SpectralBasis` (shared by the
-            GP and the spectral controllers; compute it once for many runs).
+        basis: a precomputed :class:`~heatfields.diffusion.spectral.SpectralBasis` (the
+            spectral controllers' basis, and the GP's when ``gp_kernel="truncated"``; compute it
+            once for many runs).
         rng: generator or seed (start point when ``start`` is None, measurement noise).
         start: start point index or position; default a random cloud point.
         gp: a fresh :class:`HeatKernelGP` to use instead of building one from ``config``.
         reference: a precomputed reference map ``(N,)`` (else from ``config.reference``; pass
             it when running many explorations of the same phantom).
+        gp_basis: a precomputed :class:`~heatfields.estimation.gp.DenseBasis` for
+            ``gp_kernel="full"`` (computed, ``O(N^3)``, when None).
+        record_maps: keep the posterior mean of every update (``result.maps``; for the
+            leave-one-out error at the stopping time, Eq. 4.34).
     """
     from ..diffusion.spectral import SpectralBasis
+    from ..ergodic.surface import coverage_ergodicity
 
     cfg = (config or ExplorationConfig()).validate()
     gen = as_rng(rng)
@@ -251,14 +357,21 @@ def explore(cloud, truth, config: ExplorationConfig | None = None, *, basis=None
         basis = SpectralBasis(laplacian(cloud), min(cfg.n_eigs, N - 2))
     if gp is None:
         nv = cfg.noise_variance if cfg.noise_variance is not None else max(cfg.noise_std**2, 1e-6)
-        gp = HeatKernelGP(basis, cloud=cloud, lengthscale=cfg.lengthscale, signal_variance=cfg.signal_variance,
-                          noise_variance=nv, prior_mean=cfg.prior_mean, mean_offset=cfg.mean_offset, form=cfg.gp_form)
+        if cfg.gp_kernel == "full":
+            gb, form = (DenseBasis(laplacian(cloud)) if gp_basis is None else gp_basis), "table"
+        else:
+            gb, form = basis, cfg.gp_form
+        gp = HeatKernelGP(gb, cloud=cloud, lengthscale=cfg.lengthscale, signal_variance=cfg.signal_variance,
+                          noise_variance=nv, prior_mean=cfg.prior_mean, mean_offset=cfg.mean_offset, form=form,
+                          table_max_points=N)
     else:
         gp.reset()
     probe = TactileProbe(q_true, cfg.noise_std)
     if reference is None:
         reference = asymptotic_reference(gp, q_true) if cfg.reference == "asymptotic" else q_true
     ref_map = as_finite_array(reference, "reference", shape=(N,))
+    mass = np.asarray(laplacian(cloud).mass)
+    high = high_region(q_true)
     if start is None:
         start = int(gen.integers(N))
     mu, var = gp.predict()
@@ -270,9 +383,14 @@ def explore(cloud, truth, config: ExplorationConfig | None = None, *, basis=None
 
         ctrl.set_target(ucb_acquisition(mu, var, cfg.bo_kappa))
         ctrl.set_metric_target(target)
+    policy_applies = hasattr(ctrl, "set_coverage") and not is_bo
     steps = cfg.update_interval * cfg.sample_every
     n_max = int(math.ceil(cfg.max_time / cfg.dt / steps))
-    times, errs, errs_truth, mets, ns, trajs, samples = [], [], [], [], [], [], []
+    times, errs, errs_truth, mets, rels, ns, trajs, samples = [], [], [], [], [], [], [], []
+    p_cum = np.zeros(N)  # the run's cumulative coverage (the metric's), whatever the policy
+    p_start = ctrl.coverage
+    maps: list = []
+    t_plateau = float("nan")
     reason = "time"
     for _ in range(n_max):
         run = ctrl.run(steps)
@@ -283,33 +401,48 @@ def explore(cloud, truth, config: ExplorationConfig | None = None, *, basis=None
         samples.append(idx)
         mu, var = gp.predict()
         target = expected_information_density(mu, np.sqrt(var), cfg.alpha)
+        p_now = ctrl.coverage
+        p_cum += p_now - p_start
         if is_bo:
             ctrl.set_target(ucb_acquisition(mu, var, cfg.bo_kappa))
             ctrl.set_metric_target(target)
         else:
             ctrl.set_target(target)
+        if policy_applies and cfg.coverage_policy != "keep":
+            ctrl.set_coverage(np.zeros(N) if cfg.coverage_policy == "reset" else cfg.coverage_decay * p_now)
+        p_start = ctrl.coverage
+        qm = target * mass
+        qbar = qm / float(qm.sum())
+        met = coverage_ergodicity(qbar, p_cum, mass)
         t = ctrl.time
         times.append(t)
         errs.append(rmse(mu, ref_map))
         errs_truth.append(rmse(mu, q_true))
-        mets.append(ctrl.metric())
+        mets.append(met)
+        rels.append(met / float(np.linalg.norm(qbar)))
         ns.append(gp.n_samples)
+        if record_maps:
+            maps.append(mu)
+        if math.isnan(t_plateau) and t >= cfg.plateau_window - 1e-9:
+            tt = np.asarray(times)
+            win = np.asarray(rels)[tt >= t - cfg.plateau_window - 1e-9]
+            if win.size >= 2 and float(win.max() - win.min()) < cfg.plateau_tol and rels[-1] < cfg.plateau_max:
+                t_plateau = t
         if "rmse" in cfg.stop_rules and errs[-1] < cfg.rmse_threshold:
             reason = "rmse"
             break
-        if "plateau" in cfg.stop_rules and t >= cfg.plateau_window:
-            tt = np.asarray(times)
-            win = np.asarray(mets)[tt >= t - cfg.plateau_window - 1e-9]
-            if win.size >= 2 and float(win.max() - win.min()) < cfg.plateau_tol and mets[-1] < cfg.plateau_max:
-                reason = "plateau"
-                break
+        if "plateau" in cfg.stop_rules and not math.isnan(t_plateau):
+            reason = "plateau"
+            break
         if t >= cfg.max_time - 1e-9:
             reason = "time"
             break
+    all_samples = np.concatenate(samples) if samples else np.zeros(0, dtype=np.int64)
     return ExplorationResult(
         times=np.asarray(times), rmse=np.asarray(errs), rmse_truth=np.asarray(errs_truth), metric=np.asarray(mets),
         n_samples=np.asarray(ns),
         stop_reason=reason, t_stop=float(times[-1]) if times else 0.0, estimate=gp.mean, variance=gp.variance,
-        trajectory=np.vstack(trajs) if trajs else np.zeros((0, 3)), samples=np.concatenate(samples) if samples else
-        np.zeros(0, dtype=np.int64), config=asdict(cfg),
+        trajectory=np.vstack(trajs) if trajs else np.zeros((0, 3)), samples=all_samples, config=asdict(cfg),
+        metric_rel=np.asarray(rels), share_high=float(np.mean(high[all_samples])) if all_samples.size else float("nan"),
+        plateau_time=t_plateau, maps=np.asarray(maps) if record_maps else None,
     )

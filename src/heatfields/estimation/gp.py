@@ -41,7 +41,73 @@ from ..ergodic.surface.base import array_readout
 from ..errors import InputError, SolverError
 from ..operators import laplacian
 
-__all__ = ["HeatKernelGP", "heat_kernel_features", "expected_information_density", "rmse"]
+__all__ = ["HeatKernelGP", "DenseBasis", "heat_kernel_features", "kernel_truncation_error",
+           "expected_information_density", "rmse"]
+
+
+class DenseBasis:
+    """All ``N`` generalized eigenpairs ``C phi = lam M phi`` of a cloud Laplacian (dense solve).
+
+    The truncated :class:`~heatfields.diffusion.spectral.SpectralBasis` drops the modes above
+    ``n_eigs``; for a GP at a lengthscale the basis does not resolve, the finite-rank kernel
+    couples distant points (a weight-space model: data on one inclusion moves all the
+    weights, and with them the map centimetres away). With every mode the kernel is the
+    discrete heat kernel itself, ``Phi exp(-l^2 Lam / 2) Phi^T = exp(-l^2 M^-1 C / 2) M^-1``,
+    which decays like ``exp(-d^2 / (2 l^2))`` away from a point.
+
+    Cost: ``O(N^3)`` time and ``O(N^2)`` memory once (about 1 s for 3,000 points); use the GP's
+    ``form="table"`` with it. Attributes as :class:`SpectralBasis` (``eigenvalues`` ``(N,)``,
+    ``eigenvectors`` ``(N, N)`` M-orthonormal, ``mass``, ``n``, ``k``).
+    """
+
+    def __init__(self, laplacian_or_cloud):
+        from ..geometry.pointcloud import PointCloud
+
+        L = laplacian(laplacian_or_cloud) if isinstance(laplacian_or_cloud, PointCloud) else laplacian_or_cloud
+        C = L.C.toarray() if hasattr(L.C, "toarray") else np.asarray(L.C)
+        m = np.asarray(L.mass, dtype=float)
+        if np.any(m <= 0):
+            raise InputError("DenseBasis needs positive point areas (lumped mass)")
+        # symmetric form: M^-1/2 C M^-1/2 psi = lam psi, phi = M^-1/2 psi (M-orthonormal)
+        r = 1.0 / np.sqrt(m)
+        try:
+            lam, psi = np.linalg.eigh(r[:, None] * C * r[None, :])
+        except np.linalg.LinAlgError as exc:  # pragma: no cover - symmetric input
+            raise SolverError(f"dense eigen-solve failed: {exc}") from exc
+        self.eigenvalues = np.maximum(lam, 0.0)
+        self.eigenvectors = np.ascontiguousarray(r[:, None] * psi)
+        self.mass = m
+        self.k = self.eigenvalues.size
+
+    @property
+    def n(self) -> int:
+        return self.eigenvectors.shape[0]
+
+
+def kernel_truncation_error(basis, dense: DenseBasis, lengthscale: float, *, cloud=None,
+                            far: float = 3.0) -> dict:
+    """Truncation error of the ``basis.k``-mode heat kernel against the full one (Eq. 4.16-4.17).
+
+    Both kernels normalised to unit mass-weighted prior variance. Returns ``{"max_abs":
+    max |k_trunc - k_full|, "rel_fro": ||K_trunc - K_full||_F / ||K_full||_F, "far_max":
+    max |k_trunc(i, j)| over pairs farther apart than ``far`` lengthscales (``cloud`` needed;
+    the full kernel there is about exp(-far^2 / 2)), "far_full": the same for the full kernel,
+    "weight_last": exp(-l^2 lam_k / 2)}``. ``O(N^2 k)``.
+    """
+    Ft, _ = heat_kernel_features(basis, lengthscale)
+    Ff, _ = heat_kernel_features(dense, lengthscale)
+    Kt, Kf = Ft @ Ft.T, Ff @ Ff.T
+    D = Kt - Kf
+    out = {"max_abs": float(np.abs(D).max()), "rel_fro": float(np.linalg.norm(D) / np.linalg.norm(Kf)),
+           "weight_last": float(np.exp(-0.5 * lengthscale**2 * float(basis.eigenvalues[-1]))),
+           "n_eigs": int(basis.k), "n_points": int(basis.n)}
+    if cloud is not None:
+        P = np.asarray(cloud.points)
+        d2 = np.sum((P[:, None, :] - P[None, :, :]) ** 2, axis=-1)
+        mask = d2 > (far * lengthscale) ** 2
+        out["far_max"] = float(np.abs(Kt[mask]).max()) if mask.any() else 0.0
+        out["far_full"] = float(np.abs(Kf[mask]).max()) if mask.any() else 0.0
+    return out
 
 
 def heat_kernel_features(basis, lengthscale: float, signal_variance: float = 1.0) -> tuple[np.ndarray, float]:
@@ -123,7 +189,8 @@ class HeatKernelGP:
         table_max_points: largest N for the automatic table form (its memory is ``8 N^2`` bytes).
         cloud: the cloud, for :meth:`add_points` (nearest-point lookup); taken from ``basis``
             when a PointCloud is given.
-        n_eigs: eigenpairs when ``basis`` is a cloud.
+        n_eigs: eigenpairs when ``basis`` is a cloud, or "all" for the full kernel
+            (:class:`DenseBasis`; then ``form="auto"`` gives the table).
 
     The posterior mean and variance at all points are available after each :meth:`add` as
     :attr:`mean` and :attr:`variance` (``(N,)``).
@@ -137,9 +204,14 @@ class HeatKernelGP:
 
         if isinstance(basis, PointCloud):
             cloud = basis if cloud is None else cloud
-            basis = SpectralBasis(laplacian(basis), check_int(n_eigs, "n_eigs", minimum=1))
-        if not isinstance(basis, SpectralBasis):
-            raise InputError(f"basis must be a SpectralBasis or a PointCloud, got {type(basis).__name__}")
+            if isinstance(n_eigs, str):
+                if n_eigs != "all":
+                    raise InputError(f"n_eigs must be a positive int or 'all', got {n_eigs!r}")
+                basis = DenseBasis(laplacian(basis))
+            else:
+                basis = SpectralBasis(laplacian(basis), check_int(n_eigs, "n_eigs", minimum=1))
+        if not isinstance(basis, (SpectralBasis, DenseBasis)):
+            raise InputError(f"basis must be a SpectralBasis, DenseBasis or a PointCloud, got {type(basis).__name__}")
         self.basis = basis
         self.cloud = cloud
         if cloud is not None and cloud.n_points != basis.n:
