@@ -174,7 +174,7 @@ def test_exploration_reduces_rmse_and_stops_by_rmse(dimple):
     r2 = explore(cloud, truth, cfg2, basis=basis, rng=0)
     assert r2.stop_reason == "rmse" and r2.t_stop < 300.0
     # the asymptotic reference is the converged reconstruction: a smoothed version of the truth
-    gp = HeatKernelGP(basis, lengthscale=0.012, signal_variance=cfg.signal_variance, noise_variance=1.0)
+    gp = HeatKernelGP(basis, lengthscale=0.012, signal_variance=400.0, noise_variance=1.0)
     ref = asymptotic_reference(gp, truth)
     assert rmse(ref, truth) < 0.5 * np.std(truth)  # far better than the best constant map
     assert np.corrcoef(ref, truth)[0, 1] > 0.8

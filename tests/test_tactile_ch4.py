@@ -89,6 +89,8 @@ def test_alpha_moves_the_share_of_samples_on_the_inclusions(dimple):
 
     s0, s8 = share(0.0, "reset"), share(0.8, "reset")
     assert s8 >= 5 * s0 and s8 > 0.3, (s0, s8)
+    d0, d8 = share(0.0, "decay"), share(0.8, "decay")  # the default policy
+    assert d8 >= 5 * d0, (d0, d8)
     k0, k8 = share(0.0, "keep"), share(0.8, "keep")
     assert (s8 - s0) > 2 * (k8 - k0), (s0, s8, k0, k8)
     with pytest.raises(InputError):

@@ -33,10 +33,15 @@ of samples on the inclusions at alpha 0, 7.4 % at 0.8). The thesis describes the
 agent dwelling on high-stiffness regions for large alpha (Fig. 4.3); its Eq. 4.31 already
 contains the memory of the samples, through the posterior variance ``sigma`` (the exploration
 term) and the mean. Counting the same samples a second time in ``p`` is what flattens the
-effect of alpha. The default is therefore ``"reset"``: the controller's coverage is cleared at
-each update, so each batch is an ergodic search of the current EID (3.9 % -> 66 % of samples on
-the inclusions from alpha 0 to 0.8). ``"decay"`` multiplies it by ``coverage_decay`` instead (a
-compromise: a short memory of where the agent has just been). The policy is applied through
+effect of alpha. Clearing it at each update (``"reset"``) makes each batch a fresh ergodic
+search of the current EID; the mean term then keeps a fixed share alpha of the target on the
+inclusions however well they are known, and for alpha >= 0.4 the agent stays there (quick
+dimple, 4 runs: no run converges to 2 kPa in 400 s; 3.9 % -> 80 % of samples on the
+inclusions). The default, ``"decay"``, multiplies the coverage by ``coverage_decay`` = 0.5 at
+each update: a memory with a half-life of one batch, so the agent does not return at once to
+what it has just covered, while the new target dominates within a few updates (share of
+samples on the inclusions 3.5 % -> 13 % -> 48 % -> 64 % -> 71 % for alpha 0, 0.2, ..., 0.8).
+The policy is applied through
 the controller's public ``coverage`` / ``set_coverage``; controllers without a coverage-driven
 command (local BO, which forgets its visited set at every acquisition update anyway, and the
 UV-map SMC, whose statistics live in the UV map) are not affected.
@@ -119,7 +124,8 @@ class ExplorationConfig:
             ``gp_form``).
         noise_std: measurement noise [kPa].
         lengthscale [m], signal_variance [kPa^2], noise_variance [kPa^2] (None: ``noise_std^2``),
-        prior_mean, mean_offset, gp_form: the GP (Table A.2 lengthscale, prior mean rule).
+        prior_mean, mean_offset, gp_form: the GP (Table A.2: lengthscale 5 mm, signal variance
+            1, prior mean rule ``1.1 k_min``).
         n_eigs: eigenpairs of the basis when none is given.
         beta, footprint_sigma, coverage_rate, n_neighbors: the controller (None: defaults;
             ``footprint_sigma`` is the Gaussian footprint's standard deviation [m]).
@@ -140,12 +146,12 @@ class ExplorationConfig:
     plateau_window: float = 20.0
     plateau_tol: float = 1e-3
     plateau_max: float = 0.3
-    coverage_policy: str = "reset"
+    coverage_policy: str = "decay"
     coverage_decay: float = 0.5
     gp_kernel: str = "full"
     noise_std: float = 0.5
     lengthscale: float = 0.005
-    signal_variance: float = 400.0
+    signal_variance: float = 1.0
     noise_variance: float | None = None
     prior_mean: object = "min_offset"
     mean_offset: float = 0.1

@@ -31,12 +31,46 @@ from . import RunContext
 __all__ = ["EXPERIMENTS", "phantom_setup"]
 
 _SETUP_CACHE: dict = {}
+_DENSE_CACHE: dict = {}
+
+
+def gp_basis(kind: str = "gaussian_dimple", n_points: int = 800, n_eigs: int = 150):
+    """The full-kernel :class:`~heatfields.estimation.gp.DenseBasis` of :func:`phantom_setup`'s
+    cloud (cached per process; ``O(N^3)`` once)."""
+    from ..estimation.gp import DenseBasis
+
+    key = (kind, n_points)
+    if key not in _DENSE_CACHE:
+        cloud = phantom_setup(kind, n_points, n_eigs)[0]
+        _DENSE_CACHE[key] = DenseBasis(laplacian(cloud))
+    return _DENSE_CACHE[key]
+
+
+def _finite(v) -> float:
+    """``float(v)``, NaN for None (JSON null)."""
+    return float("nan") if v is None else float(v)
+
+
+def _ci(x, level: float = 0.95) -> tuple[float, float, float, float]:
+    """``(mean, std, ci_low, ci_high)``: Student-t interval of the mean (``n - 1`` dof)."""
+    from scipy.stats import t
+
+    a = np.array([_finite(v) for v in x], dtype=float)
+    a = a[np.isfinite(a)]
+    if a.size == 0:
+        return (float("nan"),) * 4
+    m = float(a.mean())
+    if a.size < 2:
+        return m, 0.0, float("nan"), float("nan")
+    sd = float(a.std(ddof=1))
+    h = float(t.ppf(0.5 + level / 2, a.size - 1)) * sd / math.sqrt(a.size)
+    return m, sd, m - h, m + h
 
 
 def _scale(quick: bool) -> dict:
     if quick:
         return dict(n_points=800, n_eigs=150, lengthscale=0.01, dt=0.2, runs=4)
-    return dict(n_points=3000, n_eigs=500, lengthscale=0.005, dt=0.1, runs=50)
+    return dict(n_points=3000, n_eigs=500, lengthscale=0.005, dt=0.1, runs=30)
 
 
 def phantom_setup(kind: str = "gaussian_dimple", n_points: int = 800, n_eigs: int = 150):
@@ -70,24 +104,33 @@ def _config(sc: dict, **kw):
     return ExplorationConfig(**base)
 
 
-def _reference(cfg, cloud, truth, basis):
+def _reference(cfg, cloud, truth, basis, dense=None):
+    """The asymptotic reconstruction of the GP ``cfg`` selects (full kernel: ``dense``)."""
     from ..estimation.explore import asymptotic_reference
     from ..estimation.gp import HeatKernelGP
 
-    gp = HeatKernelGP(basis, lengthscale=cfg.lengthscale, signal_variance=cfg.signal_variance,
+    full = cfg.gp_kernel == "full"
+    gp = HeatKernelGP(dense if full else basis, lengthscale=cfg.lengthscale, signal_variance=cfg.signal_variance,
                       noise_variance=cfg.noise_std**2, prior_mean=cfg.prior_mean, mean_offset=cfg.mean_offset,
-                      form="lowrank")
+                      form="table" if full else "lowrank", table_max_points=cloud.n_points)
     return asymptotic_reference(gp, truth)
 
 
-def _one(ctx: RunContext, key: str, cfg, setup, seed_keys, ref):
+def _one(ctx: RunContext, key: str, cfg, setup, seed_keys, ref, dense=None, maps: bool = False):
     from ..estimation.explore import explore
 
     cloud, truth, basis = setup
 
     def work():
-        r = explore(cloud, truth, cfg, basis=basis, rng=ctx.rng(*seed_keys), reference=ref)
-        return {**r.summary(), "times": r.times, "rmse": r.rmse, "rmse_truth": r.rmse_truth, "metric": r.metric}
+        r = explore(cloud, truth, cfg, basis=basis, rng=ctx.rng(*seed_keys), reference=ref, gp_basis=dense,
+                    record_maps=maps)
+        out = {**r.summary(), "times": r.times, "rmse": r.rmse, "rmse_truth": r.rmse_truth, "metric": r.metric,
+               "metric_rel": r.metric_rel}
+        if maps:
+            out["final_map"] = r.estimate
+            i = int(np.searchsorted(r.times, r.plateau_time - 1e-9)) if np.isfinite(r.plateau_time) else r.times.size - 1
+            out["stop_map"] = r.maps[min(i, r.times.size - 1)]
+        return out
 
     return ctx.cached(key, work)
 
@@ -104,48 +147,73 @@ def _progress(ctx: RunContext, items, desc: str):
 
 
 # ------------------------------------------------------------------------------ table 4.1
+def _thesis41() -> dict:
+    return {a: (e, r, t) for a, e, r, t in _THESIS_41}
+
+
 def table41(ctx: RunContext) -> dict:
-    """Table 4.1: alpha sweep (ergodic metric, RMSE, convergence time), stop at RMSE < 2 kPa or 400 s."""
+    """Table 4.1: alpha sweep (ergodic metric, RMSE, convergence time, share of samples on the
+    inclusions), stop at RMSE < 2 kPa or 400 s; mean, std and 95% CI beside the thesis."""
     from ..viz.figures import pyplot
 
     sc = _scale(ctx.quick)
     setup = phantom_setup("gaussian_dimple", sc["n_points"], sc["n_eigs"])
+    dense = gp_basis("gaussian_dimple", sc["n_points"], sc["n_eigs"])
     alphas = [round(0.1 * i, 1) for i in range(9)]
     cfg0 = _config(sc)
-    ref = _reference(cfg0, *setup)
+    ref = _reference(cfg0, *setup, dense)
     rows = []
+    th = _thesis41()
     for ia, a in enumerate(_progress(ctx, alphas, "alpha")):
         cfg = _config(sc, alpha=a)
-        res = [_one(ctx, f"table41_a{a:.1f}_r{r}", cfg, setup, (41, ia, r), ref) for r in range(sc["runs"])]
-        em, es = _mean_std([r["final_metric"] for r in res])
-        rm, rs = _mean_std([r["final_rmse"] for r in res])
-        tm, ts = _mean_std([r["t_stop"] for r in res])
-        conv = float(np.mean([r["stop_reason"] == "rmse" for r in res]))
-        rows.append(dict(alpha=a, metric_mean=em, metric_std=es, rmse_mean=rm, rmse_std=rs, time_mean=tm, time_std=ts,
-                         converged=conv, rmse_truth_mean=_mean_std([r["final_rmse_truth"] for r in res])[0]))
-    lines = ["| alpha | ergodic metric | RMSE [kPa] | time [s] | converged | RMSE vs raw map [kPa] |",
-             "|---|---|---|---|---|---|"]
+        res = [_one(ctx, f"table41_a{a:.1f}_r{r}", cfg, setup, (41, ia, r), ref, dense) for r in range(sc["runs"])]
+        row = dict(alpha=a, runs=len(res), converged=float(np.mean([r["stop_reason"] == "rmse" for r in res])))
+        for k, name in [("final_metric", "metric"), ("final_rmse", "rmse"), ("t_stop", "time"),
+                        ("share_high", "share"), ("final_rmse_truth", "rmse_truth")]:
+            m, sd, lo, hi = _ci([r[k] for r in res])
+            row.update({f"{name}_mean": m, f"{name}_std": sd, f"{name}_ci_low": lo, f"{name}_ci_high": hi})
+        row["thesis_metric"], row["thesis_rmse"], row["thesis_time"] = th[a]
+        rows.append(row)
+    lines = ["| alpha | time [s] (95% CI) | thesis time | RMSE [kPa] | thesis RMSE | ergodic metric | thesis metric "
+             "| samples on inclusions | converged |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['alpha']:.1f} | {r['metric_mean']:.4f} ± {r['metric_std']:.4f} | "
-                     f"{r['rmse_mean']:.2f} ± {r['rmse_std']:.2f} | {r['time_mean']:.0f} ± {r['time_std']:.0f} | "
-                     f"{r['converged']:.0%} | {r['rmse_truth_mean']:.2f} |")
+        lines.append(f"| {r['alpha']:.1f} | {r['time_mean']:.0f} ± {r['time_std']:.0f} ({r['time_ci_low']:.0f}-"
+                     f"{r['time_ci_high']:.0f}) | {r['thesis_time']} | {r['rmse_mean']:.2f} ± {r['rmse_std']:.2f} | "
+                     f"{r['thesis_rmse']} | {r['metric_mean']:.4f} ± {r['metric_std']:.4f} | {r['thesis_metric']} | "
+                     f"{r['share_mean']:.1%} | {r['converged']:.0%} |")
+    times = np.array([r["time_mean"] for r in rows])
+    best = int(np.argmin(times))
+    flat_excluded = bool(rows[0]["time_ci_low"] > rows[best]["time_ci_high"])
+    u_shape = bool(0.2 <= alphas[best] <= 0.5 and times[0] / times[best] >= 1.5 and flat_excluded)
+    lines.append("")
+    lines.append(f"Minimum at alpha {alphas[best]:.1f} ({times[best]:.0f} s); t(alpha=0) / t_min = "
+                 f"{times[0] / times[best]:.2f}; the thesis's U-shape (minimum at 0.2-0.5, ratio >= 1.5, CIs "
+                 f"excluding a flat curve) is {'reproduced' if u_shape else 'NOT reproduced'} "
+                 f"({sc['runs']} runs per alpha, {'quick' if ctx.quick else 'full'} scale).")
     ctx.save_text("table4.1.md", "\n".join(lines) + "\n")
     ctx.save_json("table4.1.json", rows)
     plt = pyplot()
-    fig, ax = plt.subplots(1, 3, figsize=(13, 3.6))
+    fig, ax = plt.subplots(1, 4, figsize=(16, 3.6))
     A = np.array([r["alpha"] for r in rows])
-    panels = [("time", "convergence time [s]"), ("rmse", "RMSE [kPa]"), ("metric", "ergodic metric")]
-    for axi, (k, lab) in zip(ax, panels):
-        axi.errorbar(A, [r[f"{k}_mean"] for r in rows], yerr=[r[f"{k}_std"] for r in rows], marker="o", capsize=3)
+    panels = [("time", "convergence time [s]", 2), ("rmse", "RMSE [kPa]", 1), ("metric", "ergodic metric", 0),
+              ("share", "samples on inclusions", None)]
+    for axi, (k, lab, ti) in zip(ax, panels):
+        m = np.array([r[f"{k}_mean"] for r in rows])
+        err = np.array([[r[f"{k}_mean"] - r[f"{k}_ci_low"], r[f"{k}_ci_high"] - r[f"{k}_mean"]] for r in rows]).T
+        axi.errorbar(A, m, yerr=np.nan_to_num(err), marker="o", capsize=3, label="this library (95% CI)")
+        if ti is not None:
+            axi.plot(A, [float(str(th[a][ti]).split("±")[0]) for a in alphas], "x--", color="gray", label="thesis")
+            axi.legend(fontsize=8)
         axi.set_xlabel("alpha (Eq. 4.31)")
         axi.set_ylabel(lab)
         axi.grid(alpha=0.3)
     fig.suptitle(f"Table 4.1: alpha sweep ({sc['runs']} runs each, {'quick' if ctx.quick else 'full'} scale)")
     ctx.save_figure("table4.1.png", fig)
-    times = np.array([r["time_mean"] for r in rows])
-    best = int(np.argmin(times))
     return {"runs_per_alpha": sc["runs"], "best_alpha": alphas[best], "best_time_s": float(times[best]),
-            "time_alpha0_s": float(times[0]), "time_alpha0.8_s": float(times[-1]), "rows": rows}
+            "time_alpha0_s": float(times[0]), "time_alpha0.8_s": float(times[-1]),
+            "ratio_t0_tmin": float(times[0] / times[best]), "u_shape_reproduced": u_shape,
+            "share_alpha0": rows[0]["share_mean"], "share_alpha0.8": rows[-1]["share_mean"], "rows": rows}
 
 
 # ------------------------------------------------------------------------------ fig 4.5
@@ -157,14 +225,16 @@ def fig45(ctx: RunContext) -> dict:
     setup = phantom_setup("gaussian_dimple", sc["n_points"], sc["n_eigs"])
     intervals = [10, 50, 200] if ctx.quick else [1, 5, 10, 20, 50, 100, 200]
     t_end = 200.0 if ctx.quick else 300.0
-    ref = _reference(_config(sc), *setup)
+    dense = gp_basis("gaussian_dimple", sc["n_points"], sc["n_eigs"])
+    ref = _reference(_config(sc), *setup, dense)
     out = {}
     for ii, ui in enumerate(_progress(ctx, intervals, "interval")):
         steps = ui * sc["dt"]
         cfg = _config(sc, alpha=0.6, update_interval=ui, stop_rules=("time",),
                       max_time=math.ceil(t_end / steps) * steps)
-        res = [_one(ctx, f"fig45_u{ui}_r{r}", cfg, setup, (45, ii, r), ref) for r in range(sc["runs"])]
-        out[ui] = {"metric": [r["final_metric"] for r in res], "rmse": [r["final_rmse"] for r in res]}
+        res = [_one(ctx, f"fig45_u{ui}_r{r}", cfg, setup, (45, ii, r), ref, dense) for r in range(sc["runs"])]
+        out[ui] = {"metric": [r["final_metric"] for r in res], "rmse": [r["final_rmse"] for r in res],
+                   "metric_rel": [r["final_metric_rel"] for r in res]}
     plt = pyplot()
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
     for axi, k, lab in [(ax[0], "metric", "ergodic metric"), (ax[1], "rmse", "RMSE [kPa]")]:
@@ -174,69 +244,147 @@ def fig45(ctx: RunContext) -> dict:
         axi.grid(alpha=0.3)
     fig.suptitle(f"Fig. 4.5: update interval (alpha 0.6, {t_end:.0f} s, {sc['runs']} runs each)")
     ctx.save_figure("fig4.5.png", fig)
-    med = {str(u): {"metric_median": float(np.median(out[u]["metric"])),
-                    "rmse_median": float(np.median(out[u]["rmse"]))}
-           for u in intervals}
+    med = {}
+    for u in intervals:
+        mm, _, mlo, mhi = _ci(out[u]["metric"])
+        rm, _, rlo, rhi = _ci(out[u]["rmse"])
+        med[str(u)] = {"metric_median": float(np.median(out[u]["metric"])), "rmse_median": float(np.median(out[u]["rmse"])),
+                       "metric_mean": mm, "metric_ci": [mlo, mhi], "rmse_mean": rm, "rmse_ci": [rlo, rhi]}
     ctx.save_json("fig4.5.json", {"intervals": intervals, "t_end": t_end,
                                   "results": {str(u): out[u] for u in intervals}, "medians": med})
     return {"runs_per_interval": sc["runs"], "t_end_s": t_end, "medians": med}
 
 
 # ------------------------------------------------------------------------------ fig 4.6
-_FIG46_ALPHA = {"hedac": 0.2, "bo": 0.2, "smc_poly": 0.2, "smc_exp": 0.2, "uv_smc": 0.2}
+_FIG46_ALPHAS = (0.0, 0.2, 0.4, 0.6)
+
+
+def _time_to(res: dict, thr: float = 2.0) -> float:
+    r = np.asarray(res["rmse"])
+    return float(np.asarray(res["times"])[np.argmax(r < thr)]) if np.any(r < thr) else float("inf")
 
 
 def fig46(ctx: RunContext) -> dict:
-    """Fig. 4.6: PC-HEDAC vs local BO and SMC baselines (Laplacian poly/exp weights, UV map): RMSE over time."""
+    """Fig. 4.6: PC-HEDAC vs local BO and SMC baselines (Laplacian poly/exp weights, UV map): RMSE
+    over time. Each method's alpha is tuned on its own seeds (the smallest mean RMSE at the end,
+    over ``_FIG46_ALPHAS``) and evaluated on separate seeds; the same full-kernel GP for all."""
     from ..viz.figures import pyplot
 
     sc = _scale(ctx.quick)
     setup = phantom_setup("gaussian_dimple", sc["n_points"], sc["n_eigs"])
+    dense = gp_basis("gaussian_dimple", sc["n_points"], sc["n_eigs"])
     methods = ["hedac", "bo", "smc_poly", "smc_exp", "uv_smc"]
-    ref = _reference(_config(sc), *setup)
-    runs = 3 if ctx.quick else sc["runs"]  # five methods: keep the quick run under two minutes
+    ref = _reference(_config(sc), *setup, dense)
+    runs = 3 if ctx.quick else sc["runs"]
+    tune_runs = 2 if ctx.quick else 5
+    tuned, tuning = {}, {}
+    for im, m in enumerate(_progress(ctx, methods, "tune")):
+        scores = {}
+        for ia, a in enumerate(_FIG46_ALPHAS):
+            cfg = _config(sc, method=m, alpha=a, stop_rules=("time",))
+            res = [_one(ctx, f"fig46tune_{m}_a{a:.1f}_r{r}", cfg, setup, (460, im, ia, r), ref, dense)
+                   for r in range(tune_runs)]
+            scores[a] = float(np.mean([r["final_rmse"] for r in res]))
+        tuned[m] = min(scores, key=scores.get)
+        tuning[m] = scores
     curves, finals, tstops = {}, {}, {}
     for im, m in enumerate(_progress(ctx, methods, "method")):
-        cfg = _config(sc, method=m, alpha=_FIG46_ALPHA[m], stop_rules=("time",))
-        res = [_one(ctx, f"fig46_{m}_r{r}", cfg, setup, (46, im, r), ref) for r in range(runs)]
+        cfg = _config(sc, method=m, alpha=tuned[m], stop_rules=("time",))
+        res = [_one(ctx, f"fig46_{m}_a{tuned[m]:.1f}_r{r}", cfg, setup, (46, im, r), ref, dense) for r in range(runs)]
         T = np.asarray(res[0]["times"])
         R = np.array([r["rmse"] for r in res])
         curves[m] = (T, R)
         finals[m] = [r["final_rmse"] for r in res]
-        tstops[m] = [float(T[np.argmax(np.asarray(r["rmse"]) < 2.0)]) if np.any(np.asarray(r["rmse"]) < 2.0)
-                     else float("inf") for r in res]
+        tstops[m] = [_time_to(r) for r in res]
     plt = pyplot()
     fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
     for m in methods:
         T, R = curves[m]
         mu, sd = R.mean(axis=0), R.std(axis=0)
-        ax[0].plot(T, mu, label=m)
+        ax[0].plot(T, mu, label=f"{m} (alpha {tuned[m]})")
         ax[0].fill_between(T, mu - sd, mu + sd, alpha=0.2)
     ax[0].axhline(2.0, color="k", lw=0.8, ls="--")
     ax[0].set_xlabel("time [s]")
     ax[0].set_ylabel("RMSE [kPa]")
     ax[0].set_yscale("log")
-    ax[0].legend()
+    ax[0].legend(fontsize=8)
     ax[0].grid(alpha=0.3)
     ax[1].boxplot([finals[m] for m in methods], tick_labels=methods)
     ax[1].set_ylabel("final RMSE [kPa] (400 s)")
     ax[1].grid(alpha=0.3)
-    fig.suptitle(f"Fig. 4.6: methods ({runs} runs each, {'quick' if ctx.quick else 'full'} scale)")
+    fig.suptitle(f"Fig. 4.6: methods ({runs} evaluation runs each, alpha tuned on {tune_runs} other seeds)")
     ctx.save_figure("fig4.6.png", fig)
-    summary = {m: {"final_rmse_mean": float(np.mean(finals[m])), "final_rmse_std": float(np.std(finals[m])),
-                   "time_to_2kPa_median_s": float(np.median(tstops[m]))} for m in methods}
-    lines = ["| method | alpha | final RMSE [kPa] | median time to RMSE < 2 kPa [s] |", "|---|---|---|---|"]
+    summary = {}
     for m in methods:
-        s = summary[m]
-        lines.append(f"| {m} | {_FIG46_ALPHA[m]} | {s['final_rmse_mean']:.2f} ± {s['final_rmse_std']:.2f} | "
-                     f"{s['time_to_2kPa_median_s']:.0f} |")
+        fm, fs, flo, fhi = _ci(finals[m])
+        summary[m] = {"alpha": tuned[m], "tuning_final_rmse": tuning[m], "final_rmse_mean": fm, "final_rmse_std": fs,
+                      "final_rmse_ci": [flo, fhi], "time_to_2kPa_median_s": float(np.median(tstops[m]))}
+    lines = ["| method | alpha (tuned) | final RMSE [kPa] (95% CI) | median time to RMSE < 2 kPa [s] |",
+             "|---|---|---|---|"]
+    for m in methods:
+        s_ = summary[m]
+        lines.append(f"| {m} | {s_['alpha']} | {s_['final_rmse_mean']:.2f} ± {s_['final_rmse_std']:.2f} "
+                     f"({s_['final_rmse_ci'][0]:.2f}-{s_['final_rmse_ci'][1]:.2f}) | {s_['time_to_2kPa_median_s']:.0f} |")
     ctx.save_text("fig4.6.md", "\n".join(lines) + "\n")
     ctx.save_json("fig4.6.json", summary)
     best = min(methods, key=lambda m: summary[m]["final_rmse_mean"])
-    return {"runs_per_method": runs, "best_method": best, "methods": summary}
+    return {"runs_per_method": runs, "tuning_runs": tune_runs, "best_method": best, "methods": summary}
 
 
-EXPERIMENTS = {"table4.1": table41, "fig4.5": fig45, "fig4.6": fig46}
+# ------------------------------------------------------------------------------ table 4.2
+_THESIS_42 = {"hemisphere": ("1.07 ± 0.17", "370 ± 23"), "gaussian_dimple": ("2.26 ± 0.38", "186 ± 42")}
+
+
+def table42(ctx: RunContext) -> dict:
+    """Table 4.2 (simulated): leave-one-out reconstruction RMSE (Eq. 4.33-4.34) and stopping time
+    on both phantoms.
+
+    Each run explores (alpha 0.6, the thesis's choice) well beyond convergence, to
+    ``t_f = 2 x 400 s``; the plateau time ``t_stop`` is the first update at which the plateau
+    rule (20 s, 1e-3, 0.3 on the relative metric, see :mod:`heatfields.estimation.explore`)
+    holds. The reference of run ``k`` is the mean of the other runs' final maps (Eq. 4.33), and
+    ``RMSE_k`` compares run ``k``'s map at ``t_stop`` (its final map when the rule never held)
+    with it (Eq. 4.34). The RMSE against the simulated ground truth is reported beside it.
+    """
+    from ..estimation.explore import leave_one_out_rmse
+
+    sc = _scale(ctx.quick)
+    runs = 4 if ctx.quick else 8
+    t_f = 400.0 if ctx.quick else 800.0
+    out, lines = {}, ["| phantom | LOO RMSE [kPa] | thesis RMSE_el [kPa] | t_stop [s] | thesis t_stop [s] | "
+                      "plateau reached | RMSE vs truth at t_stop [kPa] |", "|---|---|---|---|---|---|---|"]
+    for ip, kind in enumerate(["hemisphere", "gaussian_dimple"]):
+        setup = phantom_setup(kind, sc["n_points"], sc["n_eigs"])
+        cloud, truth, _ = setup
+        dense = gp_basis(kind, sc["n_points"], sc["n_eigs"])
+        cfg = _config(sc, alpha=0.6, stop_rules=("time",), max_time=t_f, reference="truth")
+        res = [_one(ctx, f"table42_{kind}_r{r}", cfg, setup, (42, ip, r), truth, dense, maps=True) for r in range(runs)]
+        F = np.array([r["final_map"] for r in res])
+        S = np.array([r["stop_map"] for r in res])
+        loo = leave_one_out_rmse(F, S)
+        pt = [_finite(r["plateau_time"]) for r in res]  # a cached NaN reads back as None
+        tstop = np.array([t_f if math.isnan(v) else v for v in pt])
+        reached = float(np.mean([not math.isnan(v) for v in pt]))
+        err_truth = np.sqrt(np.mean((S - truth[None, :]) ** 2, axis=1))
+        lm, ls, llo, lhi = _ci(loo)
+        tm, ts, tlo, thi = _ci(tstop)
+        out[kind] = {"loo_rmse": loo.tolist(), "loo_mean": lm, "loo_std": ls, "loo_ci": [llo, lhi],
+                     "t_stop": tstop.tolist(), "t_stop_mean": tm, "t_stop_std": ts, "t_stop_ci": [tlo, thi],
+                     "plateau_reached": reached, "rmse_truth_mean": float(err_truth.mean()), "runs": runs,
+                     "baseline_kPa": float(truth.min()), "relative_error": lm / float(truth.min())}
+        th = _THESIS_42[kind]
+        lines.append(f"| {kind} | {lm:.2f} ± {ls:.2f} ({llo:.2f}-{lhi:.2f}) | {th[0]} | {tm:.0f} ± {ts:.0f} | {th[1]} | "
+                     f"{reached:.0%} | {err_truth.mean():.2f} |")
+    lines.append("")
+    lines.append(f"{runs} simulated runs per phantom ({'quick' if ctx.quick else 'full'} scale), explored to "
+                 f"{t_f:.0f} s; t_stop = first plateau time ({t_f:.0f} s where it never held). The thesis's numbers "
+                 "are from 8 real palpations per silicone phantom.")
+    ctx.save_text("table4.2.md", "\n".join(lines) + "\n")
+    ctx.save_json("table4.2.json", out)
+    return out
+
+
+EXPERIMENTS = {"table4.1": table41, "fig4.5": fig45, "fig4.6": fig46, "table4.2": table42}
 
 
 # ------------------------------------------------------------------------------ sweep (Table 4.1)
@@ -259,14 +407,16 @@ def sweep_table41(params: dict, seed: int) -> dict:
         raise ValueError(f"scale must be 'quick' or 'full', got {params['scale']!r}")
     sc = _scale(params["scale"] == "quick")
     cloud, truth, basis = phantom_setup("gaussian_dimple", sc["n_points"], sc["n_eigs"])
+    dense = gp_basis("gaussian_dimple", sc["n_points"], sc["n_eigs"])
     if params["scale"] not in _SWEEP_REFERENCE:  # once per worker process, like table41 does once
-        _SWEEP_REFERENCE[params["scale"]] = _reference(_config(sc), cloud, truth, basis)
+        _SWEEP_REFERENCE[params["scale"]] = _reference(_config(sc), cloud, truth, basis, dense)
     rng = np.random.default_rng(np.random.SeedSequence([0, 41, TABLE41_ALPHAS.index(alpha), int(seed)]))
-    r = explore(cloud, truth, _config(sc, alpha=alpha), basis=basis, rng=rng, reference=_SWEEP_REFERENCE[params["scale"]])
+    r = explore(cloud, truth, _config(sc, alpha=alpha), basis=basis, rng=rng, reference=_SWEEP_REFERENCE[params["scale"]],
+                gp_basis=dense)
     s = r.summary()
     return {"final_metric": s["final_metric"], "final_rmse": s["final_rmse"], "t_stop": s["t_stop"],
             "converged": s["stop_reason"] == "rmse", "final_rmse_truth": s["final_rmse_truth"],
-            "n_samples": s["n_samples"]}
+            "share_high": s["share_high"], "n_samples": s["n_samples"]}
 
 
 def _sweep_table41_figure(rows, records, out_dir):
@@ -311,11 +461,11 @@ SWEEPS = {
         task=sweep_table41,
         grid={"alpha": list(TABLE41_ALPHAS)},
         seeds=tuple(range(_scale(False)["runs"])),
-        metrics=("final_metric", "final_rmse", "t_stop", "converged"),
+        metrics=("final_metric", "final_rmse", "t_stop", "converged", "share_high"),
         fixed={"scale": "full"},
         quick={"seeds": tuple(range(_scale(True)["runs"])), "fixed": {"scale": "quick"}},
         thesis=tuple({"alpha": a, "final_metric": e, "final_rmse": r, "t_stop": t} for a, e, r, t in _THESIS_41),
         figure=_sweep_table41_figure,
-        doc="alpha sweep of the tactile exploration, 50 runs x 9 alphas (Table 4.1)",
+        doc="alpha sweep of the tactile exploration, 30 runs x 9 alphas (Table 4.1)",
     ),
 }
