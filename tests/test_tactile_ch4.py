@@ -154,3 +154,44 @@ def test_leave_one_out_rmse_of_explorations_against_a_dense_reference(dimple):
     # the consensus of the other runs is at least as close as each run to the dense map, and
     # the LOO error is within a factor of the dense-reference error
     assert np.all(loo < 2.5 * dense.max()) and np.median(loo) > 0.3 * np.median(dense)
+
+
+def test_explore_command_on_a_user_cloud(tmp_path, capsys):
+    """``heatfields explore --cloud FILE``: a .npy stiffness map and a colour channel."""
+    from heatfields.cli import main
+    from heatfields.geometry import PointCloud, save
+
+    rng = np.random.default_rng(0)
+    g = np.linspace(-0.03, 0.03, 16)
+    x, y = (a.ravel() + rng.uniform(-5e-4, 5e-4, 256) for a in np.meshgrid(g, g))
+    P = np.c_[x, y, 5.0 * (x**2 + y**2)]
+    stiff = 30.0 + 20.0 * (np.hypot(x - 0.01, y) < 0.008)
+    np.save(tmp_path / "cloud.npy", P)
+    np.save(tmp_path / "stiff.npy", stiff)
+    out = tmp_path / "run"
+    rc = main(["explore", "--cloud", str(tmp_path / "cloud.npy"), "--stiffness", str(tmp_path / "stiff.npy"),
+               "--max-time", "30", "--rmse", "0", "--eigs", "40", "--out", str(out)])
+    assert rc == 0
+    err = capsys.readouterr().err
+    assert "building the Laplacian basis" in err and "exploring" in err and "stopped by" in err
+    import json
+
+    s = json.loads((out / "summary.json").read_text())
+    assert s["n_points"] == 256 and s["gp_kernel"] == "full" and s["t_stop"] == pytest.approx(30.0)
+    est = np.load(out / "result.npz")["estimate"]
+    assert est.shape == (256,) and np.all(np.isfinite(est))
+    # a colour channel mapped onto a range gives the same map
+    colors = np.zeros((256, 3))
+    colors[:, 1] = (stiff - 30.0) / 20.0
+    save(tmp_path / "cloud.ply", PointCloud(P, colors=colors))
+    rc = main(["explore", "--cloud", str(tmp_path / "cloud.ply"), "--stiffness", "green", "--stiffness-range", "30,50",
+               "--max-time", "10", "--eigs", "40", "--out", str(tmp_path / "run2")])
+    assert rc == 0
+    np.testing.assert_allclose(np.load(tmp_path / "run2" / "result.npz")["truth"], stiff, atol=1e-2)
+    # mistakes are clear errors
+    from heatfields.commands.explore import stiffness_from_cloud
+
+    with pytest.raises(InputError, match="stiffness-range"):
+        stiffness_from_cloud(PointCloud(P, colors=colors), "green")
+    with pytest.raises(InputError, match="256 points"):
+        stiffness_from_cloud(PointCloud(P), np.zeros(10))

@@ -1,4 +1,10 @@
-"""``heatfields explore --phantom hemisphere|dimple``: simulated tactile palpation with a heat-kernel GP.
+"""``heatfields explore --phantom hemisphere|dimple`` or ``--cloud FILE --stiffness MAP``: simulated tactile palpation with a heat-kernel GP.
+
+``--cloud FILE`` explores a scan of your own (any format of ``heatfields.geometry.load``) with a
+stiffness map given either as a ``.npy`` file of ``N`` values [kPa] (``--stiffness map.npy``)
+or as a colour channel of the cloud (``--stiffness red|green|blue``, the channel's 0-1 value
+mapped linearly onto ``--stiffness-range LO,HI`` [kPa]). Progress goes to stderr while the
+basis is built and while exploring.
 
 Builds the procedural phantom (Sec. 4.4.2: a hemisphere with three spherical inclusions, or
 the Gaussian-dimple plate with a flat stiff inclusion, a spherical one and a small U-shaped
@@ -13,6 +19,7 @@ the RMSE threshold, the time budget or the ergodic-metric plateau stops it. Writ
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +35,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("explore", help="simulated tactile exploration of a stiffness phantom (GP + ergodic control)",
                        description=__doc__.split("\n\n")[0])
     p.add_argument("--phantom", choices=["hemisphere", "dimple"], default="dimple", help="phantom (default dimple)")
+    p.add_argument("--cloud", type=Path, default=None, help="explore this point-cloud file instead of a phantom")
+    p.add_argument("--stiffness", default=None,
+                   help="with --cloud: a .npy of N stiffness values [kPa], or a colour channel red|green|blue")
+    p.add_argument("--stiffness-range", default=None,
+                   help="with a colour channel: LO,HI [kPa] that channel values 0 and 1 map to")
+    p.add_argument("--gp-kernel", choices=["auto", "full", "truncated"], default="auto",
+                   help="GP kernel: all eigenpairs (full, O(N^3) once) or --eigs of them; auto: full up to 4000 points")
     p.add_argument("--method", choices=list(METHODS), default="hedac", help="controller (default hedac)")
     p.add_argument("--alpha", type=float, default=0.6, help="exploitation weight of Eq. 4.31 (default 0.6)")
     p.add_argument("--points", type=int, default=1500, help="phantom cloud size (default 1500)")
@@ -45,11 +59,25 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args) -> int:
+    if args.cloud is not None:
+        s = run_explore_cloud(args.cloud, args.stiffness, stiffness_range=args.stiffness_range, method=args.method,
+                              alpha=args.alpha, n_eigs=args.eigs, lengthscale=args.lengthscale, noise_std=args.noise,
+                              max_time=args.max_time, rmse_threshold=args.rmse, update_interval=args.interval,
+                              stop_rules=tuple(x.strip() for x in args.stop.split(",") if x.strip()), seed=args.seed,
+                              out_dir=args.out, gp_kernel=args.gp_kernel)
+        print(f"{s['cloud']} / {s['method']}: stopped by {s['stop_reason']} at {s['t_stop']:.0f} s, "
+              f"RMSE {s['final_rmse']:.2f} (vs the map {s['final_rmse_truth']:.2f}), {s['n_samples']} samples; "
+              f"wrote {args.out}")
+        return 0
+    if args.stiffness is not None or args.stiffness_range is not None:
+        from ..errors import InputError
+
+        raise InputError("--stiffness and --stiffness-range need --cloud FILE")
     s = run_explore(args.phantom, method=args.method, alpha=args.alpha, n_points=args.points, n_eigs=args.eigs,
                     lengthscale=args.lengthscale, noise_std=args.noise, max_time=args.max_time,
                     rmse_threshold=args.rmse, update_interval=args.interval,
                     stop_rules=tuple(x.strip() for x in args.stop.split(",") if x.strip()), seed=args.seed,
-                    out_dir=args.out)
+                    out_dir=args.out, gp_kernel=args.gp_kernel)
     print(f"{s['phantom']} / {s['method']}: stopped by {s['stop_reason']} at {s['t_stop']:.0f} s, "
           f"RMSE {s['final_rmse']:.2f} kPa (vs raw map {s['final_rmse_truth']:.2f}), {s['n_samples']} samples; "
           f"wrote {args.out}")
@@ -59,30 +87,135 @@ def _run(args) -> int:
 def run_explore(phantom: str = "dimple", *, method: str = "hedac", alpha: float = 0.6, n_points: int = 1500,
                 n_eigs: int = 300, lengthscale: float | None = None, noise_std: float = 1.0, max_time: float = 400.0,
                 rmse_threshold: float = 2.0, update_interval: int = 50, stop_rules=("rmse", "time"), seed: int = 0,
-                out_dir="heatfields-out/explore", dt: float = 0.1) -> dict:
+                out_dir="heatfields-out/explore", dt: float = 0.1, gp_kernel: str = "auto") -> dict:
     """Run the ``explore`` command's work and return its summary (see the module docstring)."""
+    from .._validation import check_int
+    from ..experiments.tactile import phantom_setup
+
+    kind = "gaussian_dimple" if phantom in ("dimple", "gaussian_dimple") else phantom
+    _say(f"building the {kind} phantom and its Laplacian basis ({n_points} points, {n_eigs} eigenpairs)")
+    cloud, truth, basis = phantom_setup(kind, check_int(n_points, "points", minimum=50),
+                                        check_int(n_eigs, "eigs", minimum=2))
+    return _explore_and_write(cloud, truth, basis, {"phantom": kind}, kind, method=method, alpha=alpha,
+                              lengthscale=lengthscale, noise_std=noise_std, max_time=max_time,
+                              rmse_threshold=rmse_threshold, update_interval=update_interval, stop_rules=stop_rules,
+                              seed=seed, out_dir=out_dir, dt=dt, gp_kernel=gp_kernel)
+
+
+def _say(msg: str) -> None:
+    import sys
+
+    print(f"[explore] {msg}", file=sys.stderr, flush=True)
+
+
+def stiffness_from_cloud(cloud, stiffness, stiffness_range=None) -> np.ndarray:
+    """``(N,)`` stiffness [kPa] of ``cloud`` from a ``.npy`` path / array, or a colour channel
+    ("red", "green", "blue") mapped linearly from [0, 1] onto ``stiffness_range = (lo, hi)``."""
+    from .._validation import as_finite_array
+    from ..errors import InputError
+
+    N = cloud.n_points
+    channels = {"red": 0, "green": 1, "blue": 2}
+    if isinstance(stiffness, str) and stiffness.lower() in channels:
+        if cloud.colors is None:
+            raise InputError(f"--stiffness {stiffness}: the cloud file has no colours; give a .npy map instead")
+        if stiffness_range is None:
+            raise InputError("a colour-channel stiffness needs --stiffness-range LO,HI [kPa] (channel 0 -> LO, 1 -> HI)")
+        if isinstance(stiffness_range, str):
+            try:
+                lo, hi = (float(x) for x in stiffness_range.split(","))
+            except ValueError as exc:
+                raise InputError(f"--stiffness-range must be LO,HI, got {stiffness_range!r}") from exc
+        else:
+            lo, hi = (float(x) for x in stiffness_range)
+        if not hi > lo:
+            raise InputError(f"--stiffness-range needs HI > LO, got {lo}, {hi}")
+        c = np.asarray(cloud.colors, dtype=float)[:, channels[stiffness.lower()]]
+        return lo + (hi - lo) * np.clip(c, 0.0, 1.0)
+    if stiffness is None:
+        raise InputError("--cloud needs --stiffness: a .npy of N values [kPa] or a colour channel red|green|blue")
+    if isinstance(stiffness, (str, Path)):
+        path = Path(stiffness)
+        if path.suffix != ".npy":
+            raise InputError(f"--stiffness must be a .npy file or red|green|blue, got {str(stiffness)!r}")
+        if not path.exists():
+            raise InputError(f"stiffness map {path} does not exist")
+        stiffness = np.load(path)
+    q = as_finite_array(stiffness, "stiffness").ravel()
+    if q.size != N:
+        raise InputError(f"the stiffness map has {q.size} values but the cloud {N} points (one per point, same order)")
+    return q
+
+
+def run_explore_cloud(cloud_path, stiffness, *, stiffness_range=None, method: str = "hedac", alpha: float = 0.6,
+                      n_eigs: int = 300, lengthscale: float | None = None, noise_std: float = 1.0,
+                      max_time: float = 400.0, rmse_threshold: float = 2.0, update_interval: int = 50,
+                      stop_rules=("rmse", "time"), seed: int = 0, out_dir="heatfields-out/explore", dt: float = 0.1,
+                      gp_kernel: str = "auto") -> dict:
+    """``explore --cloud FILE --stiffness MAP``: the same simulated palpation on a user's scan."""
+    import warnings
+
+    from .._validation import check_int
+    from ..diffusion.spectral import SpectralBasis
+    from ..geometry import load
+    from ..operators import laplacian
+
+    path = Path(cloud_path)
+    _say(f"reading {path}")
+    cloud = load(path)
+    if cloud.__class__.__name__ == "Mesh":
+        cloud = load(path, as_cloud=True)
+    truth = stiffness_from_cloud(cloud, stiffness, stiffness_range)
+    k = min(check_int(n_eigs, "eigs", minimum=2), cloud.n_points - 2)
+    _say(f"building the Laplacian basis ({cloud.n_points} points, {k} eigenpairs)")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        basis = SpectralBasis(laplacian(cloud), k)
+    return _explore_and_write(cloud, truth, basis, {"cloud": str(path)}, path.name, method=method, alpha=alpha,
+                              lengthscale=lengthscale, noise_std=noise_std, max_time=max_time,
+                              rmse_threshold=rmse_threshold, update_interval=update_interval, stop_rules=stop_rules,
+                              seed=seed, out_dir=out_dir, dt=dt, gp_kernel=gp_kernel)
+
+
+def _explore_and_write(cloud, truth, basis, head: dict, label: str, *, method, alpha, lengthscale, noise_std, max_time,
+                       rmse_threshold, update_interval, stop_rules, seed, out_dir, dt, gp_kernel) -> dict:
     import time
 
     from .._io import save_figure, save_npz, write_json
-    from .._validation import check_int
+    from ..errors import InputError
     from ..estimation.explore import ExplorationConfig, explore
-    from ..estimation.gp import HeatKernelGP
-    from ..experiments.tactile import phantom_setup
+    from ..estimation.gp import DenseBasis, HeatKernelGP
+    from ..operators import laplacian
     from ..viz.figures import pyplot
     from ..viz.html import SceneView, write_viewer
 
     t0 = time.perf_counter()
-    kind = "gaussian_dimple" if phantom in ("dimple", "gaussian_dimple") else phantom
-    cloud, truth, basis = phantom_setup(kind, check_int(n_points, "points", minimum=50),
-                                        check_int(n_eigs, "eigs", minimum=2))
+    if gp_kernel not in ("auto", "full", "truncated"):
+        raise InputError(f"gp_kernel must be 'auto', 'full' or 'truncated', got {gp_kernel!r}")
+    kern = ("full" if cloud.n_points <= 4000 else "truncated") if gp_kernel == "auto" else gp_kernel
     if lengthscale is None:
-        # Table A.2's 5 mm when the truncated kernel resolves it (highest mode weight < 1e-3), else 1 cm
-        w = np.exp(-0.5 * 0.005**2 * float(basis.eigenvalues[-1]))
-        lengthscale = 0.005 if w < 1e-3 else 0.01
+        if kern == "full":  # Table A.2's 5 mm, but at least two point spacings
+            lengthscale = max(0.005, 2.0 * float(cloud.h))
+        else:  # 5 mm when the truncated kernel resolves it (highest mode weight < 1e-3), else 1 cm
+            w = np.exp(-0.5 * 0.005**2 * float(basis.eigenvalues[-1]))
+            lengthscale = 0.005 if w < 1e-3 else 0.01
+    dense = None
+    if kern == "full":
+        _say(f"building the full heat-kernel GP basis ({cloud.n_points} eigenpairs, dense)")
+        dense = DenseBasis(laplacian(cloud))
     cfg = ExplorationConfig(method=method, alpha=alpha, lengthscale=lengthscale, noise_std=noise_std,
                             max_time=max_time, rmse_threshold=rmse_threshold, update_interval=update_interval,
-                            stop_rules=tuple(stop_rules), n_eigs=basis.k, dt=dt)
-    res = explore(cloud, truth, cfg, basis=basis, rng=seed)
+                            stop_rules=tuple(stop_rules), n_eigs=basis.k, dt=dt, gp_kernel=kern)
+    marks = {"next": 0.1}
+
+    def report(t, err):
+        if t >= marks["next"] * max_time - 1e-9:
+            _say(f"t = {t:.0f} / {max_time:.0f} s, RMSE {err:.2f}")
+            marks["next"] = math.floor(t / max_time * 10 + 1) / 10
+
+    _say(f"exploring ({method}, alpha {alpha}, up to {max_time:.0f} s)")
+    res = explore(cloud, truth, cfg, basis=basis, rng=seed, gp_basis=dense, on_update=report)
+    _say(f"stopped by {res.stop_reason} at {res.t_stop:.0f} s")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     plt = pyplot()
@@ -114,12 +247,12 @@ def run_explore(phantom: str = "dimple", *, method: str = "hedac", alpha: float 
              SceneView(name="GP estimate [kPa] and trajectory", points=P, color=res.estimate,
                        trajectories=[("agent", res.trajectory[:: max(1, res.trajectory.shape[0] // 4000)])],
                        info=res.summary())]
-    write_viewer(out / "view.html", views, title=f"heatfields explore: {kind}")
+    write_viewer(out / "view.html", views, title=f"heatfields explore: {label}")
     save_npz(out / "result.npz", times=res.times, rmse=res.rmse, rmse_truth=res.rmse_truth, metric=res.metric,
              estimate=res.estimate, variance=res.variance, truth=truth, trajectory=res.trajectory, samples=res.samples)
     gp_trunc = HeatKernelGP(basis, lengthscale=lengthscale, form="lowrank").truncation
-    summary = {"phantom": kind, "method": method, "alpha": alpha, "n_points": cloud.n_points, "n_eigs": basis.k,
-               "lengthscale": lengthscale, "kernel_truncation": gp_trunc, "noise_std": noise_std, **res.summary(),
+    summary = {**head, "method": method, "alpha": alpha, "n_points": cloud.n_points, "n_eigs": basis.k,
+               "lengthscale": lengthscale, "gp_kernel": kern, "kernel_truncation": gp_trunc if kern == "truncated" else 0.0, "noise_std": noise_std, **res.summary(),
                "wall_time_s": time.perf_counter() - t0,
                "files": ["view.html", "progress.png", "maps.png", "result.npz", "summary.json"]}
     write_json(out / "summary.json", summary)

@@ -331,7 +331,7 @@ def leave_one_out_rmse(final_maps, maps=None) -> np.ndarray:
 
 def explore(cloud, truth, config: ExplorationConfig | None = None, *, basis=None, rng=None, start=None,
             gp: HeatKernelGP | None = None, reference=None, gp_basis=None,
-            record_maps: bool = False) -> ExplorationResult:
+            record_maps: bool = False, on_update=None) -> ExplorationResult:
     """Simulate closed-loop tactile exploration of ``truth`` on ``cloud`` (module docstring).
 
     Args:
@@ -351,6 +351,8 @@ def explore(cloud, truth, config: ExplorationConfig | None = None, *, basis=None
             ``gp_kernel="full"`` (computed, ``O(N^3)``, when None).
         record_maps: keep the posterior mean of every update (``result.maps``; for the
             leave-one-out error at the stopping time, Eq. 4.34).
+        on_update: optional ``on_update(time [s], rmse [kPa])`` called after every GP update
+            (progress reporting).
     """
     from ..diffusion.spectral import SpectralBasis
     from ..ergodic.surface import coverage_ergodicity
@@ -429,6 +431,8 @@ def explore(cloud, truth, config: ExplorationConfig | None = None, *, basis=None
         ns.append(gp.n_samples)
         if record_maps:
             maps.append(mu)
+        if on_update is not None:
+            on_update(t, errs[-1])
         if math.isnan(t_plateau) and t >= cfg.plateau_window - 1e-9:
             tt = np.asarray(times)
             win = np.asarray(rels)[tt >= t - cfg.plateau_window - 1e-9]
