@@ -195,3 +195,26 @@ def test_explore_command_on_a_user_cloud(tmp_path, capsys):
         stiffness_from_cloud(PointCloud(P, colors=colors), "green")
     with pytest.raises(InputError, match="256 points"):
         stiffness_from_cloud(PointCloud(P), np.zeros(10))
+
+
+def test_bench_strongest_naive_baseline_has_the_same_dynamics():
+    """The ``strongest_naive`` bench baseline (full projection every step via ``resync``) runs
+    exactly PC-HEDAC's dynamics: same path and coverage up to round-off."""
+    from heatfields.bench.tactile import _blas_limits
+    from heatfields.ergodic import SurfaceErgodicController
+
+    pc = shapes.hemisphere(800, rng=0)
+    P = np.asarray(pc.points)
+    q = (P[:, 0] > 0.02).astype(float) + 0.05
+    a = SurfaceErgodicController(pc, q, n_eigs=40, start=0)
+    b = SurfaceErgodicController(pc, q, basis=a.basis, footprint_sigma=a.footprint_sigma, start=0)
+    ra = a.run(80)
+    pos = []
+    for _ in range(80):
+        b.resync()
+        pos.append(b.run(1).positions[0])
+    np.testing.assert_allclose(np.array(pos), ra.positions, atol=1e-9)
+    np.testing.assert_allclose(b.coverage, a.coverage, atol=1e-9)
+    limits, threads = _blas_limits()
+    with limits:
+        assert threads() == 1

@@ -6,6 +6,13 @@ Records (all baselines measured in this process):
   (one compiled loop over 500-step runs, median of repeats) against the *naive* step, the same
   compiled dynamics with the full ``Phi (exp(-lam tau) * Phi^T M s)`` every step
   (``higher_is_better``: ratio = ours / naive).
+* ``pc_hedac_steps_per_s_vs_strongest_naive[<cloud>]``: the same rate against the strongest
+  naive variant, ``strongest_naive``: the full projection ``c = Phi^T M s`` recomputed every
+  step (the controller's public ``resync()``) but the field reconstructed only at the ``K``
+  points the gradient fit uses (the compiled step). This ratio is the algorithmic gain of the
+  incremental projection alone; it includes one Python call per step on the baseline's side.
+* ``naive_full_cloud_steps_per_s[<cloud>]``, ``strongest_naive_steps_per_s[<cloud>]``: the two
+  baselines' own rates, recorded under their names.
 * ``pc_hedac_python_step_per_s[<cloud>]``: the same, one ``step()`` Python call per step.
 * ``pc_hedac_numpy_reference_steps_per_s[<cloud>]``: the pure-numpy reference step (k-d tree,
   ``lstsq``, full diffusion), for comparison with interpreted implementations.
@@ -14,6 +21,15 @@ Records (all baselines measured in this process):
 * ``gp_batch_update_50_onto_500[<form>]``: seconds to add 50 samples to a heat-kernel GP that
   holds 500, posterior mean and variance refreshed on all ~6k points, against a dense refit
   from scratch (Cholesky of the 550 x 550 Gram matrix and the posterior on all points).
+
+* ``blas_threads``: the BLAS/OpenMP threads the suite ran with. The suite pins them to 1
+  through ``threadpoolctl`` when it is installed (dense baselines change by 4x with the thread
+  count on an oversubscribed machine); the record names carry ``blas=<n>``.
+
+Not here: a transcription of the authors' notebook loop (a ``notebook`` record). The notebook
+is not part of this repository; ``../shared/SPEC.md`` gives its measured numbers (275 steps/s
+and eps_l2 0.505 +- 0.052 on the 6,228-point plate, 200 eigenpairs, 500 steps), which the
+``pc_hedac_metric_500`` record can be read against, but they are not a same-run baseline.
 
 Clouds: ``plate_shapes.ply`` (7,876 points, 200 eigenpairs) and ``bun270_X.ply`` voxel-
 sub-sampled to about 8k points (largest connected piece), both from ``data_dir``; a procedural
@@ -70,7 +86,20 @@ def _median_rate(ctrl, n_steps: int, repeats: int) -> float:
     return float(np.median(rates))
 
 
-def _hedac_records(name, pc, q, n_eigs, quick) -> list[BenchRecord]:
+def _strongest_naive_rate(ctrl, n_steps: int, repeats: int) -> float:
+    """Steps/s with the full projection every step (``resync``) and the local reconstruction."""
+    rates = []
+    for _ in range(repeats):
+        ctrl.reset()
+        t0 = time.perf_counter()
+        for _ in range(n_steps):
+            ctrl.resync()
+            ctrl.run(1)
+        rates.append(n_steps / (time.perf_counter() - t0))
+    return float(np.median(rates))
+
+
+def _hedac_records(name, pc, q, n_eigs, quick, blas: str = "blas=?") -> list[BenchRecord]:
     from ..diffusion.spectral import SpectralBasis
     from ..ergodic.surface import SurfaceErgodicController
 
@@ -87,6 +116,9 @@ def _hedac_records(name, pc, q, n_eigs, quick) -> list[BenchRecord]:
     reps = 3 if quick else 7
     rate_ours = _median_rate(ours, n500, reps)
     rate_naive = _median_rate(naive, n500, 1 if quick else 3)
+    strongest = SurfaceErgodicController(pc, q, basis=basis, footprint_sigma=ours.footprint_sigma)
+    strongest.run(5)
+    rate_strong = _strongest_naive_rate(strongest, 100 if quick else n500, 1 if quick else 3)
     ref.reset()
     n_ref = 20 if quick else 100
     rate_ref = n_ref / ref.run(n_ref).wall_time
@@ -102,10 +134,21 @@ def _hedac_records(name, pc, q, n_eigs, quick) -> list[BenchRecord]:
     naive.reset()
     naive.run(n500)
     m_ours, m_naive = ours.metric(), naive.metric()
-    tag = f"[{name}, {n_eigs} eigs, K={ours.agent.K}, K_f={ours.footprint_neighbors}]"
+    strongest.reset()
+    for _ in range(n500):
+        strongest.resync()
+        strongest.run(1)
+    m_strong = strongest.metric()
+    tag = f"[{name}, {n_eigs} eigs, K={ours.agent.K}, K_f={ours.footprint_neighbors}, {blas}]"
     return [
         BenchRecord(SUITE, f"pc_hedac_steps_per_s{tag}", N, rate_ours, "steps/s", baseline=rate_naive,
                     higher_is_better=True),
+        BenchRecord(SUITE, f"pc_hedac_steps_per_s_vs_strongest_naive{tag}", N, rate_ours, "steps/s",
+                    baseline=rate_strong, higher_is_better=True),
+        BenchRecord(SUITE, f"naive_full_cloud_steps_per_s{tag}", N, rate_naive, "steps/s"),
+        BenchRecord(SUITE, f"strongest_naive_steps_per_s{tag}", N, rate_strong, "steps/s"),
+        BenchRecord(SUITE, f"strongest_naive_metric_500{tag}", N, m_strong, "eps (Eq. 3.14)", baseline=m_ours,
+                    higher_is_better=False),
         BenchRecord(SUITE, f"pc_hedac_python_step_per_s{tag}", N, rate_py, "steps/s", baseline=rate_naive,
                     higher_is_better=True),
         BenchRecord(SUITE, f"pc_hedac_numpy_reference_steps_per_s{tag}", N, rate_ref, "steps/s"),
@@ -153,10 +196,26 @@ def _gp_records(quick: bool) -> list[BenchRecord]:
     return out
 
 
+def _blas_limits():
+    """``(context, threads)``: one BLAS/OpenMP thread through threadpoolctl when installed."""
+    from contextlib import nullcontext
+
+    try:
+        from threadpoolctl import threadpool_info, threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl ships with the test and sweep extras
+        return nullcontext(), lambda: -1
+    return threadpool_limits(limits=1), lambda: max((d.get("num_threads", 1) for d in threadpool_info()), default=1)
+
+
 def run(quick: bool = False, data_dir: Path | None = None) -> list[BenchRecord]:
     records: list[BenchRecord] = []
     n_eigs = 200
-    for name, pc, q in _clouds(data_dir, quick):
-        records += _hedac_records(name, pc, q, n_eigs if not quick else 100, quick)
-    records += _gp_records(quick)
+    limits, threads = _blas_limits()
+    with limits:
+        n_thr = threads()
+        blas = f"blas={n_thr}" if n_thr > 0 else "blas=unpinned"
+        for name, pc, q in _clouds(data_dir, quick):
+            records += _hedac_records(name, pc, q, n_eigs if not quick else 100, quick, blas)
+        records += _gp_records(quick)
+    records.append(BenchRecord(SUITE, "blas_threads", 0, float(n_thr), "threads"))
     return records
