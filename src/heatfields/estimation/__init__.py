@@ -15,7 +15,14 @@ from .explore import (
     leave_one_out_rmse,
     make_controller,
 )
-from .gp import DenseBasis, HeatKernelGP, expected_information_density, heat_kernel_features, kernel_truncation_error, rmse
+from .gp import (
+    DenseBasis,
+    HeatKernelGP,
+    expected_information_density,
+    heat_kernel_features,
+    kernel_truncation_error,
+    rmse,
+)
 
 __all__ = [
     "HeatKernelGP",
