@@ -105,6 +105,13 @@ def test_explore_command_quick(tmp_path):
 
     s = run_explore("dimple", n_points=400, n_eigs=80, max_time=60.0, dt=0.2, out_dir=tmp_path)
     assert s["phantom"] == "gaussian_dimple" and s["t_stop"] <= 60.0 + 1e-9
-    assert s["lengthscale"] == 0.01  # 5 mm is not resolved by 80 eigenpairs: the coarser scale
+    # the full-kernel GP (default up to 4000 points): Table A.2's 5 mm, but at least two spacings
+    from heatfields.experiments.tactile import phantom_setup
+
+    h = float(phantom_setup("gaussian_dimple", 400, 80)[0].h)
+    assert s["gp_kernel"] == "full" and s["lengthscale"] == pytest.approx(max(0.005, 2 * h))
+    t = run_explore("dimple", n_points=400, n_eigs=80, max_time=20.0, dt=0.2, out_dir=tmp_path / "t",
+                    gp_kernel="truncated")
+    assert t["lengthscale"] == 0.01  # 5 mm is not resolved by 80 eigenpairs: the coarser scale
     for f in s["files"]:
         assert (tmp_path / f).exists()
