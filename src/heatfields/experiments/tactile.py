@@ -166,7 +166,7 @@ def table41(ctx: RunContext) -> dict:
     th = _thesis41()
     for ia, a in enumerate(_progress(ctx, alphas, "alpha")):
         cfg = _config(sc, alpha=a)
-        res = [_one(ctx, f"table41_a{a:.1f}_r{r}", cfg, setup, (41, ia, r), ref, dense) for r in range(sc["runs"])]
+        res = [_one(ctx, f"table41v2_a{a:.1f}_r{r}", cfg, setup, (41, ia, r), ref, dense) for r in range(sc["runs"])]
         row = dict(alpha=a, runs=len(res), converged=float(np.mean([r["stop_reason"] == "rmse" for r in res])))
         for k, name in [("final_metric", "metric"), ("final_rmse", "rmse"), ("t_stop", "time"),
                         ("share_high", "share"), ("final_rmse_truth", "rmse_truth")]:
@@ -232,7 +232,7 @@ def fig45(ctx: RunContext) -> dict:
         steps = ui * sc["dt"]
         cfg = _config(sc, alpha=0.6, update_interval=ui, stop_rules=("time",),
                       max_time=math.ceil(t_end / steps) * steps)
-        res = [_one(ctx, f"fig45_u{ui}_r{r}", cfg, setup, (45, ii, r), ref, dense) for r in range(sc["runs"])]
+        res = [_one(ctx, f"fig45v2_u{ui}_r{r}", cfg, setup, (45, ii, r), ref, dense) for r in range(sc["runs"])]
         out[ui] = {"metric": [r["final_metric"] for r in res], "rmse": [r["final_rmse"] for r in res],
                    "metric_rel": [r["final_metric_rel"] for r in res]}
     plt = pyplot()
