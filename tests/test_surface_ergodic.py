@@ -233,7 +233,11 @@ def test_coverage_metric_decreases_on_the_plate(shared_data):
     assert r.metric[-1] < 0.7 * m0, (m0, r.metric)
 
 
-def test_agent_stays_within_one_spacing_on_the_open_bunny_scan(shared_data):
+def test_agent_stays_on_the_sampled_surface_of_the_open_bunny_scan(shared_data):
+    """Started on the open boundary moving fast outwards, the agent never leaves its
+    neighbours' tangent hull (largest angular gap <= pi, recomputed here with the cloud's own
+    frames) and stays within two local spacings of the nearest point; the guard did act."""
+    from heatfields.ergodic.surface import largest_angular_gap
     from heatfields.geometry import load, target_weights
     from heatfields.geometry.noise import voxel_downsample
 
@@ -242,15 +246,25 @@ def test_agent_stays_within_one_spacing_on_the_open_bunny_scan(shared_data):
     bunny = bunny.subset(np.flatnonzero(lab == np.argmax(np.bincount(lab))))
     q = target_weights(bunny) + 0.02
     start = int(np.flatnonzero(bunny.boundary)[0])
-    # start on the open boundary, moving fast outwards
     out = bunny.points[start] - bunny.points[bunny.knn[1][start]].mean(axis=0)
-    c = SurfaceErgodicController(bunny, q, n_eigs=60, start=start)
+    c = SurfaceErgodicController(bunny, q, n_eigs=60, start=start, source="residual")
     c.agent.v[:] = 3 * c.agent.max_speed * out / np.linalg.norm(out)
     r = c.run(3000)
-    _, d = bunny.nearest(r.positions)
-    assert d.max() <= bunny.h * (1 + 1e-9), d.max() / bunny.h
     assert np.all(np.isfinite(r.positions))
     assert r.guard_count > 0  # the boundary was met and handled
+    nn = bunny.tree.query(bunny.points, k=2)[0][:, 1]
+    d, idx = bunny.tree.query(r.positions, k=32)
+    local = nn[idx].mean(axis=1)
+    # the hole leash (2 local spacings); 15%: the kernel averages over the neighbours of the
+    # agent before its projection, this over those of the final position
+    assert np.all(d[:, 0] <= 2.0 * local * 1.15), (d[:, 0] / local).max()
+    gaps = []
+    for x, nb in zip(r.positions[::5], idx[::5]):
+        F = bunny.frames[nb[0]]
+        gaps.append(largest_angular_gap((bunny.points[nb] - x) @ F[:, :2])[0])
+    # the guard keeps the projected agent on the hull (gap <= pi); this frame is the nearest
+    # point's, not the agent's fitted plane, hence a small tolerance
+    assert max(gaps) < np.pi + 0.3, max(gaps)
 
 
 def test_bad_inputs_raise_clear_errors(patch):

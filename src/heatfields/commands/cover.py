@@ -10,7 +10,12 @@ ergodic controller and writes into ``--out``:
 * ``metric.png``: the normalised ergodic metric (Eq. 3.14) over time;
 * ``coverage.png``: the cloud coloured by coverage, with the target points and the path;
 * ``trajectory.npz``: positions, normals, coverage, target, metric;
-* ``summary.json``: sizes, parameters, timings, the final metric.
+* ``summary.json``: sizes, parameters, timings, the metric, the share of target points the
+  path came within one footprint radius of, the boundary-guard share of steps, and ``status``:
+  ``"ok"``, ``"stalled"`` (the agent made no progress over ``--stall-window`` steps, see
+  :func:`heatfields.ergodic.surface.detect_stall`; ``stall_step`` is the first such step) or ``"unchecked"`` (fewer steps than the window).
+
+A stalled run is reported on stdout and exits 1 (the outputs are still written).
 """
 
 from __future__ import annotations
@@ -35,19 +40,32 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--beta", type=float, default=None, help="diffusion time / h^2 (default: automatic)")
     p.add_argument("--start", type=int, default=None, help="start point index (default: nearest the centroid)")
     p.add_argument("--metric-every", type=int, default=10, help="steps between metric samples (default 10)")
+    p.add_argument("--source", choices=("residual", "exp"), default="residual",
+                   help="coverage source: 'residual' (normalised deficit, does not saturate; default) or "
+                        "'exp' (q exp(-p), thesis Eq. 2.27)")
+    p.add_argument("--stall-window", type=int, default=200,
+                   help="steps without progress that mark the run as stalled (default 200)")
     p.set_defaults(func=_run)
 
 
 def _run(args) -> int:
     s = run_cover(args.cloud, steps=args.steps, out_dir=args.out, target=args.target, n_eigs=args.eigs,
-                  beta=args.beta, start=args.start, metric_every=args.metric_every)
+                  beta=args.beta, start=args.start, metric_every=args.metric_every, source=args.source,
+                  stall_window=args.stall_window)
     print(f"covered {s['n_points']} points for {s['steps']} steps ({s['steps_per_s']:.0f} steps/s): "
-          f"metric {s['metric_initial']:.4g} -> {s['metric_final']:.4g}; wrote {args.out}")
+          f"metric {s['metric_initial']:.4g} -> {s['metric_final']:.4g} (min {s['metric_min']:.4g}); "
+          f"target reached {100 * s['target_reached']:.1f}%, guard on {100 * s['guard_fraction']:.1f}% of steps; "
+          f"wrote {args.out}")
+    if s["status"] == "stalled":
+        print(f"STALLED: the agent made no progress over {s['stall_window']} steps (first at step "
+              f"{s['stall_step']}; slowest window {s['min_window_path']:.3g} of full speed)")
+        return 1
     return 0
 
 
 def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", target=None, n_eigs: int = 200,
-              beta: float | None = None, start=None, metric_every: int = 10) -> dict:
+              beta: float | None = None, start=None, metric_every: int = 10, source: str = "residual",
+              stall_window: int = 200) -> dict:
     """Run the ``cover`` command's work and return its summary (see the module docstring)."""
     import warnings
 
@@ -63,6 +81,7 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
     out = Path(out_dir)
     steps = check_int(steps, "steps", minimum=1)
     metric_every = check_int(metric_every, "metric_every", minimum=1)
+    stall_window = check_int(stall_window, "stall_window", minimum=1)
     t0 = time.perf_counter()
     cloud = load(cloud_path)
     if cloud.__class__.__name__ == "Mesh":
@@ -74,12 +93,12 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
         except (OSError, ValueError) as exc:
             raise FileFormatError(f"cannot read the target {target}: {exc}") from None
         q = validate_target(np.asarray(q, dtype=np.float64).ravel(), N, name=f"target {Path(target).name}")
-        source = str(target)
+        target_source = str(target)
     else:
         if cloud.colors is None:
             raise InputError(f"{cloud_path} has no colours, so no red target channel; pass --target FILE.npy")
         q = validate_target(target_weights(cloud), N, name="red-channel target")
-        source = "red channel"
+        target_source = "red channel"
     k = min(check_int(n_eigs, "eigs", minimum=2), N - 2)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", HeatfieldsWarning)
@@ -87,9 +106,9 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
         basis = SpectralBasis(cloud.laplacian(), k)
         t_basis = time.perf_counter() - t1
     notes = [str(w.message) for w in caught]
-    ctrl = SurfaceErgodicController(cloud, q, basis=basis, beta=beta, start=start)
+    ctrl = SurfaceErgodicController(cloud, q, basis=basis, beta=beta, start=start, source=source)
     m0 = ctrl.metric()
-    run = ctrl.run(steps, metric_every=metric_every)
+    run = ctrl.run(steps, metric_every=metric_every, stall_window=stall_window)
     t_run = run.wall_time
     out.mkdir(parents=True, exist_ok=True)
     times = np.r_[0.0, run.metric_steps * ctrl.dt]
@@ -107,7 +126,7 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
         name=f"{Path(cloud_path).name}: coverage (colour) and trajectory",
         points=np.asarray(cloud.points), color=np.log1p(cov), color_label="log(1 + coverage)",
         trajectories=[("agent", run.positions)],
-        info={"points": N, "steps": steps, "target": source, "metric start": round(m0, 5),
+        info={"points": N, "steps": steps, "target": target_source, "metric start": round(m0, 5),
               "metric end": round(float(metric[-1]), 5), "colour": "log(1 + coverage)"},
         max_points=max(N, 1),
     )
@@ -121,15 +140,31 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
     save_npz(out / "trajectory.npz", positions=run.positions, normals=run.normals, coverage=cov, target=q,
              metric_time=times, metric=metric)
     summary = {
-        "cloud": str(cloud_path), "n_points": N, "h": cloud.h, "target_source": source,
+        "cloud": str(cloud_path), "n_points": N, "h": cloud.h, "target_source": target_source,
         "target_points": int(np.count_nonzero(q > 0)), "steps": steps, "dt": ctrl.dt,
         "n_eigs": basis.k, "beta": ctrl.beta, "tau": ctrl.tau, "footprint_radius": ctrl.footprint_radius,
         "footprint_neighbors": ctrl.footprint_neighbors, "n_neighbors": ctrl.agent.K,
         "max_speed": ctrl.agent.max_speed, "metric_initial": m0, "metric_final": float(metric[-1]),
         "metric_min": float(metric.min()), "guard_activations": run.guard_count,
+        "guard_fraction": run.guard_count / steps, "source": source,
+        "target_reached": target_reached(cloud.points, q, run.positions, ctrl.footprint_radius),
+        "status": {True: "stalled", False: "ok", None: "unchecked"}[run.stalled], "stalled": bool(run.stalled), "stall_step": run.stall_step,
+        "stall_window": stall_window,
+        "min_window_path": None if np.isnan(run.min_window_path) else run.min_window_path,
         "basis_time_s": t_basis, "run_time_s": t_run, "steps_per_s": steps / max(t_run, 1e-12),
         "total_time_s": time.perf_counter() - t0, "warnings": notes,
         "files": ["view.html", "metric.png", "coverage.png", "trajectory.npz", "summary.json"],
     }
     write_json(out / "summary.json", summary)
     return summary
+
+
+def target_reached(points, target, positions, radius: float) -> float:
+    """Share of the target points (``target > 0``) within ``radius`` [m] of some path position."""
+    from .._kdtree import KDTree
+
+    T = np.asarray(points)[np.asarray(target) > 0]
+    if T.shape[0] == 0 or len(positions) == 0:
+        return 0.0
+    d, _ = KDTree(np.asarray(positions, dtype=np.float64)).query(T, k=1)
+    return float(np.mean(np.ravel(d) <= radius))

@@ -82,6 +82,10 @@ __all__ = [
     "fit_tangent_plane",
     "tangent_coordinates",
     "polynomial_gradient",
+    "largest_angular_gap",
+    "detect_stall",
+    "target_start",
+    "open_boundary_guard",
     "validate_target",
 ]
 
@@ -206,6 +210,58 @@ def polynomial_gradient(xi, values, at=None) -> np.ndarray:
     gx = a[1] + 2 * a[3] * x + a[4] * y + 3 * a[6] * x * x + 2 * a[7] * x * y + a[8] * y * y
     gy = a[2] + a[4] * x + 2 * a[5] * y + a[7] * x * x + 2 * a[8] * x * y + 3 * a[9] * y * y
     return np.array([gx, gy]) / rho
+
+
+def largest_angular_gap(xi) -> tuple[float, int, int]:
+    """Largest angular gap [rad] of ``(K, 2)`` tangent coordinates ``xi`` around the origin,
+    with the rows ``(i, j)`` of the two neighbours that bound it (counter-clockwise from ``i``
+    to ``j``). The origin lies outside the convex hull of the points exactly when the gap
+    exceeds ``pi``; the cloud's boundary points are those with a gap above ``pi / 2``
+    (Sec. 2.3.1, :func:`heatfields.geometry.pointcloud.boundary_mask`). Points at the origin
+    are ignored."""
+    xi = as_finite_array(xi, "xi")
+    if xi.ndim != 2 or xi.shape[1] != 2:
+        raise InputError(f"xi must be (K, 2) tangent coordinates, got shape {xi.shape}")
+    r2 = np.sum(xi * xi, axis=1)
+    rows = np.flatnonzero(r2 > 1e-20 * (r2.max() if r2.size else 0.0))
+    if rows.size < 3:
+        raise GeometryError(f"an angular gap needs >= 3 neighbours away from the agent, got {rows.size}")
+    ang = np.arctan2(xi[rows, 1], xi[rows, 0])
+    order = np.argsort(ang, kind="stable")
+    a = ang[order]
+    gaps = np.r_[np.diff(a), a[0] + 2 * np.pi - a[-1]]
+    k = int(np.argmax(gaps))
+    return float(gaps[k]), int(rows[order[k]]), int(rows[order[(k + 1) % a.size]])
+
+
+def open_boundary_guard(x_par, neighbours, T) -> tuple[np.ndarray, np.ndarray | None]:
+    """Numpy twin of the compiled open-boundary guard (module docstring, "Open boundaries").
+
+    Args:
+        x_par: ``(3,)`` projected agent [m].
+        neighbours: ``(K, 3)`` its nearest cloud points [m].
+        T: ``(3, 2)`` tangent basis ``t1, t2``.
+
+    Returns ``(x_par', u)``: the agent unchanged and ``u = None`` while it lies inside its
+    neighbours' tangent hull (largest angular gap ``<= pi``); else the nearest point of the
+    chord between the two neighbours bounding the gap and the outward unit direction ``u``
+    (3,) from that point to the agent.
+    """
+    xi = (np.asarray(neighbours, dtype=float) - x_par) @ T
+    gap, i, j = largest_angular_gap(xi)
+    if gap <= np.pi:
+        return x_par, None
+    a, e = xi[i], xi[j] - xi[i]
+    L2 = float(e @ e)
+    t = min(max(-float(a @ e) / L2, 0.0), 1.0) if L2 > 0 else 0.0
+    sp = a + t * e
+    ds = float(np.linalg.norm(sp))
+    if ds > 0:
+        u2 = -sp / ds
+    else:
+        th = math.atan2(xi[i, 1], xi[i, 0]) + 0.5 * gap
+        u2 = np.array([math.cos(th), math.sin(th)])
+    return x_par + T @ sp, T @ u2
 
 
 def _metric(pq: np.ndarray, cov: np.ndarray, m: np.ndarray) -> float:
@@ -615,18 +671,102 @@ def _wls_gradient(xi1, xi2, u, K, G, rhs):
 
 
 @njit
+def _hull_guard(P, idx, Kp, xpar, t1, t2, v, out_dir):
+    """Open-boundary test and guard from the tangent-plane geometry (Sec. 2.3.1).
+
+    The ``Kp`` nearest neighbours are projected on the tangent plane around the projected
+    agent ``xpar`` and sorted by angle. The agent lies outside their convex hull exactly when
+    the largest angular gap between consecutive neighbours exceeds ``pi`` (all neighbours in
+    one open half-plane): it has then left the sampled surface through an open boundary. It
+    is moved back to the nearest point of the chord between the two neighbours that bound
+    the gap (a segment inside the hull, i.e. on the sampled side of the local rim), and the
+    outward component of ``v`` (outward = from that chord point to the agent) is removed, so
+    the agent slides along the rim. Scale-free: no spacing enters, so sparse but sampled
+    regions are never mistaken for a boundary. Returns 1 if it acted (``out_dir`` = the
+    outward unit direction), else 0.
+    """
+    px = np.empty(Kp)
+    py = np.empty(Kp)
+    ang = np.empty(Kp)
+    keep = np.empty(Kp, dtype=np.int64)
+    rho2 = 0.0
+    for a in range(Kp):
+        j = idx[a]
+        dx = P[j, 0] - xpar[0]
+        dy = P[j, 1] - xpar[1]
+        dz = P[j, 2] - xpar[2]
+        px[a] = dx * t1[0] + dy * t1[1] + dz * t1[2]
+        py[a] = dx * t2[0] + dy * t2[1] + dz * t2[2]
+        rr = px[a] * px[a] + py[a] * py[a]
+        if rr > rho2:
+            rho2 = rr
+    m = 0
+    for a in range(Kp):  # a neighbour at the agent itself has no direction
+        if px[a] * px[a] + py[a] * py[a] > 1e-20 * rho2:
+            ang[m] = math.atan2(py[a], px[a])
+            keep[m] = a
+            m += 1
+    if m < 3:
+        return 0
+    order = np.argsort(ang[:m])
+    ia = order[m - 1]
+    ic = order[0]
+    best = ang[ic] + 2.0 * math.pi - ang[ia]
+    for i in range(1, m):
+        g = ang[order[i]] - ang[order[i - 1]]
+        if g > best:
+            best = g
+            ia = order[i - 1]
+            ic = order[i]
+    if best <= math.pi:
+        return 0
+    ax = px[keep[ia]]
+    ay = py[keep[ia]]
+    ex = px[keep[ic]] - ax
+    ey = py[keep[ic]] - ay
+    L2 = ex * ex + ey * ey
+    t = 0.0
+    if L2 > 0.0:
+        t = min(max(-(ax * ex + ay * ey) / L2, 0.0), 1.0)
+    sx = ax + t * ex
+    sy = ay + t * ey
+    ds = math.sqrt(sx * sx + sy * sy)
+    if ds > 0.0:
+        ux = -sx / ds
+        uy = -sy / ds
+    else:  # on the chord already: outward = the gap's bisector
+        th = ang[ia] + 0.5 * best
+        ux = math.cos(th)
+        uy = math.sin(th)
+    for i in range(3):
+        xpar[i] += sx * t1[i] + sy * t2[i]
+        out_dir[i] = ux * t1[i] + uy * t2[i]
+    vu = v[0] * out_dir[0] + v[1] * out_dir[1] + v[2] * out_dir[2]
+    if vu > 0.0:
+        for i in range(3):
+            v[i] -= vu * out_dir[i]
+    return 1
+
+
+@njit
 def _locate(x, v, K, Kp, P, normals, cell_start, cell_pts, origin, cs, dims, max_offset,
-            cand_d2, cand_idx, warm, idx, d2, xr, n, t1, t2, xpar, out_dir):
-    """``K`` neighbours, tangent plane of the nearest ``Kp`` (Eq. 4.18 projection) and boundary
-    guard. Updates ``v`` in place (outward component removed when guarded); returns 1 if the
-    guard acted, and then ``out_dir`` holds the outward unit direction (nearest point to agent)."""
+            cand_d2, cand_idx, warm, idx, d2, xr, n, t1, t2, xpar, out_dir, spacing, hole_factor):
+    """``K`` neighbours, tangent plane of the nearest ``Kp`` (Eq. 4.18 projection) and the
+    open-boundary guard (:func:`_hull_guard`), then the hole leash: the agent may be at most
+    ``hole_factor`` local spacings (the mean of ``spacing``, the points' nearest-neighbour
+    distances, over the ``Kp`` neighbours) from the nearest point, else it is pulled back to
+    that distance (a notch or a gap inside its neighbours' hull); with ``max_offset > 0`` the
+    bound is at most ``max_offset`` [m]. Updates ``v`` in place (outward component removed
+    when guarded); returns 1 if a guard acted, and then ``out_dir`` holds the outward unit
+    direction."""
     _grid_knn(x, K, Kp, P, cell_start, cell_pts, origin, cs, dims, cand_d2, cand_idx, idx, d2, warm)
     _plane_fit(P, normals, idx, Kp, xr, n)
     off = (x[0] - xr[0]) * n[0] + (x[1] - xr[1]) * n[1] + (x[2] - xr[2]) * n[2]
     for i in range(3):
         xpar[i] = x[i] - off * n[i]
     _tangent_basis(n, t1, t2)
-    # distances from the projected agent; nearest neighbour for the guard
+    guarded = _hull_guard(P, idx, Kp, xpar, t1, t2, v, out_dir)
+    # distances from the projected agent; nearest neighbour for the hole leash
     jmin = 0
     dmin = np.inf
     for a in range(K):
@@ -639,10 +779,17 @@ def _locate(x, v, K, Kp, P, normals, cell_start, cell_pts, origin, cs, dims, max
         if dd < dmin:
             dmin = dd
             jmin = idx[a]
-    guarded = 0
-    if dmin > max_offset * max_offset:
+    bound = np.inf
+    if hole_factor > 0.0:
+        sl = 0.0
+        for a in range(Kp):
+            sl += spacing[idx[a]]
+        bound = hole_factor * sl / Kp
+    if max_offset > 0.0 and max_offset < bound:
+        bound = max_offset
+    if dmin > bound * bound:
         dist = math.sqrt(dmin)
-        f = max_offset / dist
+        f = bound / dist
         u0 = (xpar[0] - P[jmin, 0]) / dist
         u1 = (xpar[1] - P[jmin, 1]) / dist
         u2 = (xpar[2] - P[jmin, 2]) / dist
@@ -664,6 +811,27 @@ def _locate(x, v, K, Kp, P, normals, cell_start, cell_pts, origin, cs, dims, max
             d2[a] = dx * dx + dy * dy + dz * dz
         guarded = 1
     return guarded
+
+
+@njit
+def _wall_command(g, v, out_dir):
+    """Command at an open boundary (outward unit ``out_dir``): the outward part of ``g`` is
+    removed. When the wall takes most of it (the command meets the wall at more than 45
+    degrees), the small along-wall remainder is unreliable (its sign flips with noise, and a
+    field maximum beyond the wall would pin the agent there); the agent then follows the wall
+    in its current direction of motion, with the command's magnitude (a wall follower, like a
+    bug algorithm). ``v`` has no outward part here (the guard removed it)."""
+    go = g[0] * out_dir[0] + g[1] * out_dir[1] + g[2] * out_dir[2]
+    if go <= 0.0:
+        return
+    for i in range(3):
+        g[i] -= go * out_dir[i]
+    gt = math.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
+    vs = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    if gt < go and vs > 0.0:
+        f = math.sqrt(gt * gt + go * go) / vs
+        for i in range(3):
+            g[i] = v[i] * f
 
 
 @njit
@@ -701,21 +869,26 @@ def _metric_nb(pq, cov, m):
 @njit
 def _hedac_run(n_steps, mode, x, v, Kg, Kf, P, normals, cell_start, cell_pts, origin, cs, dims, warm,
                Phi, decay, mass, q, p, s, c, tcoef, acc, fparams, metric_every, step0, qbar,
-               traj, nrm_out, grad_out, metric_out):
+               traj, nrm_out, grad_out, metric_out, spacing):
     """``n_steps`` control steps of a spectral surface controller. ``fparams`` =
-    (r_a, dt, gain, damping, vmax, max_offset, coverage_rate, normalize, resync_ratio).
+    (r_a, dt, gain, damping, vmax, max_offset, coverage_rate, normalize, resync_ratio, source,
+    hole_factor); ``spacing`` (N,) the points' nearest-neighbour distances [m]
+    with source 0: ``q exp(-p)`` (Eq. 2.27), 1: the normalised residual ``q / Q - p / P``.
 
     ``mode`` 0: PC-HEDAC with incremental coefficients (see the module docstring); 1: PC-HEDAC
     with the full spectral step every step (``Phi (decay * Phi^T M s)``, the naive baseline);
     2: spectral multiscale coverage in the Laplacian eigenbasis: ``c`` accumulates the
     coefficients ``Phi^T M p`` of the (linear) coverage, ``acc[1]`` its mass, and the agent
     ascends ``u = Phi (decay * (tcoef - c / acc[1]))`` (``decay`` = the SMC weights,
-    ``tcoef`` the target's coefficients), i.e. descends the spectral ergodic metric.
+    ``tcoef`` the target's coefficients), i.e. descends the spectral ergodic metric. The
+    residual source of PC-HEDAC runs in mode 2 (incremental, ``decay`` = the heat filter) or in
+    mode 1 with source 1 (``c = Phi^T M p`` and the whole field recomputed every step).
 
     ``acc`` = (sum of |m_j ds_j| since the last exact resynchronisation, current source mass
-    sum(m s), resynchronisations done): the running sum ``c`` carries an absolute round-off of
-    about ``eps * acc[0]``, so ``c`` is recomputed exactly whenever ``acc[0]`` exceeds
-    ``resync_ratio * acc[1]`` (relative error ~ ``eps * resync_ratio``). Returns guard activations."""
+    sum(m s) (the coverage mass sum(m p) in mode 2 and for source 1), resynchronisations done):
+    the running sum ``c`` carries an absolute round-off of about ``eps * acc[0]``, so ``c`` is
+    recomputed exactly whenever ``acc[0]`` exceeds ``resync_ratio * acc[1]`` (relative error ~
+    ``eps * resync_ratio``). Returns guard activations."""
     r_a = fparams[0]
     dt = fparams[1]
     gain = fparams[2]
@@ -725,6 +898,8 @@ def _hedac_run(n_steps, mode, x, v, Kg, Kf, P, normals, cell_start, cell_pts, or
     rate = fparams[6]
     normalize = fparams[7] > 0.5
     resync_ratio = fparams[8]
+    kind = int(fparams[9])
+    hole_factor = fparams[10]
     N = P.shape[0]
     k = Phi.shape[1]
     K = max(Kg, Kf)
@@ -749,18 +924,19 @@ def _hedac_run(n_steps, mode, x, v, Kg, Kf, P, normals, cell_start, cell_pts, or
     guards = 0
     for step in range(n_steps):
         gd = _locate(x, v, K, Kg, P, normals, cell_start, cell_pts, origin, cs, dims, max_offset,
-                     cand_d2, cand_idx, warm, idx, d2, xr, n, t1, t2, xpar, out_dir)
+                     cand_d2, cand_idx, warm, idx, d2, xr, n, t1, t2, xpar, out_dir, spacing, hole_factor)
         guards += gd
         # coverage (Eq. 4.20-4.21) and incremental source / coefficient update
         for a in range(Kf):
             j = idx[a]
             dp = rate * math.exp(-d2[a] / r_a)
             p[j] += dp
-            if mode == 2:
+            if mode == 2 or kind == 1:
                 dm = mass[j] * dp
                 acc[1] += dm
-                for l in range(k):
-                    c[l] += dm * Phi[j, l]
+                if mode == 2:
+                    for l in range(k):
+                        c[l] += dm * Phi[j, l]
             elif mode == 0:
                 s_new = q[j] * math.exp(-p[j])
                 ds = mass[j] * (s_new - s[j])
@@ -781,13 +957,23 @@ def _hedac_run(n_steps, mode, x, v, Kg, Kf, P, normals, cell_start, cell_pts, or
             acc[1] = tot
             acc[2] += 1.0
         if mode == 1:
+            tot = 0.0
             for i in range(N):
-                s[i] = mass[i] * q[i] * math.exp(-p[i])
-            c[:] = np.dot(Phi.T, s)
-            for i in range(N):
-                s[i] = q[i] * math.exp(-p[i])
-            for l in range(k):
-                dc[l] = decay[l] * c[l]
+                if kind == 1:
+                    ufull_tmp[i] = mass[i] * p[i]
+                else:
+                    s[i] = q[i] * math.exp(-p[i])
+                    ufull_tmp[i] = mass[i] * s[i]
+                tot += ufull_tmp[i]
+            c[:] = np.dot(Phi.T, ufull_tmp)
+            if kind == 1:
+                acc[1] = tot
+                inv = 1.0 / tot if tot > 0.0 else 0.0
+                for l in range(k):
+                    dc[l] = decay[l] * (tcoef[l] - c[l] * inv)
+            else:
+                for l in range(k):
+                    dc[l] = decay[l] * c[l]
             ufull = np.dot(Phi, dc)
             for a in range(Kg):
                 u[a] = ufull[idx[a]]
@@ -820,11 +1006,8 @@ def _hedac_run(n_steps, mode, x, v, Kg, Kf, P, normals, cell_start, cell_pts, or
             traj[step, i] = xpar[i]
             nrm_out[step, i] = n[i]
             grad_out[step, i] = g[i]
-        if gd:  # at an open boundary: no command through it (zero-Neumann), slide along it
-            go = g[0] * out_dir[0] + g[1] * out_dir[1] + g[2] * out_dir[2]
-            if go > 0.0:
-                for i in range(3):
-                    g[i] -= go * out_dir[i]
+        if gd:  # at an open boundary: no command through it, slide along it
+            _wall_command(g, v, out_dir)
         if normalize:
             gn = math.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
             if gn > 0.0:
@@ -926,13 +1109,20 @@ class SurfaceAgent:
         dt: control period [s].
         max_speed: speed limit [m/s] (default ``0.5 h / dt``: half a spacing per step).
         damping: viscous damping [1/s] (unit mass).
-        max_offset: largest allowed distance [m] to the nearest cloud point (default ``h``).
+        max_offset: optional leash [m]: largest allowed distance to the nearest cloud point
+            (default None: no leash). The open-boundary guard needs no distance: it acts when
+            the agent lies outside its neighbours' tangent hull (module docstring). A global
+            distance bound fires in merely sparse regions of a scan and pins the agent there.
+        hole_factor: inside its neighbours' hull (a notch of the rim, a gap between pieces) the
+            agent stays within this many local spacings of the nearest point (default 2; the
+            farthest a point of a regularly sampled patch is from its nearest sample is about
+            0.7 spacings; 0 disables).
         start_tolerance: largest accepted start distance to the cloud [m] (default ``3 h``).
     """
 
     def __init__(self, cloud, start=None, *, n_neighbors: int = 32, dt: float = 0.1, max_speed: float | None = None,
                  damping: float = 1.0, max_offset: float | None = None, start_tolerance: float | None = None,
-                 search_neighbors: int | None = None):
+                 search_neighbors: int | None = None, hole_factor: float = 2.0):
         self.cloud = _as_cloud(cloud)
         N = self.cloud.n_points
         self.K = check_int(n_neighbors, "n_neighbors", minimum=10, maximum=N)
@@ -941,10 +1131,12 @@ class SurfaceAgent:
         self.dt = check_positive(dt, "dt")
         self.max_speed = 0.5 * self.h / self.dt if max_speed is None else check_positive(max_speed, "max_speed")
         self.damping = check_nonnegative(damping, "damping")
-        self.max_offset = self.h if max_offset is None else check_positive(max_offset, "max_offset")
+        self.max_offset = 0.0 if max_offset is None else check_positive(max_offset, "max_offset")
+        self.hole_factor = check_nonnegative(hole_factor, "hole_factor")
         self.start_tolerance = 3.0 * self.h if start_tolerance is None else check_positive(start_tolerance, "start_tolerance")
         self._P = np.ascontiguousarray(self.cloud.points, dtype=np.float64)
         self._normals = np.ascontiguousarray(self.cloud.normals, dtype=np.float64)
+        self._spacing = np.ascontiguousarray(self.cloud.tree.query(self._P, k=2)[0][:, 1], dtype=np.float64)
         self.index = SurfaceIndex(self._P, self.K_search, tree=self.cloud.tree)
         self._idx = np.empty(self.K_search, dtype=np.int64)
         self._d2 = np.empty(self.K_search)
@@ -997,7 +1189,8 @@ class SurfaceAgent:
         g = int(_locate(x, v, self.K_search, self.K, self._P, self._normals, self.index.cell_start, self.index.cell_points,
                         self.index.origin, self.index.cell_size, self.index.dims, self.max_offset,
                         self.index._cand_d2, self.index._cand_idx, self.index.warm if update else self.index.warm.copy(), self._idx,
-                        self._d2, self._xr, self._n, self._t1, self._t2, self._xpar, self._out))
+                        self._d2, self._xr, self._n, self._t1, self._t2, self._xpar, self._out,
+                        self._spacing, self.hole_factor))
         if update:
             self.guard_count += g
             self.x[:] = self._xpar
@@ -1048,6 +1241,32 @@ class SurfaceAgent:
         return _orientation(self._n, self.v, self._t1)
 
 
+def target_start(cloud, target) -> int:
+    """Default start: the point nearest the centroid of the cloud's piece (connected component
+    of its k-NN graph) that holds the most target mass. A single-view scan often falls apart
+    into pieces; the agent cannot leave the one it starts on. Warns when some target lies on
+    other pieces (unreachable from the start)."""
+    q = np.asarray(target, dtype=np.float64)
+    n, lab = cloud.components
+    if n == 1:
+        comp = np.arange(cloud.n_points)
+    else:
+        mass = np.bincount(lab, weights=q, minlength=n)
+        best = int(np.argmax(mass))
+        comp = np.flatnonzero(lab == best)
+        lost = 1.0 - float(mass[best] / mass.sum())
+        if lost > 0.01:
+            warnings.warn(
+                f"{100 * lost:.1f}% of the target lies on pieces of the cloud (of {n}) other than the one the agent "
+                f"starts on ({comp.size} points); the agent cannot reach them. Give a target on one piece or clean "
+                "the scan",
+                HeatfieldsWarning,
+                stacklevel=3,
+            )
+    P = np.asarray(cloud.points)[comp]
+    return int(comp[int(np.argmin(np.sum((P - P.mean(axis=0)) ** 2, axis=1)))])
+
+
 def _count_within(cloud, radius: float, n_sample: int = 256) -> int:
     """Typical (90th percentile) number of cloud points within ``radius`` of a cloud point."""
     P = cloud.points
@@ -1077,6 +1296,13 @@ class SurfaceRun:
         metric_steps: ``(m,)`` step counts (since the controller's start) of ``metric``.
         guard_count: boundary-guard activations during the run.
         wall_time: seconds spent in the run.
+        stalled: True when the agent made no progress over some window of the run (see
+            :func:`detect_stall`); None when not checked (a run shorter than the window, or a
+            controller that does not check).
+        stall_step: step count (since the controller's start) at the end of the first stalled
+            window, -1 if none.
+        min_window_path: smallest path length over a window, relative to ``max_speed dt window``
+            (1 = full speed throughout; nan when not checked).
     """
 
     positions: np.ndarray
@@ -1086,9 +1312,57 @@ class SurfaceRun:
     metric_steps: np.ndarray
     guard_count: int
     wall_time: float
+    stalled: bool | None = None
+    stall_step: int = -1
+    min_window_path: float = float("nan")
+
+
+def detect_stall(positions, step_length: float, window: int = 200, fraction: float = 0.25,
+                 confine_radius: float = 0.0) -> tuple[int, float]:
+    """First window of ``window`` steps without progress.
+
+    A window makes no progress when the path length along it is below
+    ``fraction * step_length * window`` (``step_length = max_speed dt`` [m], the path at full
+    speed), or when all its positions lie within ``confine_radius`` [m] of their mean (an
+    agent circling on one spot; 0 disables this test). A constant-speed HEDAC agent moves at
+    about full speed while the field guides it; pinned at a guard or oscillating about a
+    spurious maximum it does not.
+
+    Args:
+        positions: ``(n, 3)`` positions [m], one per step.
+        step_length: full-speed path per step [m].
+        window: steps per sliding window.
+        fraction: progress threshold (see above).
+        confine_radius: see above [m].
+
+    Returns ``(i, r)``: ``i`` the index into ``positions`` of the end of the first stalled
+    window (-1 if none; also -1 when ``n <= window``) and ``r`` the smallest window path
+    relative to ``step_length * window`` (nan when ``n <= window``).
+    """
+    X = as_finite_array(positions, "positions")
+    if X.ndim != 2 or X.shape[1] != 3:
+        raise InputError(f"positions must be (n, 3), got shape {X.shape}")
+    w = check_int(window, "window", minimum=1)
+    L = check_positive(step_length, "step_length")
+    f = check_nonnegative(fraction, "fraction")
+    R = check_nonnegative(confine_radius, "confine_radius")
+    if X.shape[0] <= w:
+        return -1, float("nan")
+    cs = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(X, axis=0), axis=1))]
+    path = (cs[w:] - cs[:-w]) / (L * w)  # path over positions [i, i + w]
+    bad = path < f
+    if R > 0:
+        stride = max(1, w // 10)
+        for i in range(0, X.shape[0] - w, stride):
+            Y = X[i: i + w + 1]
+            if not bad[i] and float(np.max(np.linalg.norm(Y - Y.mean(axis=0), axis=1))) < R:
+                bad[i] = True
+    hit = np.flatnonzero(bad)
+    return (int(hit[0]) + w if hit.size else -1), float(path.min())
 
 
 _METHODS = ("incremental", "naive", "numpy")
+_SOURCES = ("exp", "residual")
 
 
 class SurfaceErgodicController:
@@ -1117,7 +1391,9 @@ class SurfaceErgodicController:
             the typical number of points within ``2 footprint_radius``, where the Gaussian has
             fallen to ``exp(-4)``).
         coverage_rate: coverage added per step at the footprint centre (Eq. 4.21 uses 1).
-        dt, max_speed, damping, max_offset, start, start_tolerance: see :class:`SurfaceAgent`.
+        dt, max_speed, damping, max_offset, start_tolerance: see :class:`SurfaceAgent`.
+        start: start position ``(3,)`` [m] or point index; default :func:`target_start` (on the
+            piece of the cloud holding most of the target).
         normalize: drive with the gradient direction, ``a = gain grad u / |grad u|`` (default;
             constant-speed HEDAC agents as in the original HEDAC), or with the raw gradient
             ``a = gain grad u`` (Eq. 4.27 literally; the field, hence the push, decays
@@ -1140,6 +1416,11 @@ class SurfaceErgodicController:
             recomputed exactly (the source shrinks by orders of magnitude as it is covered, so
             the running sum's absolute round-off would otherwise dominate; recomputations are
             rare, about one per factor ``eps / resync_tol`` of decay).
+        source: "exp" (default): ``s = q exp(-p)`` (Eq. 2.27), which saturates: once the target
+            is covered the source underflows and the agent is left with the truncated series'
+            ringing. "residual": the normalised residual ``s = q / Q - p / P`` [1/m^2]
+            (``Q = sum(m q)``, ``P = sum(m p)``), which depends on the coverage only through its
+            distribution and so never decays: for long runs (module docstring, "Sources").
 
     Example:
         >>> ctrl = SurfaceErgodicController(cloud, q, n_eigs=100)      # doctest: +SKIP
@@ -1153,7 +1434,7 @@ class SurfaceErgodicController:
                  dt: float = 0.1, max_speed: float | None = None, gain: float | None = None, damping: float = 1.0,
                  normalize: bool = True, far_field: float = 0.0, far_time: float | None = None,
                  max_offset: float | None = None, start=None, start_tolerance: float | None = None,
-                 method: str = "incremental", resync_tol: float = 1e-12):
+                 method: str = "incremental", resync_tol: float = 1e-12, source: str = "exp"):
         from ..diffusion.heat import diffusion_time
         from ..diffusion.spectral import SpectralBasis
 
@@ -1198,6 +1479,8 @@ class SurfaceErgodicController:
         if footprint_neighbors is None:
             footprint_neighbors = _count_within(self.cloud, 2.0 * self.footprint_radius)
         self.footprint_neighbors = check_int(footprint_neighbors, "footprint_neighbors", minimum=1, maximum=N)
+        if start is None:
+            start = target_start(self.cloud, q)
         self.agent = SurfaceAgent(self.cloud, start, n_neighbors=n_neighbors, dt=dt, max_speed=max_speed,
                                   damping=damping, max_offset=max_offset, start_tolerance=start_tolerance,
                                   search_neighbors=self.footprint_neighbors)
@@ -1209,6 +1492,11 @@ class SurfaceErgodicController:
             gain = 2.0 * max(self.agent.damping, 1e-12) * self.agent.max_speed if self.normalize else 1.0
         self.gain = check_positive(gain, "gain")
         self.resync_tol = check_positive(resync_tol, "resync_tol")
+        if source not in _SOURCES:
+            raise InputError(f"source must be one of {_SOURCES}, got {source!r}")
+        self.source_kind = source
+        if source == "residual" and self._mode == 0:
+            self._mode = 2  # linear in p: incremental coverage coefficients (see _hedac_run)
         self._Phi = np.ascontiguousarray(basis.eigenvectors, dtype=np.float64)
         self.far_field = check_nonnegative(far_field, "far_field")
         lam = np.asarray(basis.eigenvalues)
@@ -1235,7 +1523,9 @@ class SurfaceErgodicController:
         a = self.agent
         return np.array([self.footprint_radius**2, a.dt, self.gain, a.damping, a.max_speed, a.max_offset,
                          self.coverage_rate, 1.0 if self.normalize else 0.0,
-                         self.resync_tol / np.finfo(float).eps], dtype=np.float64)
+                         self.resync_tol / np.finfo(float).eps, float(_SOURCES.index(self.source_kind)),
+                         a.hole_factor],
+                        dtype=np.float64)
 
     @property
     def dt(self) -> float:
@@ -1253,6 +1543,7 @@ class SurfaceErgodicController:
         self._q[:] = q / q.max()
         qm = self._q * self._mass
         self._qbar[:] = qm / float(np.sum(qm))
+        self._tcoef[:] = self._Phi.T @ self._qbar
         self.resync()
 
     def set_coverage(self, coverage) -> None:
@@ -1264,7 +1555,14 @@ class SurfaceErgodicController:
         self.resync()
 
     def resync(self) -> None:
-        """Recompute ``s = q exp(-p)`` and ``c = Phi^T M s`` exactly."""
+        """Recompute ``s = q exp(-p)`` and ``c = Phi^T M s`` exactly; for the residual source, the
+        coverage coefficients ``c = Phi^T M p`` and the coverage mass."""
+        if self.source_kind == "residual":
+            pm = self._mass * self._p
+            self._c[:] = self._Phi.T @ pm
+            self._acc[0] = 0.0
+            self._acc[1] = float(np.sum(pm))
+            return
         self._s[:] = self._q * np.exp(-self._p)
         ms = self._mass * self._s
         self._c[:] = self._Phi.T @ ms
@@ -1289,18 +1587,25 @@ class SurfaceErgodicController:
 
     @property
     def source(self) -> np.ndarray:
-        """Source ``q exp(-p)`` (N,) (Eq. 2.27)."""
+        """Source (N,): ``q exp(-p)`` (Eq. 2.27) or the normalised residual ``q / Q - p / P``
+        [1/m^2] (``source="residual"``)."""
+        if self.source_kind == "residual":
+            P = self._acc[1]
+            return self._qbar / self._mass - (self._p / P if P > 0 else 0.0)
         return self._s.copy()
 
     @property
     def coefficients(self) -> np.ndarray:
         """Spectral coefficients ``Phi^T M s`` (n_eigs,) of the source, as maintained."""
+        if self.source_kind == "residual":
+            P = self._acc[1]
+            return self._tcoef - (self._c / P if P > 0 else 0.0)
         return self._c.copy()
 
     def field(self, indices=None) -> np.ndarray:
         """Diffused field ``u = Phi (w * c)`` at ``indices`` (all points if None), with the
         spectral filter ``w = exp(-lam tau) + far_field exp(-lam far_time tau)``."""
-        dc = self._decay * self._c
+        dc = self._decay * self.coefficients
         if indices is None:
             return self._Phi @ dc
         idx = self.cloud.check_indices(indices)
@@ -1341,13 +1646,18 @@ class SurfaceErgodicController:
         """One control step; returns the projected position (3,) [m] the command was computed at."""
         return self.run(1).positions[0]
 
-    def run(self, n_steps: int, metric_every: int = 0) -> SurfaceRun:
+    def run(self, n_steps: int, metric_every: int = 0, stall_window: int = 200,
+            stall_fraction: float = 0.25) -> SurfaceRun:
         """Run ``n_steps`` control steps (one compiled loop for the numba methods).
 
         Args:
             n_steps: number of steps.
             metric_every: evaluate the ergodic metric every this many steps (0: never; each
                 evaluation costs ``O(N)``).
+            stall_window, stall_fraction: the run is marked ``stalled`` when the agent makes
+                no progress over some ``stall_window`` consecutive steps of this run: a path
+                below ``stall_fraction * max_speed * dt * stall_window`` or all positions
+                within one footprint radius (see :func:`detect_stall`).
         """
         import time
 
@@ -1372,14 +1682,18 @@ class SurfaceErgodicController:
                                      a.index.cell_size, a.index.dims, a.index.warm, self._Phi, self._decay,
                                      self._mass, self._q, self._p, self._s, self._c, self._tcoef, self._acc,
                                      self._fparams, me, 0,
-                                     self._qbar, traj, nrm, grad, met))
+                                     self._qbar, traj, nrm, grad, met, a._spacing))
         wall = time.perf_counter() - t0
         start_count = self.n_steps
         self.n_steps += n
         self.agent.guard_count += guards
         self.agent.locate(update=False)
         steps = start_count + me * np.arange(1, nm + 1) if nm else np.zeros(0, dtype=np.int64)
-        return SurfaceRun(traj, nrm, grad, met, steps, guards, wall)
+        i, ratio = detect_stall(traj, self.agent.max_speed * self.agent.dt, stall_window, stall_fraction,
+                                self.footprint_radius)
+        stalled = None if n <= stall_window else bool(i >= 0)
+        return SurfaceRun(traj, nrm, grad, met, steps, guards, wall, stalled,
+                          start_count + i if i >= 0 else -1, ratio)
 
     # -------------------------------------------------------------- numpy reference
     def _numpy_step(self, traj_row, nrm_row, grad_row) -> int:
@@ -1391,13 +1705,20 @@ class SurfaceErgodicController:
         kg = idx[: a.K]
         xr, n = fit_tangent_plane(P[kg], reference_normal=a._normals[kg].sum(axis=0))
         x_par = a.x - np.dot(a.x - xr, n) * n
+        t1, t2 = _tangent_basis_np(n)
+        x_par, u = open_boundary_guard(x_par, P[kg], np.stack([t1, t2], axis=1))
+        guarded = int(u is not None)
+        if guarded and float(np.dot(a.v, u)) > 0:
+            a.v -= float(np.dot(a.v, u)) * u
         d2 = np.sum((P[idx] - x_par) ** 2, axis=1)
-        guarded = 0
         j = int(np.argmin(d2))
-        if d2[j] > a.max_offset**2:
+        bound = a.hole_factor * float(np.mean(a._spacing[kg])) if a.hole_factor > 0 else np.inf
+        if a.max_offset > 0:
+            bound = min(bound, a.max_offset)
+        if d2[j] > bound**2:
             dist = math.sqrt(d2[j])
             u = (x_par - P[idx[j]]) / dist
-            x_par = P[idx[j]] + (x_par - P[idx[j]]) * (a.max_offset / dist)
+            x_par = P[idx[j]] + (x_par - P[idx[j]]) * (bound / dist)
             vu = float(np.dot(a.v, u))
             if vu > 0:
                 a.v -= vu * u
@@ -1405,10 +1726,12 @@ class SurfaceErgodicController:
             guarded = 1
         kf = self.footprint_neighbors
         self._p[idx[:kf]] += self.coverage_rate * np.exp(-d2[:kf] / self.footprint_radius**2)
-        self._s[:] = self._q * np.exp(-self._p)
-        self._c[:] = self.basis.project(self._s)
-        u_all = self.basis.reconstruct(self._decay * self._c)
-        t1, t2 = _tangent_basis_np(n)
+        if self.source_kind == "residual":
+            self.resync()  # c = Phi^T M p, P = sum(m p)
+        else:
+            self._s[:] = self._q * np.exp(-self._p)
+            self._c[:] = self.basis.project(self._s)
+        u_all = self.basis.reconstruct(self._decay * self.coefficients)
         dv = P[kg] - x_par
         xi = np.stack([dv @ t1, dv @ t2], axis=1)
         g2 = polynomial_gradient(xi, u_all[kg])
@@ -1416,8 +1739,8 @@ class SurfaceErgodicController:
         traj_row[:] = x_par
         nrm_row[:] = n
         grad_row[:] = g
-        if guarded and float(np.dot(g, u)) > 0:
-            g = g - float(np.dot(g, u)) * u
+        if guarded:
+            _wall_command(g, a.v, u)
         if self.normalize and np.linalg.norm(g) > 0:
             g = g / np.linalg.norm(g)
         v = a.v + a.dt * (self.gain * g - a.damping * a.v)
