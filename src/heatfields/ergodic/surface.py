@@ -680,8 +680,8 @@ def _hull_guard(P, idx, Kp, xpar, t1, t2, v, out_dir):
     one open half-plane): it has then left the sampled surface through an open boundary. It
     is moved back to the nearest point of the chord between the two neighbours that bound
     the gap (a segment inside the hull, i.e. on the sampled side of the local rim), and the
-    outward component of ``v`` (outward = from that chord point to the agent) is removed, so
-    the agent slides along the rim. Scale-free: no spacing enters, so sparse but sampled
+    outward component of ``v`` (outward = from that chord point to the agent) is reflected:
+    the agent keeps its speed and turns back inward. Scale-free: no spacing enters, so sparse but sampled
     regions are never mistaken for a boundary. Returns 1 if it acted (``out_dir`` = the
     outward unit direction), else 0.
     """
@@ -744,7 +744,7 @@ def _hull_guard(P, idx, Kp, xpar, t1, t2, v, out_dir):
     vu = v[0] * out_dir[0] + v[1] * out_dir[1] + v[2] * out_dir[2]
     if vu > 0.0:
         for i in range(3):
-            v[i] -= vu * out_dir[i]
+            v[i] -= 2.0 * vu * out_dir[i]
     return 1
 
 
@@ -756,7 +756,7 @@ def _locate(x, v, K, Kp, P, normals, cell_start, cell_pts, origin, cs, dims, max
     ``hole_factor`` local spacings (the mean of ``spacing``, the points' nearest-neighbour
     distances, over the ``Kp`` neighbours) from the nearest point, else it is pulled back to
     that distance (a notch or a gap inside its neighbours' hull); with ``max_offset > 0`` the
-    bound is at most ``max_offset`` [m]. Updates ``v`` in place (outward component removed
+    bound is at most ``max_offset`` [m]. Updates ``v`` in place (outward component reflected
     when guarded); returns 1 if a guard acted, and then ``out_dir`` holds the outward unit
     direction."""
     _grid_knn(x, K, Kp, P, cell_start, cell_pts, origin, cs, dims, cand_d2, cand_idx, idx, d2, warm)
@@ -797,9 +797,9 @@ def _locate(x, v, K, Kp, P, normals, cell_start, cell_pts, origin, cs, dims, max
             xpar[i] = P[jmin, i] + (xpar[i] - P[jmin, i]) * f
         vu = v[0] * u0 + v[1] * u1 + v[2] * u2
         if vu > 0:
-            v[0] -= vu * u0
-            v[1] -= vu * u1
-            v[2] -= vu * u2
+            v[0] -= 2.0 * vu * u0
+            v[1] -= 2.0 * vu * u1
+            v[2] -= 2.0 * vu * u2
         out_dir[0] = u0
         out_dir[1] = u1
         out_dir[2] = u2
@@ -820,7 +820,7 @@ def _wall_command(g, v, out_dir):
     degrees), the small along-wall remainder is unreliable (its sign flips with noise, and a
     field maximum beyond the wall would pin the agent there); the agent then follows the wall
     in its current direction of motion, with the command's magnitude (a wall follower, like a
-    bug algorithm). ``v`` has no outward part here (the guard removed it)."""
+    bug algorithm). ``v`` has no outward part here (the guard reflected it)."""
     go = g[0] * out_dir[0] + g[1] * out_dir[1] + g[2] * out_dir[2]
     if go <= 0.0:
         return
@@ -1709,7 +1709,7 @@ class SurfaceErgodicController:
         x_par, u = open_boundary_guard(x_par, P[kg], np.stack([t1, t2], axis=1))
         guarded = int(u is not None)
         if guarded and float(np.dot(a.v, u)) > 0:
-            a.v -= float(np.dot(a.v, u)) * u
+            a.v -= 2.0 * float(np.dot(a.v, u)) * u
         d2 = np.sum((P[idx] - x_par) ** 2, axis=1)
         j = int(np.argmin(d2))
         bound = a.hole_factor * float(np.mean(a._spacing[kg])) if a.hole_factor > 0 else np.inf
@@ -1721,7 +1721,7 @@ class SurfaceErgodicController:
             x_par = P[idx[j]] + (x_par - P[idx[j]]) * (bound / dist)
             vu = float(np.dot(a.v, u))
             if vu > 0:
-                a.v -= vu * u
+                a.v -= 2.0 * vu * u
             d2 = np.sum((P[idx] - x_par) ** 2, axis=1)
             guarded = 1
         kf = self.footprint_neighbors
