@@ -107,7 +107,9 @@ def scan_case(name: str, scale: float = 1.0, noise: float = 0.0007, rng=0):
 
     ``banana`` (elongated), ``cup`` (concave, open rim, seen from above at an angle: inner wall,
     bottom and part of the outer wall), ``bowl`` (concave), ``bumpy`` (a bumpy sphere) and
-    ``pear``; about ``scale`` x 5-6k points. The target is the projected X."""
+    ``pear``; about ``scale`` x 5-6k points. The target is the projected X on the piece of the
+    scan (connected component) that holds most of it: a single view often falls apart into
+    pieces (the cup: inner and outer wall), and the agent cannot leave its piece."""
     n_dense = int(round(scale * _DENSE[name]))
     two_sided = False
     if name == "banana":
@@ -133,4 +135,7 @@ def scan_case(name: str, scale: float = 1.0, noise: float = 0.0007, rng=0):
         P, N = np.asarray(s.points), np.asarray(s.normals)
     scan, _ = single_view_scan(P, N, eye, two_sided=two_sided, noise=noise, rng=rng)
     cloud = PointCloud(scan)
-    return cloud, x_band_target(np.asarray(cloud.points), eye), eye
+    q = x_band_target(np.asarray(cloud.points), eye)
+    n, lab = cloud.components
+    q[lab != np.argmax(np.bincount(lab, weights=q, minlength=n))] = 0.0
+    return cloud, q, eye
