@@ -192,9 +192,9 @@ def test_default_start_is_on_the_piece_holding_the_target():
 def _check_scan_coverage(name, scale=1.0, n_eigs=120, steps=2000):
     """The acceptance figures of a 2,000-step run with the residual source (cover's default)."""
     cloud, q, _ = scan_case(name, scale=scale)
-    basis = SpectralBasis(cloud.laplacian(), n_eigs)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", HeatfieldsWarning)  # pieces of the scan without target
+        warnings.simplefilter("ignore", HeatfieldsWarning)  # pieces of the scan (the cup) without target
+        basis = SpectralBasis(cloud.laplacian(), n_eigs)
         c = SurfaceErgodicController(cloud, q, basis=basis, source="residual")
     m0 = c.metric()
     r = c.run(steps, metric_every=100)

@@ -36,13 +36,45 @@ dynamics with the full ``Phi (exp(-lam tau) * Phi^T M s)`` every step (the bench
 baseline) and ``method="numpy"`` is a pure-numpy reference of the whole step (k-d tree,
 ``lstsq``, full diffusion) to test the compiled kernel against.
 
-**Open boundaries.** The agent stays on the sampled surface: after the projection, if its
-distance to the nearest cloud point exceeds ``max_offset`` (default one spacing ``h``) it is
-pulled back to that distance, and the outward components of its velocity and of the command
-are removed (zero-Neumann: nothing crosses the boundary), so it slides along open boundaries
-instead of leaving the cloud or pinning itself to the rim. Outside its neighbourhood the cubic
-fit would extrapolate; the gradient is then evaluated just inside (see
-:func:`polynomial_gradient`).
+**Open boundaries.** A single-view scan is an open patch, often in several pieces, with
+density falling towards grazing views. Whether the agent has left the sampled surface is
+decided from the tangent-plane geometry, not from a global spacing (a global bound fires in
+merely sparse regions and pins the agent there): its ``n_neighbors`` nearest points, projected
+on the tangent plane around the projected agent, are sorted by angle; the agent lies outside
+their convex hull exactly when the largest angular gap exceeds ``pi`` (the cloud's boundary
+points are those with a gap above ``pi / 2``, Sec. 2.3.1). It is then moved back to the
+nearest point of the chord between the two neighbours that bound the gap, and the outward
+component of its velocity is *reflected*, so it keeps its speed and turns back inward. Inside
+the hull (a notch of the rim, a gap between pieces) a leash in *local* spacings applies: at
+most ``hole_factor`` (2) times the mean nearest-neighbour distance of its neighbours from the
+nearest point. At either guard the command loses its outward part; when the wall takes most
+of it (more than 45 degrees), the agent follows the wall in its direction of motion instead of
+following the small, sign-flipping remainder, which would pin it under a field maximum beyond
+the wall. The field itself keeps the Laplacian's natural zero-flux (Neumann) condition at the
+rim; the cubic fit uses the neighbours, which all lie on the interior side, and is evaluated
+just inside when the agent is off its neighbourhood (see :func:`polynomial_gradient`).
+
+**Sources.** ``source="exp"`` is Eq. 2.27, ``s = q exp(-p)``: it saturates. Once a region is
+covered its source underflows, the field sinks below the truncated series' ringing and the
+agent is left on spurious maxima (plate scan: the metric rises from its minimum in long runs).
+``source="residual"`` is the normalised residual ``s = q / Q - p / P`` with ``Q = sum(m q)``,
+``P = sum(m p)``: target and coverage as distributions of unit mass, the quantity Eq. 3.14
+measures. It depends on the coverage only through its distribution, so it does not decay
+with time, and it is signed: over-covered points are sinks. Two alternatives were measured and
+rejected: the clipped deficit ``max(q / Q - p / P, 0)`` cannot be dented where the target is
+already over-covered, so an agent on a field maximum between uncovered parts stays there
+(banana scan: 36% of the target reached); ``q exp(-p Q / P)`` has too little contrast and stalls
+similarly. The residual is linear in ``p``, so a step keeps ``c = Phi^T M p`` incrementally
+(the same ``O(K_f x n_eigs)`` update as SMC) and the field is
+``u = Phi (w * (Phi^T M q / Q - c / P))``; it is the heat-kernel analogue of the SMC field
+(:class:`~heatfields.ergodic.surface_baselines.EigenSMCController` uses Sobolev-type weights).
+Late in long runs the coverage mass ``P`` is large, a step dents the field by ``1 / P``, and
+the agent can hover for a few hundred steps on a maximum before it has dug it out (reported
+as a stall by :func:`detect_stall`).
+
+**Stalls.** :meth:`SurfaceErgodicController.run` marks the run ``stalled`` when, over some
+window of ``stall_window`` steps, the path is below ``stall_fraction`` of the full-speed path
+or all positions stay within one footprint radius (:func:`detect_stall`).
 
 **Ergodic metric.** :meth:`SurfaceErgodicController.metric` is the library's normalised
 ergodicity (Eq. 3.14) with point areas as masses and *normalised* coverage (see
