@@ -1,6 +1,8 @@
 """Mesh: validation and repair, normals, spacing, Laplacian spectrum, exact closest points, sampling."""
 
 import numpy as np
+
+import heatfields as hf
 import pytest
 import scipy.sparse.linalg as sla
 
@@ -160,7 +162,7 @@ def test_h_is_mean_edge_length_and_normals_are_area_weighted():
 def test_sphere_laplacian_spectrum():
     R = 0.5
     m = icosphere(R, 3)
-    L = m.laplacian()
+    L = hf.laplacian(m)
     assert L.kind == "mesh" and L.h == pytest.approx(m.h)
     C, M = L.C, L.M
     assert abs(C - C.T).max() < 1e-10
@@ -171,7 +173,7 @@ def test_sphere_laplacian_spectrum():
     # Laplace-Beltrami on a sphere: l (l + 1) / R^2, multiplicity 2 l + 1
     np.testing.assert_allclose(w[1:4], 2 / R**2, rtol=0.03)
     np.testing.assert_allclose(w[4:9], 6 / R**2, rtol=0.03)
-    assert m.laplacian() is L  # cached
+    assert hf.laplacian(m) is L  # cached
 
 
 def test_laplacian_failures_become_geometry_errors(monkeypatch):
@@ -182,7 +184,7 @@ def test_laplacian_failures_become_geometry_errors(monkeypatch):
 
     monkeypatch.setattr(robust_laplacian, "mesh_laplacian", boom)
     with pytest.raises(GeometryError, match="robust_laplacian"):
-        icosphere(1.0, 1).laplacian()
+        hf.laplacian(icosphere(1.0, 1))
 
 
 # ---------------------------------------------------------------------- closest points

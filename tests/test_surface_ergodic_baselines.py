@@ -4,6 +4,8 @@ import json
 import math
 
 import numpy as np
+
+import heatfields as hf
 import pytest
 
 from heatfields.diffusion.spectral import SpectralBasis
@@ -19,7 +21,7 @@ def patch():
     P = jittered_square(22, size=0.1, jitter=0.3, seed=8)
     P[:, 2] = 0.005 * np.sin(35 * P[:, 0])
     cloud = PointCloud(P)
-    basis = SpectralBasis(cloud.laplacian(), 60)
+    basis = SpectralBasis(hf.laplacian(cloud), 60)
     q = np.exp(-np.sum((P[:, :2] - [0.02, 0.02]) ** 2, axis=1) / (2 * 0.012**2))
     return cloud, basis, q
 
@@ -60,7 +62,7 @@ def test_uv_map_is_a_similarity_into_the_unit_square(patch):
 
 def test_uv_smc_time_average_and_metric(patch):
     cloud, basis, q = patch
-    u = UVSMCController(cloud, q, footprint_radius=0.006, start=0)
+    u = UVSMCController(cloud, q, footprint_sigma=0.006 / math.sqrt(2), start=0)
     f0, _ = u._basis(u.z)
     u.run(1)
     # the time average after one step is the basis at the first UV point (no off-by-one)
@@ -69,7 +71,7 @@ def test_uv_smc_time_average_and_metric(patch):
     u.run(800)
     assert u.spectral_metric() < e0
     assert np.all((u.z >= 0) & (u.z <= 1))
-    _, d = cloud.nearest(u.position)
+    d, _ = cloud.nearest(u.position)
     assert d[0] < 2 * cloud.h  # lifted back onto the cloud
 
 

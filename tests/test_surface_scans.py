@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from heatfields.cli import main
-from heatfields.commands.cover import target_reached
+from heatfields.commands.cover import reach_radius, target_reached
 from heatfields.diffusion.spectral import SpectralBasis
 from heatfields.ergodic.surface import (
     SurfaceErgodicController,
@@ -20,6 +20,7 @@ from heatfields.ergodic.surface import (
 )
 from heatfields.errors import HeatfieldsWarning, InputError
 from heatfields.geometry import PointCloud
+from heatfields.operators import laplacian
 
 from _scans import scan_case
 from _shapes import jittered_square
@@ -69,7 +70,7 @@ def half_disc():
     P = P[(P[:, 0] < 0.01) & (np.hypot(P[:, 0], P[:, 1]) < 0.05)]
     P[:, 2] = 0.004 * np.sin(50 * P[:, 0]) * np.cos(30 * P[:, 1])
     cloud = PointCloud(P)
-    basis = SpectralBasis(cloud.laplacian(), 60)
+    basis = SpectralBasis(laplacian(cloud), 60)
     q = np.exp(-np.sum((P[:, :2] - [0.0, 0.02]) ** 2, axis=1) / (2 * 0.01**2))  # at the straight rim
     return cloud, basis, q
 
@@ -124,7 +125,7 @@ def test_residual_source_keeps_the_long_plate_run_at_its_best():
     from heatfields.geometry import shapes
 
     plate = shapes.plate(2500, target="x")
-    basis = SpectralBasis(plate.laplacian(), 100)
+    basis = SpectralBasis(laplacian(plate), 100)
     out = {}
     for src in ("exp", "residual"):
         c = SurfaceErgodicController(plate, plate.target, basis=basis, source=src)
@@ -158,7 +159,7 @@ def _two_pieces():
     B = jittered_square(12, size=0.03, jitter=0.3, seed=2) + [0.2, 0.0, 0.0]
     cloud = PointCloud(np.vstack([A, B]))
     with pytest.warns(HeatfieldsWarning, match="disconnected"):
-        cloud.laplacian()
+        laplacian(cloud)
     q = np.zeros(cloud.n_points)
     q[: len(A) // 3] = 1.0  # target on piece A only
     return cloud, q, len(A)
@@ -194,11 +195,11 @@ def _check_scan_coverage(name, scale=1.0, n_eigs=120, steps=2000):
     cloud, q, _ = scan_case(name, scale=scale)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", HeatfieldsWarning)  # pieces of the scan (the cup) without target
-        basis = SpectralBasis(cloud.laplacian(), n_eigs)
+        basis = SpectralBasis(laplacian(cloud), n_eigs)
         c = SurfaceErgodicController(cloud, q, basis=basis, source="residual")
     m0 = c.metric()
     r = c.run(steps, metric_every=100)
-    reached = target_reached(cloud.points, q, r.positions, c.footprint_radius)
+    reached = target_reached(cloud.points, q, r.positions, reach_radius(c))
     seg = np.linalg.norm(np.diff(r.positions, axis=0), axis=1)
     windows = np.convolve(seg, np.ones(200), "valid") / (c.agent.max_speed * c.dt * 200)
     info = dict(n=cloud.n_points, reached=reached, guard=r.guard_count / steps, min_window=windows.min(),

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..operators import laplacian
 from . import BenchRecord
 
 SUITE = "tactile"
@@ -75,11 +76,11 @@ def _hedac_records(name, pc, q, n_eigs, quick) -> list[BenchRecord]:
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        basis = SpectralBasis(pc.laplacian(), n_eigs)
+        basis = SpectralBasis(laplacian(pc), n_eigs)
     N = pc.n_points
     ours = SurfaceErgodicController(pc, q, basis=basis)
-    naive = SurfaceErgodicController(pc, q, basis=basis, method="naive", footprint_radius=ours.footprint_radius)
-    ref = SurfaceErgodicController(pc, q, basis=basis, method="numpy", footprint_radius=ours.footprint_radius)
+    naive = SurfaceErgodicController(pc, q, basis=basis, method="naive", footprint_sigma=ours.footprint_sigma)
+    ref = SurfaceErgodicController(pc, q, basis=basis, method="numpy", footprint_sigma=ours.footprint_sigma)
     for c in (ours, naive):  # compile / warm up
         c.run(5)
     n500 = 500
@@ -122,7 +123,7 @@ def _gp_records(quick: bool) -> list[BenchRecord]:
     pc = shapes.hemisphere(n_pts)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        basis = SpectralBasis(pc.laplacian(), 100 if quick else 200)
+        basis = SpectralBasis(laplacian(pc), 100 if quick else 200)
     rng = np.random.default_rng(0)
     truth = np.sin(40 * np.asarray(pc.points)[:, 0]) * 5 + 35
     idx0 = rng.integers(0, n_pts, 500)

@@ -11,7 +11,8 @@ ergodic controller and writes into ``--out``:
 * ``coverage.png``: the cloud coloured by coverage, with the target points and the path;
 * ``trajectory.npz``: positions, normals, coverage, target, metric;
 * ``summary.json``: sizes, parameters, timings, the metric, the share of target points the
-  path came within one footprint radius of, the boundary-guard share of steps, and ``status``:
+  path came within one footprint radius (``sqrt(2) footprint_sigma``, where the footprint has
+  fallen to ``exp(-1)``) of, the boundary-guard share of steps, and ``status``:
   ``"ok"``, ``"stalled"`` (the agent made no progress over ``--stall-window`` steps, see
   :func:`heatfields.ergodic.surface.detect_stall`; ``stall_step`` is the first such step) or ``"unchecked"`` (fewer steps than the window).
 
@@ -26,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["register", "run_cover"]
+__all__ = ["register", "run_cover", "target_reached", "reach_radius"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -75,7 +76,8 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
     from ..ergodic.surface import SurfaceErgodicController, validate_target
     from ..errors import FileFormatError, HeatfieldsWarning, InputError
     from ..geometry import load, target_weights
-    from ..viz.figures import _plt
+    from ..operators import laplacian
+    from ..viz.figures import pyplot
     from ..viz.html import SceneView, write_viewer
 
     out = Path(out_dir)
@@ -103,7 +105,7 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", HeatfieldsWarning)
         t1 = time.perf_counter()
-        basis = SpectralBasis(cloud.laplacian(), k)
+        basis = SpectralBasis(laplacian(cloud), k)
         t_basis = time.perf_counter() - t1
     notes = [str(w.message) for w in caught]
     ctrl = SurfaceErgodicController(cloud, q, basis=basis, beta=beta, start=start, source=source)
@@ -113,7 +115,7 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
     out.mkdir(parents=True, exist_ok=True)
     times = np.r_[0.0, run.metric_steps * ctrl.dt]
     metric = np.r_[m0, run.metric]
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ax.plot(times, metric, color="#1f77b4")
     ax.set_xlabel("time [s]")
@@ -133,7 +135,8 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
     write_viewer(out / "view.html", [view], title="heatfields cover")
     from ..viz.figures import field_figure
 
-    fig = field_figure(cloud.points, color=np.log1p(cov), keypoints=cloud.points[q > 0][:: max(1, int(np.sum(q > 0)) // 300)],
+    target_pts = cloud.points[q > 0][:: max(1, int(np.sum(q > 0)) // 300)]
+    fig = field_figure(cloud.points, color=np.log1p(cov), keypoints=target_pts,
                        trajectories=[("agent", run.positions)], keypoint_label="target",
                        title=f"{Path(cloud_path).name}: coverage log(1 + c) (colour), target (blue), path")
     save_figure(fig, out / "coverage.png")
@@ -142,12 +145,13 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
     summary = {
         "cloud": str(cloud_path), "n_points": N, "h": cloud.h, "target_source": target_source,
         "target_points": int(np.count_nonzero(q > 0)), "steps": steps, "dt": ctrl.dt,
-        "n_eigs": basis.k, "beta": ctrl.beta, "tau": ctrl.tau, "footprint_radius": ctrl.footprint_radius,
+        "n_eigs": basis.k, "beta": ctrl.beta, "tau": ctrl.tau, "footprint_sigma": ctrl.footprint_sigma,
         "footprint_neighbors": ctrl.footprint_neighbors, "n_neighbors": ctrl.agent.K,
         "max_speed": ctrl.agent.max_speed, "metric_initial": m0, "metric_final": float(metric[-1]),
         "metric_min": float(metric.min()), "guard_activations": run.guard_count,
         "guard_fraction": run.guard_count / steps, "source": source,
-        "target_reached": target_reached(cloud.points, q, run.positions, ctrl.footprint_radius),
+        "target_reached": target_reached(cloud.points, q, run.positions, reach_radius(ctrl)),
+        "reach_radius": reach_radius(ctrl),
         "status": {True: "stalled", False: "ok", None: "unchecked"}[run.stalled], "stalled": bool(run.stalled), "stall_step": run.stall_step,
         "stall_window": stall_window,
         "min_window_path": None if np.isnan(run.min_window_path) else run.min_window_path,
@@ -161,10 +165,16 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
 
 def target_reached(points, target, positions, radius: float) -> float:
     """Share of the target points (``target > 0``) within ``radius`` [m] of some path position."""
-    from .._kdtree import KDTree
+    from ..spatial import KDTree
 
     T = np.asarray(points)[np.asarray(target) > 0]
     if T.shape[0] == 0 or len(positions) == 0:
         return 0.0
     d, _ = KDTree(np.asarray(positions, dtype=np.float64)).query(T, k=1)
     return float(np.mean(np.ravel(d) <= radius))
+
+
+def reach_radius(ctrl) -> float:
+    """The footprint radius [m] of the reach figure: ``sqrt(2) footprint_sigma``, where the
+    Gaussian footprint has fallen to ``exp(-1)``."""
+    return float(np.sqrt(2.0) * ctrl.footprint_sigma)

@@ -22,6 +22,7 @@ import warnings
 
 import numpy as np
 
+from ..operators import surface_gradient_operator
 from . import RunContext
 
 __all__ = ["EXPERIMENTS"]
@@ -92,9 +93,9 @@ def fig6_3(ctx: RunContext) -> dict:
     Ks = (1, 2, 5, 10, 20) if ctx.quick else (1, 2, 5, 10, 20, 50)
     T_len = 300
     base = shapes.pear(n_pts)
-    reps = {"cartesian": [], "cylindrical": [], "spherical": [], "local (ours)": []}
-    kreps = {(mode, K): [] for mode in ("nearest", "softmax") for K in Ks}
-    strokes = {k: [] for k in reps}
+    reps: dict[str, list] = {"cartesian": [], "cylindrical": [], "spherical": [], "local (ours)": []}
+    kreps: dict[tuple[str, int], list] = {(mode, K): [] for mode in ("nearest", "softmax") for K in Ks}
+    strokes: dict[str, list] = {k: [] for k in reps}
     done = 0
     t0 = time.perf_counter()
     for i in range(n_obj):
@@ -177,8 +178,8 @@ def fig6_5(ctx: RunContext) -> dict:
     ref = surface_streamline(ref_field, x0, end=0.95, step=0.003)
     axis = (e[1] - e[0]) / np.linalg.norm(e[1] - e[0])
     kinds = ("topological (half + 10 holes)", "holes only (10 x 5 mm)", "geometric (3 mm)", "keypoints (20 mm)")
-    results = {k: {b: [] for b in betas} for k in kinds}
-    angles = {b: [] for b in betas}
+    results: dict[str, dict[float, list]] = {k: {b: [] for b in betas} for k in kinds}
+    angles: dict[float, list] = {b: [] for b in betas}
     for trial in range(n_trials):
         for kind in kinds:
             rng = ctx.rng(trial, kinds.index(kind))
@@ -200,7 +201,8 @@ def fig6_5(ctx: RunContext) -> dict:
             for b in betas:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
-                    f = OrientationField(cloud, keypoints=kp, beta=b, disconnected="keypoint_piece", snap_tolerance=0.05)
+                    f = OrientationField(cloud, keypoints=kp, beta=b, disconnected="keypoint_piece",
+                                         snap_tolerance=0.05)
                 results[kind][b].append(trajectory_rmse(surface_streamline(f, x0, end=0.95, step=0.003), ref))
                 if kind.startswith("geometric"):
                     x = f.surface_frames[:, :, 0]
@@ -210,11 +212,13 @@ def fig6_5(ctx: RunContext) -> dict:
              for k, r in results.items()}
     trend = {k: bool(np.mean(r[betas[-1]]) < np.mean(r[betas[0]])) for k, r in results.items()}
     ctx.save_figure("fig6_5_rmse.png", errorbar_figure(
-        np.array(betas), {k: (1e3 * np.array([np.mean(r[b]) for b in betas]), 1e3 * np.array([np.std(r[b]) for b in betas]))
+        np.array(betas), {k: (1e3 * np.array([np.mean(r[b]) for b in betas]),
+                              1e3 * np.array([np.std(r[b]) for b in betas]))
                           for k, r in results.items()},
         xlabel="diffusion time beta (tau = beta h^2)", ylabel="trajectory RMSE [mm]",
         title=f"banana, {n_trials} trials per point"))
-    ctx.save_json("fig6_5_table.json", {"rmse": table, "geometric_noise_x_angle_deg": {str(b): float(np.mean(a)) for b, a in angles.items()}})
+    ctx.save_json("fig6_5_table.json", {"rmse": table, "geometric_noise_x_angle_deg":
+                                        {str(b): float(np.mean(a)) for b, a in angles.items()}})
     return {"n_trials": n_trials, "rmse": table, "falls_with_beta": trend,
             "geometric_noise_x_angle_deg": {str(b): float(np.mean(a)) for b, a in angles.items()}}
 
@@ -256,8 +260,10 @@ def figB_6(ctx: RunContext) -> dict:
 
     n = 2500 if ctx.quick else 6000
     cases = {
-        "T-shape (left tip -> bottom tip)": (lambda: shapes.t_shape(n), lambda c: (c.landmarks["tips"][0], c.landmarks["tips"][2])),
-        "bent capsule (curvature 30 /m)": (lambda: shapes.bent_capsule(n, curvature=30.0, rng=1), lambda c: (c.ends[0], c.ends[1])),
+        "T-shape (left tip -> bottom tip)": (lambda: shapes.t_shape(n),
+                                             lambda c: (c.landmarks["tips"][0], c.landmarks["tips"][2])),
+        "bent capsule (curvature 30 /m)": (lambda: shapes.bent_capsule(n, curvature=30.0, rng=1),
+                                           lambda c: (c.ends[0], c.ends[1])),
         "banana": (lambda: shapes.banana(n), lambda c: (c.ends[0], c.ends[1])),
         "pear": (lambda: shapes.pear(n), lambda c: (c.ends[0], c.ends[1])),
     }
@@ -286,7 +292,7 @@ def figB_7(ctx: RunContext) -> dict:
     f = OrientationField(c, keypoints=(tips[0], tips[2]), beta=1000.0)
     Fe, _ = euclidean_diffusion_frames(f)
     d = GeodesicSolver(c).distance(f.keypoints.goal)
-    g = -c.gradient_operator.apply(d)
+    g = -surface_gradient_operator(c).apply(d)
     g -= np.einsum("ij,ij->i", g, c.normals)[:, None] * c.normals
     g /= np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-300)
     crease = np.linalg.norm(c.points, axis=1) < 0.035
@@ -320,13 +326,12 @@ def tableB_1(ctx: RunContext) -> dict:
 def tableB_3(ctx: RunContext) -> dict:
     """Table B.3: computation times at 3k / 6k / 12k points (Laplacian, factorisation, surface
     diffusion, WoS per query at 256 walks), on this machine."""
-    from ..bench import timeit
-    from ..bench.fields import _preprocessing, bench_points
+    from .timing import banana_points, preprocessing_timings, timeit
 
     rows = {}
     for n in ((3000, 6000) if ctx.quick else (3000, 6000, 12000)):
-        P = bench_points(n)
-        t, field = _preprocessing(P)
+        P = banana_points(n)
+        t, field = preprocessing_timings(P)
         u0 = field.keypoints.initial_condition(field.n_points)
         solve = timeit(lambda: field.solver.solve(u0), repeat=20)
         rng = np.random.default_rng(0)
@@ -340,9 +345,9 @@ def tableB_3(ctx: RunContext) -> dict:
                         "keypoints_ms": 1e3 * t["keypoints"], "surface_frames_ms": 1e3 * t["surface_frames"],
                         "total_preprocessing_ms": 1e3 * sum(t.values())}
     lines = ["points\tLaplacian\tFactorization\tSurface diffusion\tWoS (256 walks)"]
-    for n, r in rows.items():
-        lines.append(f"{n}\t{r['laplacian_ms']:.0f} ms\t{r['factorisation_ms']:.0f} ms\t{r['surface_diffusion_ms']:.2f} ms"
-                     f"\t{r['wos_ms_per_query']:.2f} ms")
+    for size, r in rows.items():
+        lines.append(f"{size}\t{r['laplacian_ms']:.0f} ms\t{r['factorisation_ms']:.0f} ms"
+                     f"\t{r['surface_diffusion_ms']:.2f} ms\t{r['wos_ms_per_query']:.2f} ms")
     ctx.save_text("tableB_3.tsv", "\n".join(lines) + "\n")
     return {"rows": rows, "thesis": {"3000": [58, 10, 0.3, 4], "6000": [133, 27, 0.6, 7], "12000": [244, 44, 1.1, 26]}}
 

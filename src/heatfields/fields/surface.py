@@ -26,9 +26,10 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
-from .._validation import as_points, check_positive, check_int
+from .._validation import as_points, check_int, check_positive
 from ..errors import GeometryError, HeatfieldsWarning, InputError
-from .keypoints import Keypoints, auto_keypoints, boundary_keypoints, check_pieces, resolve_keypoints, AutoKeypoints
+from ..operators import laplacian, surface_gradient_operator
+from .keypoints import AutoKeypoints, Keypoints, auto_keypoints, boundary_keypoints, check_pieces, resolve_keypoints
 
 __all__ = ["OrientationField", "frames_from_directions", "orthonormal_check"]
 
@@ -63,7 +64,7 @@ def frames_from_directions(x_dir: np.ndarray, normals: np.ndarray, tree_points: 
     x = np.zeros_like(v)
     x[good] = v[good] / mag[good, None]
     if np.any(singular):
-        from .._kdtree import KDTree
+        from ..spatial import KDTree
 
         pts = tree_points if tree_points is not None else None
         if pts is None:
@@ -110,9 +111,9 @@ def _as_surface(geom):
     from ..geometry.pointcloud import PointCloud
 
     if isinstance(geom, PointCloud):
-        return geom, geom.laplacian, geom
-    if hasattr(geom, "faces") and hasattr(geom, "to_pointcloud") and callable(getattr(geom, "laplacian", None)):
-        return geom.to_pointcloud(), geom.laplacian, geom
+        return geom, lambda: laplacian(geom), geom
+    if hasattr(geom, "faces") and hasattr(geom, "to_pointcloud"):
+        return geom.to_pointcloud(), lambda: laplacian(geom), geom
     raise InputError(
         f"OrientationField takes a heatfields.PointCloud or Mesh, got {type(geom).__name__}; wrap raw (N, 3) "
         "points with heatfields.PointCloud(points)"
@@ -228,7 +229,7 @@ class OrientationField:
                     kp_spec = Keypoints(remap[kp_spec.indices], kp_spec.values, kind=kp_spec.kind)
                 self.kept_index = keep
                 cloud = cloud.subset(keep)
-                lap_fn = cloud.laplacian
+                lap_fn = lambda: laplacian(cloud)  # noqa: E731
                 timer("normals", lambda: cloud.normals)
                 if solver is not None:
                     raise InputError("a given solver cannot be reused when disconnected='keypoint_piece' drops points")
@@ -268,7 +269,7 @@ class OrientationField:
         self.u.setflags(write=False)
 
         def _frames():
-            g = cloud.gradient_operator.apply(self.u)
+            g = surface_gradient_operator(cloud).apply(self.u)
             F, sing = frames_from_directions(g, cloud.normals, cloud.points)
             return g, F, sing
 
@@ -350,29 +351,14 @@ class OrientationField:
         """``(K, 3)`` positions of the keypoints [m]."""
         return self.cloud.points[self.keypoints.indices]
 
-    @cached_property
-    def small_tree(self):
-        """A scipy ``cKDTree`` of the points for small query batches (control loops): the
-        default pykdtree backend pays an OpenMP start-up per call that dominates one-point
-        queries (measured here: 0.2 ms idle, up to 20 ms on a loaded machine, against 16 us)."""
-        from scipy.spatial import cKDTree
-
-        return cKDTree(self.cloud.points)
-
     def nearest_index(self, x) -> np.ndarray:
         """``(Q,)`` index of the nearest surface point of each query ``(Q, 3)`` [m]."""
         X = as_points(x, "query points")
-        if X.shape[0] <= 4096:
-            return np.atleast_1d(self.small_tree.query(X, k=1)[1]).astype(np.int64)
-        return self.cloud.nearest(X)[0]
+        return np.atleast_1d(self.cloud.tree.query(X, k=1)[1]).astype(np.int64)
 
     def nearest_frames(self, x) -> np.ndarray:
         """``(Q, 3, 3)`` frame of the nearest surface point (the nearest-frame baseline, App. B.2.3)."""
         return self._frames[self.nearest_index(x)]
-
-    def to_local(self, frames: np.ndarray, v) -> np.ndarray:
-        """Express world vectors ``v`` ``(Q, 3)`` in the local frames ``(Q, 3, 3)``: ``R^T v``."""
-        return np.einsum("qji,qj->qi", np.asarray(frames), np.atleast_2d(np.asarray(v, dtype=np.float64)))
 
     # ------------------------------------------------------------------ workspace
     @property
@@ -409,7 +395,7 @@ class OrientationField:
             keypoints: optional :class:`Keypoints` (used for the progress scalar and plots).
             singular: optional ``(N,)`` bool mask of filled-in frames.
         """
-        from ..lie._checks import as_rotations
+        from ..lie.validation import as_rotations
 
         cloud, _, source = _as_surface(geom)
         F = as_rotations(frames, "frames", atol=1e-6)

@@ -6,15 +6,14 @@ everything derived from them; every derived quantity is computed lazily on first
 
 from __future__ import annotations
 
-import warnings
 from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
 
-from .._kdtree import KDTree
 from .._validation import as_finite_array, as_index_array, as_points, check_int
-from ..errors import GeometryError, HeatfieldsWarning, InputError
+from ..errors import GeometryError, InputError, RenamedArgumentError
+from ..spatial import KDTree
 
 __all__ = ["PointCloud", "pca_normals", "orient_normals", "boundary_mask", "tangent_frames_from_normals"]
 
@@ -297,10 +296,10 @@ class PointCloud:
 
     # ------------------------------------------------------------------ queries
     def nearest(self, x) -> tuple[np.ndarray, np.ndarray]:
-        """Nearest cloud point of each query: ``(idx (Q,), dist (Q,) [m])``."""
+        """Nearest cloud point of each query: ``(dist (Q,) [m], idx (Q,))`` (the order of
+        :meth:`query` and of :class:`heatfields.spatial.KDTree`)."""
         q = as_points(x, "query points")
-        d, i = self._tree.query(q, k=1)
-        return i, d
+        return self._tree.query(q, k=1)
 
     def query(self, x, k: int) -> tuple[np.ndarray, np.ndarray]:
         """``k`` nearest cloud points of each query: ``(dist (Q, k), idx (Q, k))``."""
@@ -313,12 +312,12 @@ class PointCloud:
 
     def closest_point(self, x) -> tuple[np.ndarray, np.ndarray]:
         """Closest cloud point to each query: ``(points (Q, 3), dist (Q,))``."""
-        i, d = self.nearest(x)
+        d, i = self.nearest(x)
         return self._points[i], d
 
     def index_of(self, x) -> np.ndarray:
         """Indices of the cloud points nearest to positions ``x`` (``(Q, 3)`` or ``(3,)``)."""
-        return self.nearest(x)[0]
+        return self.nearest(x)[1]
 
     def check_indices(self, idx, name: str = "indices") -> np.ndarray:
         return as_index_array(idx, self.n_points, name)
@@ -358,51 +357,23 @@ class PointCloud:
         return PointCloud(self._points @ R.T + t, normals=nrm, colors=self.colors, k=self.k, viewpoint=vp, name=self.name)
 
     # ------------------------------------------------------------------ operators
-    def laplacian(self, n_neighbors: int = 30, mollify_factor: float = 1e-5):
-        """Weak Laplacian ``C`` (PSD) and lumped mass ``M`` by ``robust_laplacian`` (Sec. 2.3.1).
+    @property
+    def operator_cache(self) -> dict:
+        """Per-cloud cache of derived operators, filled by :mod:`heatfields.operators`."""
+        return self.__dict__.setdefault("_operator_cache", {})
 
-        Cached per parameter set. See :mod:`heatfields.operators.laplacian` for the sign.
-        """
-        key = (int(n_neighbors), float(mollify_factor))
-        cache = self.__dict__.setdefault("_lap_cache", {})
-        if key not in cache:
-            from ..operators.laplacian import Laplacian
+    def laplacian(self, *args, **kwargs):
+        """Moved: operators are built by :func:`heatfields.laplacian` (``heatfields.operators``),
+        which caches them in :attr:`operator_cache`; geometry never imports operators."""
+        raise RenamedArgumentError(
+            f"{type(self).__name__}.laplacian() moved to heatfields.laplacian({type(self).__name__.lower()}, ...) "
+            "(heatfields.operators.laplacian); it takes the same options and caches on this object"
+        )
 
-            import robust_laplacian
-
-            nn = check_int(n_neighbors, "n_neighbors", minimum=3)
-            if self.n_points <= nn:
-                raise GeometryError(
-                    f"the point-cloud Laplacian uses n_neighbors={nn} but the cloud has {self.n_points} points; "
-                    "pass a smaller n_neighbors"
-                )
-            n_comp, labels = self.components
-            if n_comp > 1:
-                sizes = np.bincount(labels)
-                warnings.warn(
-                    f"the point cloud has {n_comp} disconnected pieces (sizes {sorted(sizes.tolist(), reverse=True)[:5]}); "
-                    "diffusion will not cross between them",
-                    HeatfieldsWarning,
-                    stacklevel=2,
-                )
-            try:
-                # robust_laplacian is not translation invariant (measured: a 0.3 m shift of a
-                # 10 cm object changed entries of C by up to 55%); centring restores invariance
-                centred = np.ascontiguousarray(self._points - self._points.mean(axis=0))
-                C, M = robust_laplacian.point_cloud_laplacian(centred, mollify_factor=mollify_factor, n_neighbors=nn)
-            except Exception as exc:  # robust_laplacian asserts on degenerate input
-                raise GeometryError(f"robust_laplacian failed on this cloud ({type(exc).__name__}: {exc})") from exc
-            C = sp.csr_matrix(C)
-            M = sp.csr_matrix(M)
-            if np.any(M.diagonal() <= 0):
-                bad = int(np.sum(M.diagonal() <= 0))
-                raise GeometryError(f"{bad} points received zero area in the Laplacian (isolated or degenerate points)")
-            cache[key] = Laplacian(C=C, M=M, kind="pointcloud", h=self.h)
-        return cache[key]
-
-    @cached_property
+    @property
     def gradient_operator(self):
-        """Sparse surface gradient, see :func:`heatfields.operators.gradient.surface_gradient_operator`."""
-        from ..operators.gradient import surface_gradient_operator
-
-        return surface_gradient_operator(self)
+        """Moved: use :func:`heatfields.surface_gradient_operator` (cached in :attr:`operator_cache`)."""
+        raise RenamedArgumentError(
+            "PointCloud.gradient_operator moved to heatfields.surface_gradient_operator(cloud) "
+            "(heatfields.operators.gradient); it caches on the cloud"
+        )
