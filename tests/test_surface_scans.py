@@ -8,6 +8,8 @@ import warnings
 import numpy as np
 import pytest
 
+from _scans import scan_case
+from _shapes import jittered_square
 from heatfields.cli import main
 from heatfields.commands.cover import reach_radius, target_reached
 from heatfields.diffusion.spectral import SpectralBasis
@@ -21,9 +23,6 @@ from heatfields.ergodic.surface import (
 from heatfields.errors import HeatfieldsWarning, InputError
 from heatfields.geometry import PointCloud
 from heatfields.operators import laplacian
-
-from _scans import scan_case
-from _shapes import jittered_square
 
 
 # ----------------------------------------------------------------------------- geometry
@@ -249,5 +248,6 @@ def test_cover_command_reports_a_stall_and_exits_1(tmp_path, capsys):
     rc = main(["cover", "--cloud", str(tmp_path / "scan.npy"), "--target", str(tmp_path / "q.npy"), "--steps", "50",
                "--eigs", "40", "--stall-window", "1", "--out", str(out)])
     s = json.loads((out / "summary.json").read_text())
-    assert rc == 1 and s["status"] == "stalled" and s["stall_step"] == 1 and math.isclose(s["min_window_path"], 0.2, rel_tol=1e-6)
+    assert rc == 1 and s["status"] == "stalled" and s["stall_step"] == 1
+    assert math.isclose(s["min_window_path"], 0.2, rel_tol=1e-6)
     assert "STALLED" in capsys.readouterr().out

@@ -14,7 +14,8 @@ ergodic controller and writes into ``--out``:
   path came within one footprint radius (``sqrt(2) footprint_sigma``, where the footprint has
   fallen to ``exp(-1)``) of, the boundary-guard share of steps, and ``status``:
   ``"ok"``, ``"stalled"`` (the agent made no progress over ``--stall-window`` steps, see
-  :func:`heatfields.ergodic.surface.detect_stall`; ``stall_step`` is the first such step) or ``"unchecked"`` (fewer steps than the window).
+  :func:`heatfields.ergodic.surface.detect_stall`; ``stall_step`` is the first such step) or
+  ``"unchecked"`` (fewer steps than the window).
 
 A stalled run is reported on stdout and exits 1 (the outputs are still written).
 """
@@ -152,7 +153,8 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
         "guard_fraction": run.guard_count / steps, "source": source,
         "target_reached": target_reached(cloud.points, q, run.positions, reach_radius(ctrl)),
         "reach_radius": reach_radius(ctrl),
-        "status": {True: "stalled", False: "ok", None: "unchecked"}[run.stalled], "stalled": bool(run.stalled), "stall_step": run.stall_step,
+        "status": {True: "stalled", False: "ok", None: "unchecked"}[run.stalled], "stalled": bool(run.stalled),
+        "stall_step": run.stall_step,
         "stall_window": stall_window,
         "min_window_path": None if np.isnan(run.min_window_path) else run.min_window_path,
         "basis_time_s": t_basis, "run_time_s": t_run, "steps_per_s": steps / max(t_run, 1e-12),

@@ -176,10 +176,13 @@ def numpy_step(ctrl, traj_row, nrm_row, grad_row) -> int:
     xr, n = fit_tangent_plane(P[kg], reference_normal=a._normals[kg].sum(axis=0))
     x_par = a.x - np.dot(a.x - xr, n) * n
     t1, t2 = _tangent_basis_np(n)
-    x_par, u = open_boundary_guard(x_par, P[kg], np.stack([t1, t2], axis=1))
-    guarded = int(u is not None)
-    if guarded and float(np.dot(a.v, u)) > 0:
-        a.v -= 2.0 * float(np.dot(a.v, u)) * u
+    x_par, out = open_boundary_guard(x_par, P[kg], np.stack([t1, t2], axis=1))
+    guarded = 0
+    u = np.zeros(3)
+    if out is not None:
+        guarded, u = 1, out
+        if float(np.dot(a.v, u)) > 0:
+            a.v -= 2.0 * float(np.dot(a.v, u)) * u
     d2 = np.sum((P[idx] - x_par) ** 2, axis=1)
     j = int(np.argmin(d2))
     bound = a.hole_factor * float(np.mean(a._spacing[kg])) if a.hole_factor > 0 else np.inf

@@ -19,7 +19,6 @@ from .agent import SurfaceAgent
 from .base import (
     RENAMED_ARGUMENTS,
     SurfaceController,
-    array_readout,
     as_cloud,
     reject_renamed,
     target_start,
