@@ -251,3 +251,41 @@ def test_cover_command_reports_a_stall_and_exits_1(tmp_path, capsys):
     assert rc == 1 and s["status"] == "stalled" and s["stall_step"] == 1
     assert math.isclose(s["min_window_path"], 0.2, rel_tol=1e-6)
     assert "STALLED" in capsys.readouterr().out
+
+
+_KNOWN_SLOW = "narrow tube: slow windows (0.31-0.34 of full speed: the agent hovers on field maxima it digs out " \
+              "slowly) and the metric falls by only 25% (the X is barely wider than the footprint); see the report"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [
+    pytest.param("banana", marks=pytest.mark.xfail(strict=True, reason="the metric falls by 29.7%, just short of 30%")),
+    "cup", "bowl", "bumpy", "pear",
+    pytest.param("bent_capsule", marks=pytest.mark.xfail(strict=True, reason=_KNOWN_SLOW)),
+    pytest.param("torus", marks=pytest.mark.xfail(strict=True, reason=_KNOWN_SLOW)),
+])
+def test_depth_camera_scans_are_covered(name):
+    """The same acceptance figures on scans of the virtual depth camera
+    (:func:`heatfields.geometry.camera.virtual_scan`, about 5k points, 0.7 mm range noise,
+    oblique view), a scanner the controller was not developed on."""
+    from heatfields.geometry import shapes
+    from heatfields.geometry.camera import virtual_scan
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", HeatfieldsWarning)
+        cloud = virtual_scan(name, view="side" if name == "pear" else "oblique", n_points=5000, rng=1)
+        P = np.asarray(cloud.points)
+        v = cloud.viewpoint - P.mean(axis=0)
+        q = shapes.x_target(P, view=v / np.linalg.norm(v))
+        n, lab = cloud.components
+        q[lab != np.argmax(np.bincount(lab, weights=q, minlength=n))] = 0.0
+        basis = SpectralBasis(laplacian(cloud), 120)
+        c = SurfaceErgodicController(cloud, q, basis=basis, source="residual")
+    m0 = c.metric()
+    r = c.run(2000, metric_every=100)
+    seg = np.linalg.norm(np.diff(r.positions, axis=0), axis=1)
+    windows = np.convolve(seg, np.ones(200), "valid") / (c.agent.max_speed * c.dt * 200)
+    info = dict(reached=target_reached(P, q, r.positions, reach_radius(c)), guard=r.guard_count / 2000,
+                min_window=windows.min(), fall=1 - r.metric[-1] / m0)
+    assert info["reached"] >= 0.9 and info["guard"] < 0.2, info
+    assert info["min_window"] >= 0.5 and info["fall"] >= 0.3, info
