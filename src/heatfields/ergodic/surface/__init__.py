@@ -14,7 +14,8 @@ One control step of :class:`SurfaceErgodicController`:
    deviation, the parameterisation of the grids' footprints too): a point ``sqrt(2) sigma``
    away receives ``exp(-1)``. (The public reference code squared an already squared distance, which gives a
    flat disk.);
-4. the source ``s = q exp(-p)`` (Eq. 2.27) diffused in the spectral domain for
+4. the source ``s = q exp(-p)`` (Eq. 2.27; or the normalised residual, see "Sources") diffused
+   in the spectral domain for
    ``tau = beta h^2`` (Eq. 4.22-4.26): ``u = Phi diag(exp(-lam tau)) Phi^T M s``;
 5. the gradient of ``u`` at ``x^par`` from a weighted cubic polynomial fit to the heights
    ``u_j`` over ``xi_j`` with ``w_j = exp(-|xi_j|^2 / max_k |xi_k|^2)`` (Eq. 4.28-4.29), lifted to
@@ -44,13 +45,45 @@ controller shares), :mod:`.base` (:class:`SurfaceController`: the ``run()`` loop
 :mod:`._kernels` (numba) and :mod:`._numpy_path` (the numpy reference). The voxel-grid kNN is
 :mod:`heatfields.spatial.voxel`.
 
-**Open boundaries.** The agent stays on the sampled surface: after the projection, if its
-distance to the nearest cloud point exceeds ``max_offset`` (default one spacing ``h``) it is
-pulled back to that distance, and the outward components of its velocity and of the command
-are removed (zero-Neumann: nothing crosses the boundary), so it slides along open boundaries
-instead of leaving the cloud or pinning itself to the rim. Outside its neighbourhood the cubic
-fit would extrapolate; the gradient is then evaluated just inside (see
-:func:`polynomial_gradient`).
+**Open boundaries.** A single-view scan is an open patch, often in several pieces, with
+density falling towards grazing views. Whether the agent has left the sampled surface is
+decided from the tangent-plane geometry, not from a global spacing (a global bound fires in
+merely sparse regions and pins the agent there): its ``n_neighbors`` nearest points, projected
+on the tangent plane around the projected agent, are sorted by angle; the agent lies outside
+their convex hull exactly when the largest angular gap exceeds ``pi`` (the cloud's boundary
+points are those with a gap above ``pi / 2``, Sec. 2.3.1). It is then moved back to the
+nearest point of the chord between the two neighbours that bound the gap, and the outward
+component of its velocity is *reflected*, so it keeps its speed and turns back inward. Inside
+the hull (a notch of the rim, a gap between pieces) a leash in *local* spacings applies: at
+most ``hole_factor`` (2) times the mean nearest-neighbour distance of its neighbours from the
+nearest point. At either guard the command loses its outward part; when the wall takes most
+of it (more than 45 degrees), the agent follows the wall in its direction of motion instead of
+following the small, sign-flipping remainder, which would pin it under a field maximum beyond
+the wall. The field itself keeps the Laplacian's natural zero-flux (Neumann) condition at the
+rim; the cubic fit uses the neighbours, which all lie on the interior side, and is evaluated
+just inside when the agent is off its neighbourhood (see :func:`polynomial_gradient`).
+
+**Sources.** ``source="exp"`` is Eq. 2.27, ``s = q exp(-p)``: it saturates. Once a region is
+covered its source underflows, the field sinks below the truncated series' ringing and the
+agent is left on spurious maxima (plate scan: the metric rises from its minimum in long runs).
+``source="residual"`` is the normalised residual ``s = q / Q - p / P`` with ``Q = sum(m q)``,
+``P = sum(m p)``: target and coverage as distributions of unit mass, the quantity Eq. 3.14
+measures. It depends on the coverage only through its distribution, so it does not decay
+with time, and it is signed: over-covered points are sinks. Two alternatives were measured and
+rejected: the clipped deficit ``max(q / Q - p / P, 0)`` cannot be dented where the target is
+already over-covered, so an agent on a field maximum between uncovered parts stays there
+(banana scan: 36% of the target reached); ``q exp(-p Q / P)`` has too little contrast and stalls
+similarly. The residual is linear in ``p``, so a step keeps ``c = Phi^T M p`` incrementally
+(the same ``O(K_f x n_eigs)`` update as SMC) and the field is
+``u = Phi (w * (Phi^T M q / Q - c / P))``; it is the heat-kernel analogue of the SMC field
+(:class:`~heatfields.ergodic.surface_baselines.EigenSMCController` uses Sobolev-type weights).
+Late in long runs the coverage mass ``P`` is large, a step dents the field by ``1 / P``, and
+the agent can hover for a few hundred steps on a maximum before it has dug it out (reported
+as a stall by :func:`detect_stall`).
+
+**Stalls.** :meth:`SurfaceErgodicController.run` marks the run ``stalled`` when, over some
+window of ``stall_window`` steps, the path is below ``stall_fraction`` of the full-speed path
+or all positions stay within one footprint radius (:func:`detect_stall`).
 
 **Ergodic metric.** :meth:`SurfaceErgodicController.metric` is the library's normalised
 ergodicity (Eq. 3.14) with point areas as masses and *normalised* coverage (see
@@ -63,7 +96,13 @@ the diffusion length ``sqrt(2 tau)``: a much smaller footprint barely dents the 
 and the agent circles the field's maximum. The default is ``sqrt(tau / 2)``.
 """
 
-from ._numpy_path import fit_tangent_plane, polynomial_gradient, tangent_coordinates
+from ._numpy_path import (
+    fit_tangent_plane,
+    largest_angular_gap,
+    open_boundary_guard,
+    polynomial_gradient,
+    tangent_coordinates,
+)
 from .agent import SurfaceAgent, SurfaceIndex
 from .base import (
     SurfaceController,
@@ -71,8 +110,10 @@ from .base import (
     array_readout,
     as_cloud,
     coverage_ergodicity,
+    detect_stall,
     gaussian_footprint,
     reject_renamed,
+    target_start,
     typical_neighbor_count,
     validate_target,
 )
@@ -95,6 +136,10 @@ __all__ = [
     "fit_tangent_plane",
     "tangent_coordinates",
     "polynomial_gradient",
+    "largest_angular_gap",
+    "open_boundary_guard",
+    "detect_stall",
+    "target_start",
     "validate_target",
     "as_cloud",
     "typical_neighbor_count",

@@ -253,18 +253,102 @@ def _wls_gradient(xi1, xi2, u, K, G, rhs):
 
 
 @njit
+def _hull_guard(P, idx, Kp, xpar, t1, t2, v, out_dir):
+    """Open-boundary test and guard from the tangent-plane geometry (Sec. 2.3.1).
+
+    The ``Kp`` nearest neighbours are projected on the tangent plane around the projected
+    agent ``xpar`` and sorted by angle. The agent lies outside their convex hull exactly when
+    the largest angular gap between consecutive neighbours exceeds ``pi`` (all neighbours in
+    one open half-plane): it has then left the sampled surface through an open boundary. It
+    is moved back to the nearest point of the chord between the two neighbours that bound
+    the gap (a segment inside the hull, i.e. on the sampled side of the local rim), and the
+    outward component of ``v`` (outward = from that chord point to the agent) is reflected:
+    the agent keeps its speed and turns back inward. Scale-free: no spacing enters, so sparse but sampled
+    regions are never mistaken for a boundary. Returns 1 if it acted (``out_dir`` = the
+    outward unit direction), else 0.
+    """
+    px = np.empty(Kp)
+    py = np.empty(Kp)
+    ang = np.empty(Kp)
+    keep = np.empty(Kp, dtype=np.int64)
+    rho2 = 0.0
+    for a in range(Kp):
+        j = idx[a]
+        dx = P[j, 0] - xpar[0]
+        dy = P[j, 1] - xpar[1]
+        dz = P[j, 2] - xpar[2]
+        px[a] = dx * t1[0] + dy * t1[1] + dz * t1[2]
+        py[a] = dx * t2[0] + dy * t2[1] + dz * t2[2]
+        rr = px[a] * px[a] + py[a] * py[a]
+        if rr > rho2:
+            rho2 = rr
+    m = 0
+    for a in range(Kp):  # a neighbour at the agent itself has no direction
+        if px[a] * px[a] + py[a] * py[a] > 1e-20 * rho2:
+            ang[m] = math.atan2(py[a], px[a])
+            keep[m] = a
+            m += 1
+    if m < 3:
+        return 0
+    order = np.argsort(ang[:m])
+    ia = order[m - 1]
+    ic = order[0]
+    best = ang[ic] + 2.0 * math.pi - ang[ia]
+    for i in range(1, m):
+        g = ang[order[i]] - ang[order[i - 1]]
+        if g > best:
+            best = g
+            ia = order[i - 1]
+            ic = order[i]
+    if best <= math.pi:
+        return 0
+    ax = px[keep[ia]]
+    ay = py[keep[ia]]
+    ex = px[keep[ic]] - ax
+    ey = py[keep[ic]] - ay
+    L2 = ex * ex + ey * ey
+    t = 0.0
+    if L2 > 0.0:
+        t = min(max(-(ax * ex + ay * ey) / L2, 0.0), 1.0)
+    sx = ax + t * ex
+    sy = ay + t * ey
+    ds = math.sqrt(sx * sx + sy * sy)
+    if ds > 0.0:
+        ux = -sx / ds
+        uy = -sy / ds
+    else:  # on the chord already: outward = the gap's bisector
+        th = ang[ia] + 0.5 * best
+        ux = math.cos(th)
+        uy = math.sin(th)
+    for i in range(3):
+        xpar[i] += sx * t1[i] + sy * t2[i]
+        out_dir[i] = ux * t1[i] + uy * t2[i]
+    vu = v[0] * out_dir[0] + v[1] * out_dir[1] + v[2] * out_dir[2]
+    if vu > 0.0:
+        for i in range(3):
+            v[i] -= 2.0 * vu * out_dir[i]
+    return 1
+
+
+@njit
 def _locate(x, v, K, Kp, P, normals, cell_start, cell_pts, origin, cs, dims, max_offset,
-            cand_d2, cand_idx, warm, idx, d2, xr, n, t1, t2, xpar, out_dir):
-    """``K`` neighbours, tangent plane of the nearest ``Kp`` (Eq. 4.18 projection) and boundary
-    guard. Updates ``v`` in place (outward component removed when guarded); returns 1 if the
-    guard acted, and then ``out_dir`` holds the outward unit direction (nearest point to agent)."""
+            cand_d2, cand_idx, warm, idx, d2, xr, n, t1, t2, xpar, out_dir, spacing, hole_factor):
+    """``K`` neighbours, tangent plane of the nearest ``Kp`` (Eq. 4.18 projection) and the
+    open-boundary guard (:func:`_hull_guard`), then the hole leash: the agent may be at most
+    ``hole_factor`` local spacings (the mean of ``spacing``, the points' nearest-neighbour
+    distances, over the ``Kp`` neighbours) from the nearest point, else it is pulled back to
+    that distance (a notch or a gap inside its neighbours' hull); with ``max_offset > 0`` the
+    bound is at most ``max_offset`` [m]. Updates ``v`` in place (outward component reflected
+    when guarded); returns 1 if a guard acted, and then ``out_dir`` holds the outward unit
+    direction."""
     voxel_knn(x, K, Kp, P, cell_start, cell_pts, origin, cs, dims, cand_d2, cand_idx, idx, d2, warm)
     _plane_fit(P, normals, idx, Kp, xr, n)
     off = (x[0] - xr[0]) * n[0] + (x[1] - xr[1]) * n[1] + (x[2] - xr[2]) * n[2]
     for i in range(3):
         xpar[i] = x[i] - off * n[i]
     _tangent_basis(n, t1, t2)
-    # distances from the projected agent; nearest neighbour for the guard
+    guarded = _hull_guard(P, idx, Kp, xpar, t1, t2, v, out_dir)
+    # distances from the projected agent; nearest neighbour for the hole leash
     jmin = 0
     dmin = np.inf
     for a in range(K):
@@ -277,10 +361,17 @@ def _locate(x, v, K, Kp, P, normals, cell_start, cell_pts, origin, cs, dims, max
         if dd < dmin:
             dmin = dd
             jmin = idx[a]
-    guarded = 0
-    if dmin > max_offset * max_offset:
+    bound = np.inf
+    if hole_factor > 0.0:
+        sl = 0.0
+        for a in range(Kp):
+            sl += spacing[idx[a]]
+        bound = hole_factor * sl / Kp
+    if max_offset > 0.0 and max_offset < bound:
+        bound = max_offset
+    if dmin > bound * bound:
         dist = math.sqrt(dmin)
-        f = max_offset / dist
+        f = bound / dist
         u0 = (xpar[0] - P[jmin, 0]) / dist
         u1 = (xpar[1] - P[jmin, 1]) / dist
         u2 = (xpar[2] - P[jmin, 2]) / dist
@@ -288,9 +379,9 @@ def _locate(x, v, K, Kp, P, normals, cell_start, cell_pts, origin, cs, dims, max
             xpar[i] = P[jmin, i] + (xpar[i] - P[jmin, i]) * f
         vu = v[0] * u0 + v[1] * u1 + v[2] * u2
         if vu > 0:
-            v[0] -= vu * u0
-            v[1] -= vu * u1
-            v[2] -= vu * u2
+            v[0] -= 2.0 * vu * u0
+            v[1] -= 2.0 * vu * u1
+            v[2] -= 2.0 * vu * u2
         out_dir[0] = u0
         out_dir[1] = u1
         out_dir[2] = u2
@@ -302,6 +393,29 @@ def _locate(x, v, K, Kp, P, normals, cell_start, cell_pts, origin, cs, dims, max
             d2[a] = dx * dx + dy * dy + dz * dz
         guarded = 1
     return guarded
+
+
+
+
+@njit
+def _wall_command(g, v, out_dir):
+    """Command at an open boundary (outward unit ``out_dir``): the outward part of ``g`` is
+    removed. When the wall takes most of it (the command meets the wall at more than 45
+    degrees), the small along-wall remainder is unreliable (its sign flips with noise, and a
+    field maximum beyond the wall would pin the agent there); the agent then follows the wall
+    in its current direction of motion, with the command's magnitude (a wall follower, like a
+    bug algorithm). ``v`` has no outward part here (the guard reflected it)."""
+    go = g[0] * out_dir[0] + g[1] * out_dir[1] + g[2] * out_dir[2]
+    if go <= 0.0:
+        return
+    for i in range(3):
+        g[i] -= go * out_dir[i]
+    gt = math.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
+    vs = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    if gt < go and vs > 0.0:
+        f = math.sqrt(gt * gt + go * go) / vs
+        for i in range(3):
+            g[i] = v[i] * f
 
 
 @njit
@@ -339,21 +453,26 @@ def _metric_nb(pq, cov, m):
 @njit
 def _hedac_run(n_steps, mode, x, v, Kg, Kf, P, normals, cell_start, cell_pts, origin, cs, dims, warm,
                Phi, decay, mass, q, p, s, c, tcoef, acc, fparams, metric_every, step0, qbar,
-               traj, nrm_out, grad_out, metric_out):
+               traj, nrm_out, grad_out, metric_out, spacing):
     """``n_steps`` control steps of a spectral surface controller. ``fparams`` =
-    (r_a, dt, gain, damping, vmax, max_offset, coverage_rate, normalize, resync_ratio).
+    (r_a, dt, gain, damping, vmax, max_offset, coverage_rate, normalize, resync_ratio, source,
+    hole_factor); ``spacing`` (N,) the points' nearest-neighbour distances [m]
+    with source 0: ``q exp(-p)`` (Eq. 2.27), 1: the normalised residual ``q / Q - p / P``.
 
     ``mode`` 0: PC-HEDAC with incremental coefficients (see the module docstring); 1: PC-HEDAC
     with the full spectral step every step (``Phi (decay * Phi^T M s)``, the naive baseline);
     2: spectral multiscale coverage in the Laplacian eigenbasis: ``c`` accumulates the
     coefficients ``Phi^T M p`` of the (linear) coverage, ``acc[1]`` its mass, and the agent
     ascends ``u = Phi (decay * (tcoef - c / acc[1]))`` (``decay`` = the SMC weights,
-    ``tcoef`` the target's coefficients), i.e. descends the spectral ergodic metric.
+    ``tcoef`` the target's coefficients), i.e. descends the spectral ergodic metric. The
+    residual source of PC-HEDAC runs in mode 2 (incremental, ``decay`` = the heat filter) or in
+    mode 1 with source 1 (``c = Phi^T M p`` and the whole field recomputed every step).
 
     ``acc`` = (sum of |m_j ds_j| since the last exact resynchronisation, current source mass
-    sum(m s), resynchronisations done): the running sum ``c`` carries an absolute round-off of
-    about ``eps * acc[0]``, so ``c`` is recomputed exactly whenever ``acc[0]`` exceeds
-    ``resync_ratio * acc[1]`` (relative error ~ ``eps * resync_ratio``). Returns guard activations."""
+    sum(m s) (the coverage mass sum(m p) in mode 2 and for source 1), resynchronisations done):
+    the running sum ``c`` carries an absolute round-off of about ``eps * acc[0]``, so ``c`` is
+    recomputed exactly whenever ``acc[0]`` exceeds ``resync_ratio * acc[1]`` (relative error ~
+    ``eps * resync_ratio``). Returns guard activations."""
     r_a = fparams[0]
     dt = fparams[1]
     gain = fparams[2]
@@ -363,6 +482,8 @@ def _hedac_run(n_steps, mode, x, v, Kg, Kf, P, normals, cell_start, cell_pts, or
     rate = fparams[6]
     normalize = fparams[7] > 0.5
     resync_ratio = fparams[8]
+    kind = int(fparams[9])
+    hole_factor = fparams[10]
     N = P.shape[0]
     k = Phi.shape[1]
     K = max(Kg, Kf)
@@ -387,18 +508,19 @@ def _hedac_run(n_steps, mode, x, v, Kg, Kf, P, normals, cell_start, cell_pts, or
     guards = 0
     for step in range(n_steps):
         gd = _locate(x, v, K, Kg, P, normals, cell_start, cell_pts, origin, cs, dims, max_offset,
-                     cand_d2, cand_idx, warm, idx, d2, xr, n, t1, t2, xpar, out_dir)
+                     cand_d2, cand_idx, warm, idx, d2, xr, n, t1, t2, xpar, out_dir, spacing, hole_factor)
         guards += gd
         # coverage (Eq. 4.20-4.21) and incremental source / coefficient update
         for a in range(Kf):
             j = idx[a]
             dp = rate * math.exp(-d2[a] / r_a)
             p[j] += dp
-            if mode == 2:
+            if mode == 2 or kind == 1:
                 dm = mass[j] * dp
                 acc[1] += dm
-                for l in range(k):
-                    c[l] += dm * Phi[j, l]
+                if mode == 2:
+                    for l in range(k):
+                        c[l] += dm * Phi[j, l]
             elif mode == 0:
                 s_new = q[j] * math.exp(-p[j])
                 ds = mass[j] * (s_new - s[j])
@@ -419,13 +541,23 @@ def _hedac_run(n_steps, mode, x, v, Kg, Kf, P, normals, cell_start, cell_pts, or
             acc[1] = tot
             acc[2] += 1.0
         if mode == 1:
+            tot = 0.0
             for i in range(N):
-                s[i] = mass[i] * q[i] * math.exp(-p[i])
-            c[:] = np.dot(Phi.T, s)
-            for i in range(N):
-                s[i] = q[i] * math.exp(-p[i])
-            for l in range(k):
-                dc[l] = decay[l] * c[l]
+                if kind == 1:
+                    ufull_tmp[i] = mass[i] * p[i]
+                else:
+                    s[i] = q[i] * math.exp(-p[i])
+                    ufull_tmp[i] = mass[i] * s[i]
+                tot += ufull_tmp[i]
+            c[:] = np.dot(Phi.T, ufull_tmp)
+            if kind == 1:
+                acc[1] = tot
+                inv = 1.0 / tot if tot > 0.0 else 0.0
+                for l in range(k):
+                    dc[l] = decay[l] * (tcoef[l] - c[l] * inv)
+            else:
+                for l in range(k):
+                    dc[l] = decay[l] * c[l]
             ufull = np.dot(Phi, dc)
             for a in range(Kg):
                 u[a] = ufull[idx[a]]
@@ -458,11 +590,8 @@ def _hedac_run(n_steps, mode, x, v, Kg, Kf, P, normals, cell_start, cell_pts, or
             traj[step, i] = xpar[i]
             nrm_out[step, i] = n[i]
             grad_out[step, i] = g[i]
-        if gd:  # at an open boundary: no command through it (zero-Neumann), slide along it
-            go = g[0] * out_dir[0] + g[1] * out_dir[1] + g[2] * out_dir[2]
-            if go > 0.0:
-                for i in range(3):
-                    g[i] -= go * out_dir[i]
+        if gd:  # at an open boundary: no command through it, slide along it
+            _wall_command(g, v, out_dir)
         if normalize:
             gn = math.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
             if gn > 0.0:

@@ -16,7 +16,14 @@ from ...operators import laplacian
 from ._kernels import _hedac_run
 from ._numpy_path import numpy_step
 from .agent import SurfaceAgent
-from .base import RENAMED_ARGUMENTS, SurfaceController, array_readout, as_cloud, reject_renamed, validate_target
+from .base import (
+    RENAMED_ARGUMENTS,
+    SurfaceController,
+    as_cloud,
+    reject_renamed,
+    target_start,
+    validate_target,
+)
 
 __all__ = ["SurfaceErgodicController", "SurfaceErgodicConfig", "AUTO_DECAY", "default_beta",
            "default_footprint_sigma"]
@@ -25,6 +32,7 @@ __all__ = ["SurfaceErgodicController", "SurfaceErgodicConfig", "AUTO_DECAY", "de
 AUTO_DECAY = 10.0
 
 _METHODS = ("incremental", "naive", "numpy")
+_SOURCES = ("exp", "residual")
 
 
 def default_beta(basis, h: float) -> float:
@@ -70,6 +78,8 @@ class SurfaceErgodicConfig:
     start_tolerance: float | None = None
     method: str = "incremental"
     resync_tol: float = 1e-12
+    source: str = "exp"
+    hole_factor: float = 2.0
     #: renamed (``footprint_sigma = footprint_radius / sqrt(2)``): giving it raises
     footprint_radius: dataclasses.InitVar[float | None] = None
 
@@ -152,6 +162,16 @@ class SurfaceErgodicController(SurfaceController):
             recomputed exactly (the source shrinks by orders of magnitude as it is covered, so
             the running sum's absolute round-off would otherwise dominate; recomputations are
             rare, about one per factor ``eps / resync_tol`` of decay).
+        source: "exp" (default): ``s = q exp(-p)`` (Eq. 2.27), which saturates: once the target
+            is covered the source underflows and the agent is left with the truncated series'
+            ringing. "residual": the normalised residual ``s = q / Q - p / P`` [1/m^2]
+            (``Q = sum(m q)``, ``P = sum(m p)``), which depends on the coverage only through its
+            distribution and so never decays: for long runs and open scans (module docstring,
+            "Sources").
+        hole_factor: see :class:`SurfaceAgent`.
+
+    The default ``start`` is :func:`~heatfields.ergodic.surface.target_start`: on the piece of
+    the cloud that holds most of the target (warns when some target lies on other pieces).
 
     Example:
         >>> ctrl = SurfaceErgodicController(cloud, q, n_eigs=100)      # doctest: +SKIP
@@ -201,9 +221,16 @@ class SurfaceErgodicController(SurfaceController):
             )
         self._init_footprint(cfg.footprint_sigma, cfg.footprint_neighbors, cfg.coverage_rate,
                              default_sigma=math.sqrt(self.tau) / 2.0)
+        if cfg.source not in _SOURCES:
+            raise InputError(f"source must be one of {_SOURCES}, got {cfg.source!r}")
+        self.source_kind = cfg.source
+        if self.source_kind == "residual" and self._mode == 0:
+            self._mode = 2  # linear in p: incremental coverage coefficients (see _hedac_run)
+        if start is None:
+            start = target_start(self.cloud, q)
         self.agent = SurfaceAgent(self.cloud, start, n_neighbors=cfg.n_neighbors, dt=cfg.dt, max_speed=cfg.max_speed,
                                   damping=cfg.damping, max_offset=cfg.max_offset, start_tolerance=cfg.start_tolerance,
-                                  search_neighbors=self.footprint_neighbors)
+                                  search_neighbors=self.footprint_neighbors, hole_factor=cfg.hole_factor)
         self.h = self.agent.h
         self.normalize = bool(cfg.normalize)
         gain = cfg.gain
@@ -239,7 +266,8 @@ class SurfaceErgodicController(SurfaceController):
         a = self.agent
         return np.array([2.0 * self.footprint_sigma**2, a.dt, self.gain, a.damping, a.max_speed, a.max_offset,
                          self.coverage_rate, 1.0 if self.normalize else 0.0,
-                         self.resync_tol / np.finfo(float).eps], dtype=np.float64)
+                         self.resync_tol / np.finfo(float).eps, float(_SOURCES.index(self.source_kind)),
+                         a.hole_factor], dtype=np.float64)
 
     @property
     def dt(self) -> float:
@@ -249,6 +277,7 @@ class SurfaceErgodicController(SurfaceController):
     def set_target(self, target) -> None:
         """Replace the target ``q`` (vision update); the coverage is kept. ``O(N x n_eigs)``."""
         self._store_target(target)
+        self._tcoef[:] = self._Phi.T @ self._qbar
         self.resync()
 
     def set_coverage(self, coverage) -> None:
@@ -260,7 +289,14 @@ class SurfaceErgodicController(SurfaceController):
         self.resync()
 
     def resync(self) -> None:
-        """Recompute ``s = q exp(-p)`` and ``c = Phi^T M s`` exactly."""
+        """Recompute ``s = q exp(-p)`` and ``c = Phi^T M s`` exactly; for the residual source, the
+        coverage coefficients ``c = Phi^T M p`` and the coverage mass."""
+        if self.source_kind == "residual":
+            pm = self._mass * self._p
+            self._c[:] = self._Phi.T @ pm
+            self._acc[0] = 0.0
+            self._acc[1] = float(np.sum(pm))
+            return
         self._s[:] = self._q * np.exp(-self._p)
         ms = self._mass * self._s
         self._c[:] = self._Phi.T @ ms
@@ -273,13 +309,27 @@ class SurfaceErgodicController(SurfaceController):
         return int(self._acc[2])
 
     # -------------------------------------------------------------- read-outs
-    source = array_readout("_s", "Source ``q exp(-p)`` (N,) (Eq. 2.27).")
-    coefficients = array_readout("_c", "Spectral coefficients ``Phi^T M s`` (n_eigs,) of the source, as maintained.")
+    @property
+    def source(self) -> np.ndarray:
+        """Source (N,): ``q exp(-p)`` (Eq. 2.27) or the normalised residual ``q / Q - p / P``
+        [1/m^2] (``source="residual"``)."""
+        if self.source_kind == "residual":
+            P = self._acc[1]
+            return self._qbar / self._mass - (self._p / P if P > 0 else 0.0)
+        return self._s.copy()
+
+    @property
+    def coefficients(self) -> np.ndarray:
+        """Spectral coefficients ``Phi^T M s`` (n_eigs,) of the source, as maintained."""
+        if self.source_kind == "residual":
+            P = self._acc[1]
+            return self._tcoef - (self._c / P if P > 0 else 0.0)
+        return self._c.copy()
 
     def field(self, indices=None) -> np.ndarray:
         """Diffused field ``u = Phi (w * c)`` at ``indices`` (all points if None), with the
         spectral filter ``w = exp(-lam tau) + far_field exp(-lam far_time tau)``."""
-        dc = self._decay * self._c
+        dc = self._decay * self.coefficients
         if indices is None:
             return self._Phi @ dc
         idx = self.cloud.check_indices(indices)
@@ -317,7 +367,7 @@ class SurfaceErgodicController(SurfaceController):
                               a.index.cell_size, a.index.dims, a.index.warm, self._Phi, self._decay,
                               self._mass, self._q, self._p, self._s, self._c, self._tcoef, self._acc,
                               self._fparams, metric_every, 0,
-                              self._qbar, traj, nrm, grad, met))
+                              self._qbar, traj, nrm, grad, met, a._spacing))
 
     def _step(self, traj_row, nrm_row, grad_row) -> int:
         return numpy_step(self, traj_row, nrm_row, grad_row)
