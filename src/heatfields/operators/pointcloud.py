@@ -1,4 +1,6 @@
-"""Point-cloud Laplacian by ``robust_laplacian`` (tufted intrinsic Delaunay; Sec. 2.3.1)."""
+"""Point-cloud Laplacian (Sec. 2.3.1): ``robust_laplacian``'s tufted intrinsic Delaunay operator
+(``method="robust"``, the reference) or the parallel local-Delaunay reimplementation of the same
+construction without intrinsic flips (``method="fast"``, :mod:`heatfields.operators.fastlaplacian`)."""
 
 from __future__ import annotations
 
@@ -8,24 +10,42 @@ import numpy as np
 import scipy.sparse as sp
 
 from .._validation import check_int
-from ..errors import GeometryError, HeatfieldsWarning
+from ..errors import GeometryError, HeatfieldsWarning, InputError
 from .laplacian import Laplacian
 
-__all__ = ["pointcloud_laplacian"]
+__all__ = ["pointcloud_laplacian", "LAPLACIAN_METHODS", "DEFAULT_METHOD"]
+
+LAPLACIAN_METHODS = ("robust", "fast")
+#: robust_laplacian stays the default reference: ``fast`` matches its sphere spectrum (first 16
+#: eigenvalues within 1%, tested) but is not identical on non-manifold or noisy neighbourhoods.
+DEFAULT_METHOD = "robust"
 
 
-def pointcloud_laplacian(cloud, n_neighbors: int = 30, mollify_factor: float = 1e-5) -> Laplacian:
-    """Weak Laplacian ``C`` (PSD) and lumped mass ``M`` of a :class:`~heatfields.PointCloud` by
-    ``robust_laplacian.point_cloud_laplacian``; cached in ``cloud.operator_cache`` per parameter set.
+def pointcloud_laplacian(
+    cloud, n_neighbors: int = 30, mollify_factor: float = 1e-5, method: str | None = None
+) -> Laplacian:
+    """Weak Laplacian ``C`` (PSD) and lumped mass ``M`` of a :class:`~heatfields.PointCloud`;
+    cached in ``cloud.operator_cache`` per parameter set.
+
+    Args:
+        cloud: the point cloud.
+        n_neighbors: neighbourhood of the local tangent-plane Delaunay triangulations.
+        mollify_factor: edge-length shift relative to the mean edge length.
+        method: ``"robust"`` (``robust_laplacian.point_cloud_laplacian``, tufted intrinsic
+            Delaunay; the reference and default, see :data:`DEFAULT_METHOD`) or ``"fast"``
+            (:mod:`heatfields.operators.fastlaplacian`: the same local Delaunay fans, triple
+            cover and mollification, parallel, without the intrinsic flips; uses the cloud's
+            normals as tangent planes).
 
     Warns (:class:`HeatfieldsWarning`) when the k-NN graph has several pieces; raises
     :class:`GeometryError` when the library fails or a point receives zero area.
     """
-    key = ("laplacian", int(n_neighbors), float(mollify_factor))
+    method = DEFAULT_METHOD if method is None else method
+    if method not in LAPLACIAN_METHODS:
+        raise InputError(f"method must be one of {LAPLACIAN_METHODS}, got {method!r}")
+    key = ("laplacian", int(n_neighbors), float(mollify_factor)) + (() if method == "robust" else (method,))
     cache = cloud.operator_cache
     if key not in cache:
-        import robust_laplacian
-
         nn = check_int(n_neighbors, "n_neighbors", minimum=3)
         if cloud.n_points <= nn:
             raise GeometryError(
@@ -41,6 +61,11 @@ def pointcloud_laplacian(cloud, n_neighbors: int = 30, mollify_factor: float = 1
                 HeatfieldsWarning,
                 stacklevel=3,
             )
+        if method == "fast":
+            cache[key] = _fast(cloud, nn, float(mollify_factor))
+            return cache[key]
+        import robust_laplacian
+
         P = cloud.points
         try:
             # robust_laplacian is not translation invariant (measured: a 0.3 m shift of a
@@ -56,3 +81,22 @@ def pointcloud_laplacian(cloud, n_neighbors: int = 30, mollify_factor: float = 1
             raise GeometryError(f"{bad} points received zero area in the Laplacian (isolated or degenerate points)")
         cache[key] = Laplacian(C=C, M=M, kind="pointcloud", h=cloud.h)
     return cache[key]
+
+
+def _fast(cloud, nn: int, mollify_factor: float) -> Laplacian:
+    from .fastlaplacian import fan_triangles, triangle_soup_laplacian
+
+    if not np.isfinite(mollify_factor) or mollify_factor < 0:
+        raise InputError(f"mollify_factor must be finite and >= 0, got {mollify_factor!r}")
+    P = cloud.points
+    # one kNN query (self first) shared with the cloud's own neighbourhoods when it is large enough
+    if cloud.k >= nn + 1 and "knn" in cloud.__dict__:
+        idx = cloud.knn[1][:, : nn + 1]
+    else:
+        idx = cloud.query(P, nn + 1)[1]
+    T = fan_triangles(P, cloud.normals, idx)
+    C, m = triangle_soup_laplacian(P, T, mollify_factor=mollify_factor)
+    if np.any(m <= 0):
+        bad = int(np.sum(m <= 0))
+        raise GeometryError(f"{bad} points received zero area in the fast Laplacian (isolated or degenerate points)")
+    return Laplacian(C=C, M=sp.diags(m).tocsr(), kind="pointcloud", h=cloud.h)

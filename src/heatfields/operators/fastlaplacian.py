@@ -1,0 +1,214 @@
+"""A parallel point-cloud Laplacian: the local tangent-plane Delaunay construction of
+``robust_laplacian`` (Sharp & Crane 2020) without its intrinsic flips (Sec. 2.3.1).
+
+For each point ``i`` with neighbours ``j`` (its ``n_neighbors`` nearest), projected to the
+tangent plane of ``i`` as ``d_j`` (2-D), the triangles of the 2-D Delaunay triangulation of
+``{0} u {d_j}`` incident to the centre form its *fan*. They are found without a full
+triangulation: under the inversion ``q = d / |d|^2`` circles through the centre become lines,
+so ``(0, a, b)`` is Delaunay iff no other ``q_c`` lies beyond the line ``q_a q_b``, i.e. iff
+``q_a q_b`` is an edge of the convex hull of ``{0} u {q_j}`` not incident to ``0``. One
+monotone-chain hull of at most ``n_neighbors`` points per point, embarrassingly parallel.
+
+All fans together form the triangle soup that ``robust_laplacian`` hands to its tufted cover
+(a triangle found by all three of its vertices appears three times). From it::
+
+    l_e <- l_e + eps,  eps = max(0, max_f max_corners (delta - (l_a + l_b - l_c))),
+                       delta = mollify_factor * mean(l)                 (mollification)
+    C_ij = -(1/3) sum_{f ∋ ij} cot(theta_f^ij) / 2,   C_ii = -sum_j C_ij    (Eq. 2.13)
+    M_ii =  (1/3) sum_{f ∋ i} A_f / 3                                    (lumped mass)
+
+with the cotangents from the (mollified) edge lengths, ``cot = (a^2 + b^2 - c^2) / (4 A)``.
+The factor 1/3 undoes the triple cover. What is left out is the intrinsic Delaunay flipping of
+the tufted cover: the fans are Delaunay in each centre's tangent plane already, and the
+difference to ``robust_laplacian`` is measured in the tests (spectrum on a sphere) and by
+``heatfields bench fields``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from .._numba import njit, prange
+
+__all__ = ["local_delaunay_fans", "fan_triangles", "triangle_soup_laplacian"]
+
+
+@njit(parallel=True)
+def local_delaunay_fans(points, normals, nbr_idx):
+    """Delaunay fans of every point (see module docstring).
+
+    Args:
+        points: ``(N, 3)`` positions [m].
+        normals: ``(N, 3)`` unit normals (the tangent planes).
+        nbr_idx: ``(N, k)`` int64 neighbour indices; entries equal to the row's own index are
+            skipped (so a kNN list with self first can be passed as is).
+
+    Returns:
+        ``(fan, count)``: ``fan`` ``(N, k, 2)`` int64 with the pairs ``(a, b)`` of the
+        triangles ``(i, a, b)`` (counter-clockwise about the normal) in its first ``count[i]``
+        rows.
+    """
+    N, K = nbr_idx.shape
+    fan = np.full((N, K, 2), -1, dtype=np.int64)
+    count = np.zeros(N, dtype=np.int64)
+    for i in prange(N):
+        n0, n1, n2 = normals[i, 0], normals[i, 1], normals[i, 2]
+        # tangent basis: t1 = projection of the world axis least aligned with n
+        ax = 0
+        if abs(n1) < abs(n0):
+            ax = 1
+        if abs(n2) < min(abs(n0), abs(n1)):
+            ax = 2
+        e0 = 1.0 if ax == 0 else 0.0
+        e1 = 1.0 if ax == 1 else 0.0
+        e2 = 1.0 if ax == 2 else 0.0
+        dn = e0 * n0 + e1 * n1 + e2 * n2
+        a0, a1, a2 = e0 - dn * n0, e1 - dn * n1, e2 - dn * n2
+        la = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        a0, a1, a2 = a0 / la, a1 / la, a2 / la
+        b0, b1, b2 = n1 * a2 - n2 * a1, n2 * a0 - n0 * a2, n0 * a1 - n1 * a0
+        # inverted projected neighbours, plus the centre (origin) as label -1
+        qx = np.empty(K)
+        qy = np.empty(K)
+        lab = np.empty(K, dtype=np.int64)
+        m = 0
+        scale = 0.0
+        for c in range(K):
+            j = nbr_idx[i, c]
+            if j == i or j < 0:
+                continue
+            d0 = points[j, 0] - points[i, 0]
+            d1 = points[j, 1] - points[i, 1]
+            d2 = points[j, 2] - points[i, 2]
+            x = d0 * a0 + d1 * a1 + d2 * a2
+            y = d0 * b0 + d1 * b1 + d2 * b2
+            r2 = x * x + y * y
+            scale = max(scale, r2)
+            qx[m] = x
+            qy[m] = y
+            lab[m] = j
+            m += 1
+        # drop neighbours projecting (almost) onto the centre; invert the rest
+        mm = 0
+        for c in range(m):
+            r2 = qx[c] * qx[c] + qy[c] * qy[c]
+            if r2 > 1e-20 * scale:
+                qx[mm] = qx[c] / r2
+                qy[mm] = qy[c] / r2
+                lab[mm] = lab[c]
+                mm += 1
+        if mm < 2:
+            continue
+        # points for the hull: the mm inverted neighbours and the origin
+        P = mm + 1
+        hx = np.empty(P)
+        hy = np.empty(P)
+        hl = np.empty(P, dtype=np.int64)
+        for c in range(mm):
+            hx[c] = qx[c]
+            hy[c] = qy[c]
+            hl[c] = lab[c]
+        hx[mm] = 0.0
+        hy[mm] = 0.0
+        hl[mm] = -1
+        # insertion sort by (x, y)
+        for s in range(1, P):
+            xs, ys, ls = hx[s], hy[s], hl[s]
+            t = s - 1
+            while t >= 0 and (hx[t] > xs or (hx[t] == xs and hy[t] > ys)):
+                hx[t + 1] = hx[t]
+                hy[t + 1] = hy[t]
+                hl[t + 1] = hl[t]
+                t -= 1
+            hx[t + 1] = xs
+            hy[t + 1] = ys
+            hl[t + 1] = ls
+        # Andrew's monotone chain, counter-clockwise, collinear points dropped
+        H = np.empty(2 * P, dtype=np.int64)
+        h = 0
+        for s in range(P):
+            while h >= 2:
+                o, a = H[h - 2], H[h - 1]
+                cr = (hx[a] - hx[o]) * (hy[s] - hy[o]) - (hy[a] - hy[o]) * (hx[s] - hx[o])
+                if cr <= 0.0:
+                    h -= 1
+                else:
+                    break
+            H[h] = s
+            h += 1
+        lower = h + 1
+        for s in range(P - 2, -1, -1):
+            while h >= lower:
+                o, a = H[h - 2], H[h - 1]
+                cr = (hx[a] - hx[o]) * (hy[s] - hy[o]) - (hy[a] - hy[o]) * (hx[s] - hx[o])
+                if cr <= 0.0:
+                    h -= 1
+                else:
+                    break
+            H[h] = s
+            h += 1
+        # H[0..h-1] closes on itself (H[h-1] == H[0]); edges not touching the origin are fan triangles
+        f = 0
+        for e in range(h - 1):
+            la_ = hl[H[e]]
+            lb_ = hl[H[e + 1]]
+            if la_ < 0 or lb_ < 0:
+                continue
+            # the origin must lie strictly on the inner (left) side of the hull edge
+            ux, uy = hx[H[e + 1]] - hx[H[e]], hy[H[e + 1]] - hy[H[e]]
+            cr = ux * (0.0 - hy[H[e]]) - uy * (0.0 - hx[H[e]])
+            if cr <= 0.0:
+                continue
+            fan[i, f, 0] = la_
+            fan[i, f, 1] = lb_
+            f += 1
+        count[i] = f
+    return fan, count
+
+
+def fan_triangles(points: np.ndarray, normals: np.ndarray, nbr_idx: np.ndarray) -> np.ndarray:
+    """``(T, 3)`` int64 triangle soup ``(i, a, b)`` of all Delaunay fans (each triangle once per
+    vertex that finds it)."""
+    fan, count = local_delaunay_fans(
+        np.ascontiguousarray(points, dtype=np.float64),
+        np.ascontiguousarray(normals, dtype=np.float64),
+        np.ascontiguousarray(nbr_idx, dtype=np.int64),
+    )
+    N, K = fan.shape[:2]
+    keep = np.arange(K)[None, :] < count[:, None]
+    centre = np.broadcast_to(np.arange(N)[:, None], (N, K))[keep]
+    return np.stack([centre, fan[:, :, 0][keep], fan[:, :, 1][keep]], axis=1)
+
+
+def triangle_soup_laplacian(points: np.ndarray, T: np.ndarray, mollify_factor: float = 1e-5, cover: float = 3.0):
+    """Cotangent weak Laplacian ``C`` (PSD) and lumped mass diagonal ``m`` of a triangle soup
+    ``T`` ``(F, 3)`` over ``points`` ``(N, 3)``, from mollified edge lengths, both divided by
+    ``cover`` (3 for the triple cover of the fans). Returns ``(C csr, m (N,))``."""
+    N = points.shape[0]
+    i, j, k = T[:, 0], T[:, 1], T[:, 2]
+    # edge lengths opposite each corner: a = |jk| (opposite i), b = |ki|, c = |ij|
+    a = np.linalg.norm(points[k] - points[j], axis=1)
+    b = np.linalg.norm(points[i] - points[k], axis=1)
+    c = np.linalg.norm(points[j] - points[i], axis=1)
+    if mollify_factor > 0 and T.shape[0]:
+        delta = mollify_factor * float(np.mean(np.concatenate([a, b, c])))
+        eps = max(0.0, float(np.max(delta - np.minimum(np.minimum(a + b - c, b + c - a), c + a - b))))
+        a, b, c = a + eps, b + eps, c + eps
+    a2, b2, c2 = a * a, b * b, c * c
+    # Heron in the stable (Kahan) form is unnecessary after mollification; 16 A^2 = ...
+    s16 = 2 * (a2 * b2 + b2 * c2 + c2 * a2) - (a2 * a2 + b2 * b2 + c2 * c2)
+    area = 0.25 * np.sqrt(np.maximum(s16, 0.0))
+    inv = np.where(area > 0, 1.0 / np.maximum(4.0 * area, 1e-300), 0.0)
+    cot_i = (b2 + c2 - a2) * inv  # angle at i, opposite edge jk
+    cot_j = (c2 + a2 - b2) * inv
+    cot_k = (a2 + b2 - c2) * inv
+    w = 0.5 / cover
+    off = -w * np.concatenate([cot_i, cot_j, cot_k])
+    diag = np.bincount(np.concatenate([j, k, i, k, i, j]), weights=-np.concatenate([off, off]), minlength=N)
+    rows = np.concatenate([j, k, i, k, i, j, np.arange(N)])
+    cols = np.concatenate([k, i, j, j, k, i, np.arange(N)])
+    C = sp.csr_matrix((np.concatenate([off, off, diag]), (rows, cols)), shape=(N, N))
+    C.sum_duplicates()
+    m = np.bincount(T.reshape(-1), weights=np.repeat(area / (3.0 * cover), 3), minlength=N)
+    return C, m
