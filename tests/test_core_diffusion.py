@@ -102,15 +102,45 @@ def test_spectral_rejects_too_many_pairs(small_cloud):
         hf.SpectralBasis(small_cloud, small_cloud.n_points)
 
 
-def test_heat_geodesics_on_sphere_within_3_percent():
+def _great_circle_error(d, P, src):
+    true = np.arccos(np.clip(P @ P[src], -1, 1))
+    mask = true > 0.05
+    return float(np.mean(np.abs(d[mask] - true[mask]) / true[mask]))
+
+
+def test_heat_geodesics_on_sphere_within_3_percent_points_scheme():
     P = fibonacci_sphere(10000)
-    c = hf.PointCloud(P)
-    solver = hf.GeodesicSolver(c)
+    solver = hf.GeodesicSolver(hf.PointCloud(P), scheme="points")
     for src in (0, 4321):
-        d = solver.distance([src])
-        true = np.arccos(np.clip(P @ P[src], -1, 1))
-        mask = true > 0.05
-        assert np.mean(np.abs(d[mask] - true[mask]) / true[mask]) < 0.03
+        assert _great_circle_error(solver.distance([src]), P, src) < 0.03
+
+
+def test_face_scheme_geodesics_as_accurate_as_potpourri3d():
+    """Measured (10k Fibonacci sphere): faces 1.47/1.05/1.03%, potpourri3d 1.45/1.06/1.05%,
+    the points scheme 2.6-2.7%."""
+    import potpourri3d as pp3d
+
+    P = fibonacci_sphere(10000)
+    solver = hf.GeodesicSolver(hf.PointCloud(P))
+    ref = pp3d.PointCloudHeatSolver(P)
+    for src in (0, 4321, 7777):
+        ours = _great_circle_error(solver.distance([src]), P, src)
+        theirs = _great_circle_error(np.asarray(ref.compute_distance(src)), P, src)
+        assert ours < 0.016
+        assert ours < 1.05 * theirs
+
+
+def test_face_scheme_default_time_step_is_mean_edge_squared():
+    c = hf.PointCloud(fibonacci_sphere(2000))
+    g = hf.GeodesicSolver(c)
+    from heatfields.operators.fastlaplacian import pointcloud_fans
+
+    T = pointcloud_fans(c)
+    P = c.points
+    e = np.concatenate([np.linalg.norm(P[T[:, a]] - P[T[:, b]], axis=1) for a, b in ((0, 1), (1, 2), (2, 0))])
+    assert g.t == pytest.approx(np.mean(e) ** 2, rel=1e-12)
+    with pytest.raises(InputError, match="scheme"):
+        hf.GeodesicSolver(c, scheme="edges")
 
 
 def test_geodesics_agree_with_potpourri3d():

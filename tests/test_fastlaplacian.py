@@ -3,10 +3,10 @@ robust_laplacian and the sphere's closed-form spectrum."""
 
 import numpy as np
 import pytest
-from _shapes import fibonacci_sphere, jittered_square
 from scipy.spatial import Delaunay
 
 import heatfields as hf
+from _shapes import fibonacci_sphere, jittered_square
 from heatfields.diffusion import SpectralBasis
 from heatfields.errors import InputError
 from heatfields.operators.fastlaplacian import fan_triangles, local_delaunay_fans, triangle_soup_laplacian
@@ -109,3 +109,20 @@ def test_fast_laplacian_is_translation_and_rotation_invariant():
 def test_unknown_method_raises():
     with pytest.raises(InputError, match="method"):
         hf.laplacian(hf.PointCloud(fibonacci_sphere(100)), method="fastest")
+
+
+def test_face_gradient_divergence_is_adjoint_of_the_fast_laplacian():
+    from heatfields.operators.fastlaplacian import FaceGradient
+
+    cloud = hf.PointCloud(_random_sphere(1500, seed=5))
+    T = fan_triangles(cloud.points, cloud.normals, cloud.query(cloud.points, 31)[1])
+    C, m = triangle_soup_laplacian(cloud.points, T, mollify_factor=0.0)
+    fg = FaceGradient(cloud.points, T)
+    GtWG = fg.G.T @ (fg.G.multiply(np.tile(fg.weight, 3)[:, None])).tocsr()
+    assert abs(GtWG - C).max() < 1e-10 * abs(C).max()
+    # gradients of linear functions are exact on every face: grad x = e_x minus its normal part
+    g = fg.apply(cloud.points[:, 0])
+    nrm = np.cross(cloud.points[T[:, 1]] - cloud.points[T[:, 0]], cloud.points[T[:, 2]] - cloud.points[T[:, 0]])
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    expect = np.array([1.0, 0.0, 0.0]) - nrm[:, :1] * nrm
+    np.testing.assert_allclose(g, expect, atol=1e-9)

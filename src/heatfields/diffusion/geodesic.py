@@ -3,10 +3,27 @@ method (Sec. 2.3.5).
 
 Heat method (Crane et al.) on heatfields' operators, for a point cloud:
 
-1. diffuse a source indicator for a short time ``t = m h^2``: ``(M + t C) u = M delta``;
-2. normalise its tangent gradient: ``X = -grad u / |grad u|`` (unit, pointing away from sources);
-3. integrate: ``Delta phi = div X``, in weak form ``C phi = G^T (m X)`` (C PSD, G the surface
-   gradient), then shift so that ``phi = 0`` on the sources.
+1. diffuse a source indicator for a short time ``t``: ``(M + t C) u = M delta``;
+2. normalise its gradient: ``X = -grad u / |grad u|`` (unit, pointing away from sources);
+3. integrate: ``Delta phi = div X``, in weak form ``C phi = G^T (W X)`` (C PSD), then shift so
+   that ``phi = 0`` on the sources.
+
+Two discretisations (``scheme``):
+
+* ``"faces"`` (default): the Delaunay-fan triangle soup of the fast Laplacian
+  (:mod:`heatfields.operators.fastlaplacian`): ``C`` its cotangent Laplacian, ``G`` its
+  piecewise-linear face gradient with face weights ``W = A_f / 3``, so ``C = G^T W G`` and the
+  divergence is the adjoint of the gradient the Laplacian is built from; ``t = h_e^2`` with
+  ``h_e`` the mean edge length (Crane's choice). Measured on 10k-point unit spheres, 3
+  sources, mean relative error against great circles (distances > 0.05): Fibonacci 1.0-1.5%
+  (potpourri3d's point-cloud heat method 1.0-1.5%), uniform random 1.5-1.8% (potpourri3d
+  1.7-2.0%).
+* ``"points"``: robust_laplacian's ``C`` with the tangent-plane least-squares gradient of
+  :func:`~heatfields.operators.surface_gradient_operator` and ``t = h^2`` (``h`` the mean
+  nearest-neighbour spacing): 2.6-2.8% on the same spheres. Both causes were measured: the
+  face-consistent divergence alone (at ``t = h^2``) gives 1.2-1.8% on the Fibonacci sphere;
+  the nearest-neighbour ``h`` is shorter than an edge, so ``t = h^2`` is a too short time
+  step (4.6-4.8% on the random sphere with face operators), ``t = h_e^2`` fixes it.
 
 Parallel transport uses potpourri3d's vector heat method (its tangent frames are converted
 to and from world-space 3-vectors here).
@@ -19,6 +36,7 @@ import numpy as np
 from .._validation import as_finite_array, as_index_array, check_positive
 from ..errors import InputError, RenamedArgumentError
 from ..operators import laplacian
+from ..operators.fastlaplacian import FaceGradient, pointcloud_fans
 from ..operators.gradient import surface_gradient_operator
 from .factor import SPDFactor
 
@@ -30,16 +48,27 @@ class GeodesicSolver:
 
     Args:
         cloud: a :class:`~heatfields.PointCloud`.
-        beta: short diffusion time in units of ``h^2``, ``t = beta h^2`` (default 1.0, Crane's
-            choice ``t = h^2``; the same units as :class:`~heatfields.HeatSolver`'s ``beta``).
-        k_gradient: neighbours of the tangent-gradient fit (default 12). Measured on 10k-point
-            unit spheres (mean relative error against great circles, 3 sources): Fibonacci
-            sampling 2.1-2.5% (k=8), 2.6% (k=12), 2.8-3.1% (k=16); uniform random sampling
-            3.1-4.7% (k=8), 2.6-3.6% (k=12), 2.4-3.1% (k=16). Smaller fits resolve the cone at
-            the source better; larger ones average out irregular sampling.
+        beta: short diffusion time in units of ``h^2``, ``t = beta h^2`` (``h`` = ``cloud.h``,
+            the units of :class:`~heatfields.HeatSolver`'s ``beta``). Default: Crane's
+            ``t = h_e^2`` (``h_e`` the mean edge length of the fan triangles) for
+            ``scheme="faces"``, ``beta = 1`` for ``scheme="points"``.
+        k_gradient: neighbours of the tangent-gradient fit of ``scheme="points"`` (default 12).
+        scheme: ``"faces"`` (default; gradient, divergence and Laplacian of one triangle soup)
+            or ``"points"`` (robust_laplacian with a least-squares point gradient); see the
+            module docstring for the measured errors.
+        n_neighbors: neighbourhood of the fan triangles / Laplacian (default 30).
     """
 
-    def __init__(self, cloud, beta: float = 1.0, k_gradient: int = 12, *, t_factor=None):
+    def __init__(
+        self,
+        cloud,
+        beta: float | None = None,
+        k_gradient: int = 12,
+        *,
+        scheme: str = "faces",
+        n_neighbors: int = 30,
+        t_factor=None,
+    ):
         from ..geometry.pointcloud import PointCloud
 
         if t_factor is not None:
@@ -49,16 +78,27 @@ class GeodesicSolver:
             )
         if not isinstance(cloud, PointCloud):
             raise InputError(f"GeodesicSolver takes a PointCloud, got {type(cloud).__name__}")
+        if scheme not in ("faces", "points"):
+            raise InputError(f"scheme must be 'faces' or 'points', got {scheme!r}")
         self.cloud = cloud
-        L = laplacian(cloud)
-        self.beta = check_positive(beta, "beta")
+        self.scheme = scheme
+        self._face_grad: FaceGradient | None = None
+        if scheme == "faces":
+            L = laplacian(cloud, n_neighbors=n_neighbors, method="fast")
+            self._face_grad = FaceGradient(cloud.points, pointcloud_fans(cloud, n_neighbors))
+            default_beta = (self._face_grad.mean_edge / cloud.h) ** 2
+        else:
+            L = laplacian(cloud, n_neighbors=n_neighbors)
+            self._G = surface_gradient_operator(cloud, k=k_gradient)
+            default_beta = 1.0
+        self.beta = default_beta if beta is None else check_positive(beta, "beta")
         self.t = self.beta * cloud.h**2
+        self.L = L
         self._m = L.mass
         self._heat = SPDFactor((L.M + self.t * L.C).tocsr())
         # C is singular (constants); a tiny mass shift makes it SPD without visibly biasing phi
         eps = 1e-10 * float(np.mean(L.C.diagonal() / self._m))
         self._poisson = SPDFactor((L.C + eps * L.M).tocsr())
-        self._G = surface_gradient_operator(cloud, k=k_gradient)
 
     def distance(self, sources) -> np.ndarray:
         """``(N,)`` geodesic distance [m] from the nearest of the ``sources`` (point indices)."""
@@ -67,12 +107,18 @@ class GeodesicSolver:
         delta = np.zeros(n)
         delta[src] = 1.0
         u = self._heat.solve(self._m * delta)
-        g = self._G.apply(u)
+        if self._face_grad is not None:
+            g = self._face_grad.apply(u)
+        else:
+            g = self._G.apply(u)
         norm = np.linalg.norm(g, axis=1)
         X = np.zeros_like(g)
         ok = norm > 1e-300
         X[ok] = -g[ok] / norm[ok, None]
-        rhs = self._G.weak_divergence(X, self._m)
+        if self._face_grad is not None:
+            rhs = self._face_grad.weak_divergence(X)
+        else:
+            rhs = self._G.weak_divergence(X, self._m)
         rhs -= self._m * (rhs.sum() / self._m.sum())  # exact compatibility with the Neumann problem
         phi = self._poisson.solve(rhs)
         phi -= phi[src].mean()

@@ -31,7 +31,7 @@ import scipy.sparse as sp
 
 from .._numba import njit, prange
 
-__all__ = ["local_delaunay_fans", "fan_triangles", "triangle_soup_laplacian"]
+__all__ = ["local_delaunay_fans", "fan_triangles", "triangle_soup_laplacian", "pointcloud_fans", "FaceGradient"]
 
 
 @njit(parallel=True)
@@ -212,3 +212,66 @@ def triangle_soup_laplacian(points: np.ndarray, T: np.ndarray, mollify_factor: f
     C.sum_duplicates()
     m = np.bincount(T.reshape(-1), weights=np.repeat(area / (3.0 * cover), 3), minlength=N)
     return C, m
+
+
+def pointcloud_fans(cloud, n_neighbors: int = 30) -> np.ndarray:
+    """``(T, 3)`` Delaunay-fan triangle soup of a :class:`~heatfields.PointCloud` (its normals as
+    tangent planes, ``n_neighbors`` nearest points), cached in ``cloud.operator_cache``."""
+    key = ("fan_triangles", int(n_neighbors))
+    cache = cloud.operator_cache
+    if key not in cache:
+        nn = int(n_neighbors)
+        P = cloud.points
+        if cloud.k >= nn + 1 and "knn" in cloud.__dict__:
+            idx = cloud.knn[1][:, : nn + 1]  # reuse the cloud's neighbour lists (self first)
+        else:
+            idx = cloud.query(P, nn + 1)[1]
+        T = fan_triangles(P, cloud.normals, idx)
+        T.setflags(write=False)
+        cache[key] = T
+    return cache[key]
+
+
+class FaceGradient:
+    """Piecewise-linear gradient on a triangle soup ``T`` ``(F, 3)``: ``G`` ``(3F, N)`` sparse with
+    rows ``[x; y; z]`` components, ``grad u |_f = sum_{v in f} u_v (n_f x e_v) / (2 A_f)`` (``e_v``
+    the edge opposite ``v``, counter-clockwise). With face weights ``w_f = A_f / cover`` the
+    un-mollified cotangent Laplacian is ``C = G^T W G`` (the Laplacian of
+    :func:`triangle_soup_laplacian` up to the mollification shift), so the divergence
+    ``G^T W X`` is consistent with it; zero-area faces get zero rows.
+
+    Attributes:
+        G: the sparse operator; ``area``: ``(F,)`` face areas [m^2]; ``weight``: ``(F,)``
+        ``area / cover``; ``mean_edge``: mean edge length of the soup [m].
+    """
+
+    def __init__(self, points: np.ndarray, T: np.ndarray, cover: float = 3.0):
+        P = np.asarray(points, dtype=np.float64)
+        T = np.asarray(T, dtype=np.int64)
+        i, j, k = T[:, 0], T[:, 1], T[:, 2]
+        e_i, e_j, e_k = P[k] - P[j], P[i] - P[k], P[j] - P[i]
+        nrm = np.cross(e_k, P[k] - P[i])
+        a2 = np.linalg.norm(nrm, axis=1)  # twice the area
+        ok = a2 > 1e-14 * np.max(a2, initial=0.0)
+        inv = np.where(ok, 1.0 / np.where(ok, a2, 1.0), 0.0)
+        nu = nrm * inv[:, None]
+        F = T.shape[0]
+        grads = [np.cross(nu, e) * inv[:, None] for e in (e_i, e_j, e_k)]  # (F, 3) each
+        rows = np.concatenate([np.tile(np.arange(F) + c * F, 3) for c in range(3)])
+        cols = np.tile(np.concatenate([i, j, k]), 3)
+        vals = np.concatenate([np.concatenate([g[:, c] for g in grads]) for c in range(3)])
+        self.G = sp.csr_matrix((vals, (rows, cols)), shape=(3 * F, P.shape[0]))
+        self.n = P.shape[0]
+        self.n_faces = F
+        self.area = 0.5 * a2
+        self.weight = self.area / cover
+        self.mean_edge = float(np.mean(np.linalg.norm(np.concatenate([e_i, e_j, e_k]), axis=1))) if F else 0.0
+
+    def apply(self, u: np.ndarray) -> np.ndarray:
+        """``(F, 3)`` face gradients of ``u`` ``(N,)``."""
+        return np.ascontiguousarray((self.G @ np.asarray(u, dtype=np.float64)).reshape(3, self.n_faces).T)
+
+    def weak_divergence(self, X: np.ndarray) -> np.ndarray:
+        """``(N,)`` ``G^T W X`` for face vectors ``X`` ``(F, 3)``: the right-hand side of
+        ``C phi = ...`` in the weak form of ``Delta phi = div X`` (C PSD)."""
+        return self.G.T @ (np.asarray(X) * self.weight[:, None]).T.reshape(-1)

@@ -84,17 +84,12 @@ def pointcloud_laplacian(
 
 
 def _fast(cloud, nn: int, mollify_factor: float) -> Laplacian:
-    from .fastlaplacian import fan_triangles, triangle_soup_laplacian
+    from .fastlaplacian import pointcloud_fans, triangle_soup_laplacian
 
     if not np.isfinite(mollify_factor) or mollify_factor < 0:
         raise InputError(f"mollify_factor must be finite and >= 0, got {mollify_factor!r}")
     P = cloud.points
-    # one kNN query (self first) shared with the cloud's own neighbourhoods when it is large enough
-    if cloud.k >= nn + 1 and "knn" in cloud.__dict__:
-        idx = cloud.knn[1][:, : nn + 1]
-    else:
-        idx = cloud.query(P, nn + 1)[1]
-    T = fan_triangles(P, cloud.normals, idx)
+    T = pointcloud_fans(cloud, nn)
     C, m = triangle_soup_laplacian(P, T, mollify_factor=mollify_factor)
     if np.any(m <= 0):
         bad = int(np.sum(m <= 0))
