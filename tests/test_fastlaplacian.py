@@ -37,9 +37,11 @@ def test_compiled_fans_equal_python_twin():
     P = fibonacci_sphere(300)
     cloud = hf.PointCloud(P)
     idx = cloud.query(P, 20)[1]
-    py = getattr(local_delaunay_fans, "py_func", local_delaunay_fans)
+    from heatfields.operators.fastlaplacian import fans_kernel
+
+    py = getattr(fans_kernel, "py_func", fans_kernel)
     f1, c1 = local_delaunay_fans(P, cloud.normals, idx)
-    f2, c2 = py(P, cloud.normals, idx)
+    f2, c2 = py(P, cloud.normals, idx, np.arange(P.shape[0]))
     np.testing.assert_array_equal(c1, c2)
     np.testing.assert_array_equal(f1, f2)
 

@@ -31,29 +31,43 @@ import scipy.sparse as sp
 
 from .._numba import njit, prange
 
-__all__ = ["local_delaunay_fans", "fan_triangles", "triangle_soup_laplacian", "pointcloud_fans", "FaceGradient"]
+__all__ = ["local_delaunay_fans", "fans_kernel", "fan_triangles", "triangle_soup_laplacian", "pointcloud_fans", "FaceGradient"]
 
 
-@njit(parallel=True)
-def local_delaunay_fans(points, normals, nbr_idx):
-    """Delaunay fans of every point (see module docstring).
+def local_delaunay_fans(points, normals, nbr_idx, centres=None):
+    """Delaunay fans of every point, or of the points ``centres`` (see module docstring).
 
     Args:
         points: ``(N, 3)`` positions [m].
-        normals: ``(N, 3)`` unit normals (the tangent planes).
-        nbr_idx: ``(N, k)`` int64 neighbour indices; entries equal to the row's own index are
-            skipped (so a kNN list with self first can be passed as is).
+        normals: ``(R, 3)`` unit normals of the centres (the tangent planes).
+        nbr_idx: ``(R, k)`` int64 neighbour indices of the centres; entries equal to the
+            centre's own index are skipped (so a kNN list with self first can be passed as is).
+        centres: ``(R,)`` centre indices (default all points, ``R = N``).
 
     Returns:
-        ``(fan, count)``: ``fan`` ``(N, k, 2)`` int64 with the pairs ``(a, b)`` of the
-        triangles ``(i, a, b)`` (counter-clockwise about the normal) in its first ``count[i]``
-        rows.
+        ``(fan, count)``: ``fan`` ``(R, k, 2)`` int64 with the pairs ``(a, b)`` of the
+        triangles ``(centre, a, b)`` (counter-clockwise about the normal) in its first
+        ``count[r]`` rows.
     """
-    N, K = nbr_idx.shape
-    fan = np.full((N, K, 2), -1, dtype=np.int64)
-    count = np.zeros(N, dtype=np.int64)
-    for i in prange(N):
-        n0, n1, n2 = normals[i, 0], normals[i, 1], normals[i, 2]
+    if centres is None:
+        centres = np.arange(nbr_idx.shape[0], dtype=np.int64)
+    return fans_kernel(
+        np.ascontiguousarray(points, dtype=np.float64),
+        np.ascontiguousarray(normals, dtype=np.float64),
+        np.ascontiguousarray(nbr_idx, dtype=np.int64),
+        np.ascontiguousarray(centres, dtype=np.int64),
+    )
+
+
+@njit(parallel=True)
+def fans_kernel(points, normals, nbr_idx, centres):
+    """Compiled body of :func:`local_delaunay_fans` (all arguments required, contiguous)."""
+    R, K = nbr_idx.shape
+    fan = np.full((R, K, 2), -1, dtype=np.int64)
+    count = np.zeros(R, dtype=np.int64)
+    for r in prange(R):
+        i = centres[r]
+        n0, n1, n2 = normals[r, 0], normals[r, 1], normals[r, 2]
         # tangent basis: t1 = projection of the world axis least aligned with n
         ax = 0
         if abs(n1) < abs(n0):
@@ -75,7 +89,7 @@ def local_delaunay_fans(points, normals, nbr_idx):
         m = 0
         scale = 0.0
         for c in range(K):
-            j = nbr_idx[i, c]
+            j = nbr_idx[r, c]
             if j == i or j < 0:
                 continue
             d0 = points[j, 0] - points[i, 0]
@@ -160,24 +174,24 @@ def local_delaunay_fans(points, normals, nbr_idx):
             cr = ux * (0.0 - hy[H[e]]) - uy * (0.0 - hx[H[e]])
             if cr <= 0.0:
                 continue
-            fan[i, f, 0] = la_
-            fan[i, f, 1] = lb_
+            fan[r, f, 0] = la_
+            fan[r, f, 1] = lb_
             f += 1
-        count[i] = f
+        count[r] = f
     return fan, count
 
 
-def fan_triangles(points: np.ndarray, normals: np.ndarray, nbr_idx: np.ndarray) -> np.ndarray:
-    """``(T, 3)`` int64 triangle soup ``(i, a, b)`` of all Delaunay fans (each triangle once per
-    vertex that finds it)."""
-    fan, count = local_delaunay_fans(
-        np.ascontiguousarray(points, dtype=np.float64),
-        np.ascontiguousarray(normals, dtype=np.float64),
-        np.ascontiguousarray(nbr_idx, dtype=np.int64),
-    )
-    N, K = fan.shape[:2]
+def fan_triangles(points: np.ndarray, normals: np.ndarray, nbr_idx: np.ndarray, centres=None) -> np.ndarray:
+    """``(T, 3)`` int64 triangle soup ``(i, a, b)`` of the Delaunay fans of all points (or of
+    ``centres``, with ``normals`` and ``nbr_idx`` given per centre); each triangle appears once
+    per vertex that finds it."""
+    if centres is None:
+        centres = np.arange(np.shape(nbr_idx)[0], dtype=np.int64)
+    centres = np.asarray(centres, dtype=np.int64)
+    fan, count = local_delaunay_fans(points, normals, nbr_idx, centres)
+    R, K = fan.shape[:2]
     keep = np.arange(K)[None, :] < count[:, None]
-    centre = np.broadcast_to(np.arange(N)[:, None], (N, K))[keep]
+    centre = np.broadcast_to(centres[:, None], (R, K))[keep]
     return np.stack([centre, fan[:, :, 0][keep], fan[:, :, 1][keep]], axis=1)
 
 
