@@ -18,3 +18,22 @@ def test_bench_fields_quick_records():
         d = r.as_json()
         assert set(d) == {"suite", "name", "n_points", "value", "unit", "baseline", "ratio"}
         assert d["suite"] == "fields" and d["value"] >= 0
+
+
+@pytest.mark.slow
+def test_bench_fields_online_records():
+    import numpy as np
+
+    from heatfields.bench.fields import _geodesic_records, _online_records
+    from heatfields.experiments.timing import banana_points
+
+    recs = _online_records("banana3k", banana_points(3000), quick=True) + _geodesic_records(quick=True)
+    names = {r.name.split("[")[0] for r in recs}
+    assert {"online.total_to_ready_scene", "online.scene_setup", "laplacian.fast_total",
+            "update.laplacian", "update.heat_policy", "geodesic_error.faces"} <= names
+    by = {r.name: r for r in recs}
+    # accuracy records are numbers, not timings: the faces scheme is within 10% of potpourri3d
+    g = by["geodesic_error.faces[sphere_fibonacci4k]"]
+    assert g.value < 1.1 * g.baseline
+    assert by["laplacian.fast_vs_robust_eig16_max_rel_diff[sphere_fibonacci4k]"].value < 0.01
+    assert all(np.isfinite(r.value) for r in recs)

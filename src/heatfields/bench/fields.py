@@ -1,4 +1,4 @@
-"""Orientation fields at 3k/6k/12k points: preprocessing breakdown, WoS query latency, peeling loop rate."""
+"""Orientation fields at 3k-50k points: preprocessing (fast vs robust Laplacian), scene set-up, WoS queries, updates, geodesics."""
 
 from __future__ import annotations
 
@@ -125,6 +125,9 @@ def run(quick: bool = False, data_dir=None) -> list[BenchRecord]:
         warnings.simplefilter("ignore")
         for n in sizes:
             recs += _records(f"banana{n // 1000}k", banana_points(n), quick)
+        for n in (3000, 12000) if quick else (3000, 6000, 12000, 50000):
+            recs += _online_records(f"banana{n // 1000}k", banana_points(n), quick, updates=quick or n != 50000)
+        recs += _geodesic_records(quick)
         if data_dir is not None and not quick:
             from pathlib import Path
 
@@ -138,4 +141,212 @@ def run(quick: bool = False, data_dir=None) -> list[BenchRecord]:
                 _, lab = PointCloud(P).components  # the scan has small islands: keep the main piece
                 P = P[lab == np.bincount(lab).argmax()]
                 recs += _records(f"bunny{P.shape[0] // 1000}k", P, quick, keypoints=_pca_ends(P))
+    return recs
+
+
+# ---------------------------------------------------------------------------------------------
+# Online speed (issue 16): fast Laplacian, scene set-up, updates, geodesic accuracy
+
+TARGET_ONLINE_PREPROCESSING_MS = 300.0  # points -> surface frames + ready WoS scene at 12k
+
+
+def online_preprocessing_timings(P: np.ndarray, method: str = "fast", keypoints="auto", beta: float = 1000.0):
+    """Points ``P`` to surface frames and a ready Walk-on-Spheres scene, stage by stage [s]
+    (``cloud`` k-d tree + kNN, ``normals``, ``laplacian`` (its own kNN, fans and assembly for
+    ``method="fast"``), ``factorisation``, ``keypoints``, ``diffusion``, ``surface_frames``,
+    ``scene_setup``). ``method="robust"`` is the path of the reference operator (the baseline)."""
+    from ..diffusion.heat import HeatSolver
+    from ..fields import FieldScene, OrientationField
+    from ..geometry.pointcloud import PointCloud
+
+    t: dict[str, float] = {}
+    t0 = time.perf_counter()
+    cloud = PointCloud(P)
+    cloud.knn  # noqa: B018
+    t["cloud"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    cloud.normals  # noqa: B018
+    t["normals"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    L = laplacian(cloud, method=method)
+    t["laplacian"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    solver = HeatSolver(L, beta=beta)
+    t["factorisation"] = time.perf_counter() - t0
+    field = OrientationField(cloud, keypoints=keypoints, beta=beta, solver=solver)
+    for k in ("keypoints", "diffusion", "surface_frames"):
+        t[k] = field.timings.get(k, 0.0)
+    t0 = time.perf_counter()
+    scene = FieldScene([field])
+    t["scene_setup"] = time.perf_counter() - t0
+    return t, field, scene
+
+
+def _median_stages(fn, rep):
+    runs = [fn()[0] for _ in range(rep)]
+    return {k: float(np.median([r[k] for r in runs])) for k in runs[0]}
+
+
+def _online_records(name: str, P: np.ndarray, quick: bool, updates: bool = True) -> list[BenchRecord]:
+    from ..diffusion.factor import SPDFactor, _cholmod
+    from ..geometry.pointcloud import PointCloud
+    from ..operators.fastlaplacian import fan_triangles, triangle_soup_laplacian
+    from ..wos.covering import estimate_covering_radius
+
+    n = P.shape[0]
+    recs: list[BenchRecord] = []
+
+    def add(*a, **k):
+        recs.append(BenchRecord(SUITE, *a, **k))
+
+    rep = 1 if quick else 3
+    online_preprocessing_timings(P[:: max(1, n // 3000)], "fast")  # JIT warm-up (a strided, same-shaped subset)
+    fast = _median_stages(lambda: online_preprocessing_timings(P, "fast"), rep)
+    robust = _median_stages(lambda: online_preprocessing_timings(P, "robust"), rep)
+    for k in fast:
+        add(f"online.{k}[{name}]", n, 1e3 * fast[k], "ms (fast Laplacian path)", baseline=1e3 * robust[k])
+    tot_f, tot_r = 1e3 * sum(fast.values()), 1e3 * sum(robust.values())
+    add(f"online.total_to_ready_scene[{name}]", n, tot_f, "ms (baseline: robust_laplacian path)", baseline=tot_r)
+    if n >= 12000:
+        add(f"online.total_target_ratio[{name}]", n, tot_f / TARGET_ONLINE_PREPROCESSING_MS,
+            "x target 300 ms (<= 1 meets it)")
+
+    # the fast Laplacian's own stages against robust_laplacian on the same normals
+    cloud = PointCloud(P)
+    cloud.normals  # noqa: B018
+    t_knn = timeit(lambda: cloud.query(P, 31), repeat=rep + 2)
+    idx = cloud.query(P, 31)[1]
+    t_fan = timeit(lambda: fan_triangles(P, cloud.normals, idx), repeat=rep + 2)
+    T = fan_triangles(P, cloud.normals, idx)
+    t_asm = timeit(lambda: triangle_soup_laplacian(P, T), repeat=rep + 2)
+    import robust_laplacian
+
+    Pc = np.ascontiguousarray(P - P.mean(axis=0))
+    t_rl = timeit(lambda: robust_laplacian.point_cloud_laplacian(Pc, mollify_factor=1e-5, n_neighbors=30), repeat=rep)
+    add(f"laplacian.fast_knn31[{name}]", n, 1e3 * t_knn, "ms")
+    add(f"laplacian.fast_fans[{name}]", n, 1e3 * t_fan, "ms")
+    add(f"laplacian.fast_assembly[{name}]", n, 1e3 * t_asm, "ms")
+    add(f"laplacian.fast_total[{name}]", n, 1e3 * (t_knn + t_fan + t_asm), "ms (baseline: robust_laplacian)",
+        baseline=1e3 * t_rl)
+    # factorisation backends of M + tau C
+    L = laplacian(cloud, method="fast")
+    A = (L.M + 1000.0 * L.h**2 * L.C).tocsr()
+    t_chol = timeit(lambda: SPDFactor(A), repeat=rep + 1)
+    t_lu = timeit(lambda: SPDFactor(A, backend="superlu"), repeat=1)
+    add(f"factorisation.default_backend[{name}]", n, 1e3 * t_chol, "ms (baseline: scipy SuperLU COLAMD)",
+        baseline=1e3 * t_lu)
+    if _cholmod is not None:
+        add(f"factorisation.cholmod[{name}]", n, 1e3 * timeit(lambda: SPDFactor(A, backend="cholmod"), repeat=rep + 1),
+            "ms (baseline: default backend)", baseline=1e3 * t_chol)
+    t_cov = timeit(lambda: estimate_covering_radius(cloud), repeat=rep)
+    add(f"scene_setup.covering_radius[{name}]", n, 1e3 * t_cov, "ms (part of scene_setup)")
+
+    if updates:
+        recs += _update_records(name, P, quick)
+    return recs
+
+
+def _update_records(name: str, P: np.ndarray, quick: bool) -> list[BenchRecord]:
+    """Local update against a rebuild from points, per changed fraction (a patch around one
+    point removed and half of it re-scanned with 1% jitter of the spacing)."""
+    from ..diffusion.heat import HeatSolver
+    from ..diffusion.incremental import IncrementalHeatSolver
+    from ..geometry.pointcloud import PointCloud
+    from ..operators.incremental import FastLaplacianUpdater
+
+    n = P.shape[0]
+    recs: list[BenchRecord] = []
+    rng = np.random.default_rng(0)
+    c = P[int(np.argmin(np.linalg.norm(P - P.mean(axis=0), axis=1)))]
+    order = np.argsort(np.linalg.norm(P - c, axis=1))
+    fractions = (0.002, 0.02, 0.1) if quick else (0.001, 0.005, 0.02, 0.05, 0.1, 0.2)
+    h = PointCloud(P).h
+    beta = 1000.0
+    for f in fractions:
+        rem = np.sort(order[: max(1, int(f * n))])
+        new = P[rem[::2]] + rng.normal(0.0, 0.01 * h, (rem[::2].size, 3))
+        Pn = np.vstack([np.delete(P, rem, axis=0), new])
+
+        def rebuild_lap():
+            cl = PointCloud(Pn)
+            return laplacian(cl, method="fast")
+
+        t_rebuild = timeit(rebuild_lap, repeat=1 if quick else 3)
+        ts = []
+        for _ in range(1 if quick else 3):
+            up = FastLaplacianUpdater(P)
+            t0 = time.perf_counter()
+            up.update(remove=rem, add=new)
+            ts.append(time.perf_counter() - t0)
+        tag = f"{100 * f:g}%"
+        recs.append(BenchRecord(SUITE, f"update.laplacian[{name},{tag}]", n, 1e3 * float(np.median(ts)),
+                                "ms (baseline: rebuild from points)", baseline=1e3 * t_rebuild))
+        u0 = np.zeros(Pn.shape[0])
+        u0[:20] = 1.0
+        tau = beta * h**2
+
+        def rebuild_heat():
+            return HeatSolver(rebuild_lap(), tau=tau).solve(u0)
+
+        t_rh = timeit(rebuild_heat, repeat=1 if quick else 3)
+        for label, mr in (("lowrank", 10**9), ("policy", None)):
+            ts = []
+            for _ in range(1 if quick else 3):
+                S = IncrementalHeatSolver(P, tau=tau, max_rank=mr)
+                t0 = time.perf_counter()
+                S.update(remove=rem, add=new)
+                S.solve(u0)
+                ts.append(time.perf_counter() - t0)
+            recs.append(BenchRecord(SUITE, f"update.heat_{label}[{name},{tag}]", n, 1e3 * float(np.median(ts)),
+                                    f"ms update + 1 solve, rank {S.rank} (baseline: rebuild + factorise + solve)",
+                                    baseline=1e3 * t_rh))
+    return recs
+
+
+def _geodesic_records(quick: bool) -> list[BenchRecord]:
+    """Heat-method geodesic error on unit spheres against great circles (3 sources), ours
+    (faces / points schemes) against potpourri3d's point-cloud heat method."""
+    import potpourri3d as pp3d
+
+    from ..diffusion.geodesic import GeodesicSolver
+    from ..diffusion.spectral import SpectralBasis
+    from ..geometry.pointcloud import PointCloud
+
+    recs: list[BenchRecord] = []
+    n = 4000 if quick else 10000
+    i = np.arange(n) + 0.5
+    phi, th = np.arccos(1 - 2 * i / n), np.pi * (1 + 5**0.5) * i
+    fib = np.c_[np.cos(th) * np.sin(phi), np.sin(th) * np.sin(phi), np.cos(phi)]
+    x = np.random.default_rng(0).standard_normal((n, 3))
+    rnd = x / np.linalg.norm(x, axis=1, keepdims=True)
+    srcs = (0, n // 3, (2 * n) // 3)
+    exact = np.array([2.0] * 3 + [6.0] * 5 + [12.0] * 7 + [20.0])
+    for label, P in (("fibonacci", fib), ("random", rnd)):
+        cloud = PointCloud(P)
+
+        def err(d, s):
+            true = np.arccos(np.clip(P @ P[s], -1, 1))
+            m = true > 0.05
+            return float(np.mean(np.abs(d[m] - true[m]) / true[m]))
+
+        ref = pp3d.PointCloudHeatSolver(P)
+        e_ref = float(np.mean([err(np.asarray(ref.compute_distance(s)), s) for s in srcs]))
+        for scheme in ("faces", "points"):
+            g = GeodesicSolver(cloud, scheme=scheme)
+            e = float(np.mean([err(g.distance([s]), s) for s in srcs]))
+            recs.append(BenchRecord(SUITE, f"geodesic_error.{scheme}[sphere_{label}{n // 1000}k]", n, 100 * e,
+                                    "% mean rel. error (baseline: potpourri3d)", baseline=100 * e_ref))
+        g = GeodesicSolver(cloud)
+        t_ours = timeit(lambda: g.distance([0]), repeat=3)
+        t_pp = timeit(lambda: ref.compute_distance(0), repeat=3)
+        recs.append(BenchRecord(SUITE, f"geodesic_query[sphere_{label}{n // 1000}k]", n, 1e3 * t_ours,
+                                "ms per source set (baseline: potpourri3d)", baseline=1e3 * t_pp))
+        # spectrum: fast Laplacian vs robust_laplacian, and each against l(l+1)
+        ef = SpectralBasis(laplacian(cloud, method="fast"), 17).eigenvalues[1:]
+        er = SpectralBasis(laplacian(cloud, method="robust"), 17).eigenvalues[1:]
+        recs.append(BenchRecord(SUITE, f"laplacian.fast_vs_robust_eig16_max_rel_diff[sphere_{label}{n // 1000}k]", n,
+                                float(np.max(np.abs(ef / er - 1))), "fraction"))
+        recs.append(BenchRecord(SUITE, f"laplacian.eig16_mean_rel_error_vs_exact[sphere_{label}{n // 1000}k]", n,
+                                float(np.mean(np.abs(ef / exact - 1))), "fraction, fast (baseline: robust_laplacian)",
+                                baseline=float(np.mean(np.abs(er / exact - 1)))))
     return recs
