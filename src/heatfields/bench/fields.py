@@ -188,7 +188,8 @@ def _median_stages(fn, rep):
 
 
 def _online_records(name: str, P: np.ndarray, quick: bool, updates: bool = True) -> list[BenchRecord]:
-    from ..diffusion.factor import SPDFactor, _cholmod
+    from ..diffusion.factor import SPDFactor
+    from ..errors import SolverError
     from ..geometry.pointcloud import PointCloud
     from ..operators.fastlaplacian import fan_triangles, triangle_soup_laplacian
     from ..wos.covering import estimate_covering_radius
@@ -235,7 +236,11 @@ def _online_records(name: str, P: np.ndarray, quick: bool, updates: bool = True)
     t_lu = timeit(lambda: SPDFactor(A, backend="superlu"), repeat=1)
     add(f"factorisation.default_backend[{name}]", n, 1e3 * t_chol, "ms (baseline: scipy SuperLU COLAMD)",
         baseline=1e3 * t_lu)
-    if _cholmod is not None:
+    try:  # CHOLMOD only when scikit-sparse is installed
+        SPDFactor(A, backend="cholmod")
+    except SolverError:
+        pass
+    else:
         add(f"factorisation.cholmod[{name}]", n, 1e3 * timeit(lambda: SPDFactor(A, backend="cholmod"), repeat=rep + 1),
             "ms (baseline: default backend)", baseline=1e3 * t_chol)
     t_cov = timeit(lambda: estimate_covering_radius(cloud), repeat=rep)

@@ -5,8 +5,10 @@ Operators are built here and cached on the geometry object (``geom.operator_cach
 never imports this package: call ``laplacian(cloud)`` / ``surface_gradient_operator(cloud)``.
 """
 
+from .fastlaplacian import FaceGradient, pointcloud_fans
 from .gradient import SurfaceGradient, surface_gradient_operator
 from .grid import grid_laplacian
+from .incremental import FastLaplacianUpdater, LaplacianUpdate
 from .laplacian import Laplacian, check_laplacian, laplacian
 from .mesh import mesh_laplacian
 from .pointcloud import pointcloud_laplacian
@@ -20,4 +22,8 @@ __all__ = [
     "grid_laplacian",
     "SurfaceGradient",
     "surface_gradient_operator",
+    "FaceGradient",
+    "pointcloud_fans",
+    "FastLaplacianUpdater",
+    "LaplacianUpdate",
 ]
