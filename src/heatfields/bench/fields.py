@@ -129,6 +129,8 @@ def run(quick: bool = False, data_dir=None) -> list[BenchRecord]:
             recs += _online_records(f"banana{n // 1000}k", banana_points(n), quick, updates=quick or n != 50000)
         recs += _geodesic_records(quick)
         if data_dir is not None and not quick:
+            recs += _bottle_records(data_dir)
+        if data_dir is not None and not quick:
             from pathlib import Path
 
             f = Path(data_dir) / "bun270_X.ply"
@@ -354,4 +356,27 @@ def _geodesic_records(quick: bool) -> list[BenchRecord]:
         recs.append(BenchRecord(SUITE, f"laplacian.eig16_mean_rel_error_vs_exact[sphere_{label}{n // 1000}k]", n,
                                 float(np.mean(np.abs(ef / exact - 1))), "fraction, fast (baseline: robust_laplacian)",
                                 baseline=float(np.mean(np.abs(er / exact - 1)))))
+    return recs
+
+
+def _bottle_records(data_dir) -> list[BenchRecord]:
+    """The issue's scene: a 12,000-point sub-sample of ``bottle.obj`` (skipped when absent):
+    the online path and the fast-vs-robust spectrum on a real, irregularly sampled scan."""
+    from pathlib import Path
+
+    from ..diffusion.spectral import SpectralBasis
+    from ..geometry.io import load
+    from ..geometry.pointcloud import PointCloud
+
+    f = Path(data_dir) / "bottle.obj"
+    if not f.exists():
+        return []
+    V = np.asarray(load(f, as_cloud=True, on_duplicates="merge").points)
+    P = V[np.random.default_rng(0).choice(V.shape[0], min(12000, V.shape[0]), replace=False)]
+    recs = _online_records("bottle12k", P, quick=False, updates=True)
+    cloud = PointCloud(P)
+    ef = SpectralBasis(laplacian(cloud, method="fast"), 17).eigenvalues[1:]
+    er = SpectralBasis(laplacian(cloud, method="robust"), 17).eigenvalues[1:]
+    recs.append(BenchRecord(SUITE, "laplacian.fast_vs_robust_eig16_max_rel_diff[bottle12k]", P.shape[0],
+                            float(np.max(np.abs(ef / er - 1))), "fraction"))
     return recs
