@@ -84,3 +84,14 @@ def test_bad_updates_raise():
         up.update(remove=np.arange(390))
     with pytest.raises(InputError):
         IncrementalHeatSolver(P)
+
+
+def test_update_with_mollification_falls_back_to_exact_reassembly():
+    P, rem, add = _scene(1200)
+    up = FastLaplacianUpdater(P, mollify_factor=0.5)  # so large that every triangle is shifted
+    res = up.update(remove=rem, add=add)
+    Pn = np.vstack([np.delete(P, rem, axis=0), add])
+    L = hf.laplacian(hf.PointCloud(Pn), method="fast", mollify_factor=0.5)
+    assert not res.local and res.touched.size == Pn.shape[0]
+    assert _rel(up.C, L.C) < 1e-8
+    np.testing.assert_allclose(up.m, L.mass, rtol=1e-8)

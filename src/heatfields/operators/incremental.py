@@ -165,6 +165,9 @@ class FastLaplacianUpdater:
             raise GeometryError(f"{int(np.sum(m <= 0))} points received zero area after the update")
         self.points, self.tree, self.dist, self.idx, self.normals = P_new, tree, d_new, i_new, n_new
         self.T, self.C, self.m, self._local_ok = T_new, C, m, local
-        touched = np.unique(np.concatenate([old_to_new[touched_old[~removed[touched_old]]], T_aff.reshape(-1)]))
+        if local:
+            touched = np.unique(np.concatenate([old_to_new[touched_old[~removed[touched_old]]], T_aff.reshape(-1)]))
+        else:  # the mollification shift moved every edge length: every row may have changed
+            touched, touched_old = np.arange(Nn), np.arange(N)
         return LaplacianUpdate(kept, add_p.shape[0], aff_new, touched, touched_old, local)
 
