@@ -14,9 +14,10 @@ import numpy as np
 
 from ..._validation import as_finite_array, as_points
 from ...errors import GeometryError, InputError
-from ._kernels import _INTERIOR
+from ._kernels import _INTERIOR, _wall_command
 
-__all__ = ["fit_tangent_plane", "tangent_coordinates", "polynomial_gradient", "numpy_step"]
+__all__ = ["fit_tangent_plane", "tangent_coordinates", "polynomial_gradient", "largest_angular_gap",
+           "open_boundary_guard", "numpy_step"]
 
 
 def fit_tangent_plane(points, reference_normal=None) -> tuple[np.ndarray, np.ndarray]:
@@ -112,9 +113,61 @@ def polynomial_gradient(xi, values, at=None) -> np.ndarray:
     return np.array([gx, gy]) / rho
 
 
+def largest_angular_gap(xi) -> tuple[float, int, int]:
+    """Largest angular gap [rad] of ``(K, 2)`` tangent coordinates ``xi`` around the origin,
+    with the rows ``(i, j)`` of the two neighbours that bound it (counter-clockwise from ``i``
+    to ``j``). The origin lies outside the convex hull of the points exactly when the gap
+    exceeds ``pi``; the cloud's boundary points are those with a gap above ``pi / 2``
+    (Sec. 2.3.1, :func:`heatfields.geometry.pointcloud.boundary_mask`). Points at the origin
+    are ignored."""
+    xi = as_finite_array(xi, "xi")
+    if xi.ndim != 2 or xi.shape[1] != 2:
+        raise InputError(f"xi must be (K, 2) tangent coordinates, got shape {xi.shape}")
+    r2 = np.sum(xi * xi, axis=1)
+    rows = np.flatnonzero(r2 > 1e-20 * (r2.max() if r2.size else 0.0))
+    if rows.size < 3:
+        raise GeometryError(f"an angular gap needs >= 3 neighbours away from the agent, got {rows.size}")
+    ang = np.arctan2(xi[rows, 1], xi[rows, 0])
+    order = np.argsort(ang, kind="stable")
+    a = ang[order]
+    gaps = np.r_[np.diff(a), a[0] + 2 * np.pi - a[-1]]
+    k = int(np.argmax(gaps))
+    return float(gaps[k]), int(rows[order[k]]), int(rows[order[(k + 1) % a.size]])
+
+
+def open_boundary_guard(x_par, neighbours, T) -> tuple[np.ndarray, np.ndarray | None]:
+    """Numpy twin of the compiled open-boundary guard (module docstring, "Open boundaries").
+
+    Args:
+        x_par: ``(3,)`` projected agent [m].
+        neighbours: ``(K, 3)`` its nearest cloud points [m].
+        T: ``(3, 2)`` tangent basis ``t1, t2``.
+
+    Returns ``(x_par', u)``: the agent unchanged and ``u = None`` while it lies inside its
+    neighbours' tangent hull (largest angular gap ``<= pi``); else the nearest point of the
+    chord between the two neighbours bounding the gap and the outward unit direction ``u``
+    (3,) from that point to the agent.
+    """
+    xi = (np.asarray(neighbours, dtype=float) - x_par) @ T
+    gap, i, j = largest_angular_gap(xi)
+    if gap <= np.pi:
+        return x_par, None
+    a, e = xi[i], xi[j] - xi[i]
+    L2 = float(e @ e)
+    t = min(max(-float(a @ e) / L2, 0.0), 1.0) if L2 > 0 else 0.0
+    sp = a + t * e
+    ds = float(np.linalg.norm(sp))
+    if ds > 0:
+        u2 = -sp / ds
+    else:
+        th = math.atan2(xi[i, 1], xi[i, 0]) + 0.5 * gap
+        u2 = np.array([math.cos(th), math.sin(th)])
+    return x_par + T @ sp, T @ u2
+
+
 def numpy_step(ctrl, traj_row, nrm_row, grad_row) -> int:
     """Pure-numpy twin of one compiled step of ``ctrl`` (a SurfaceErgodicController) with a full
-    spectral diffusion; fills the record rows and returns 1 if the boundary guard acted."""
+    spectral diffusion; fills the record rows and returns 1 if a boundary guard acted."""
     a = ctrl.agent
     P = a._P
     d, idx = a.cloud.tree.query(a.x[None, :], k=a.K_search)
@@ -122,24 +175,36 @@ def numpy_step(ctrl, traj_row, nrm_row, grad_row) -> int:
     kg = idx[: a.K]
     xr, n = fit_tangent_plane(P[kg], reference_normal=a._normals[kg].sum(axis=0))
     x_par = a.x - np.dot(a.x - xr, n) * n
-    d2 = np.sum((P[idx] - x_par) ** 2, axis=1)
+    t1, t2 = _tangent_basis_np(n)
+    x_par, out = open_boundary_guard(x_par, P[kg], np.stack([t1, t2], axis=1))
     guarded = 0
+    u = np.zeros(3)
+    if out is not None:
+        guarded, u = 1, out
+        if float(np.dot(a.v, u)) > 0:
+            a.v -= 2.0 * float(np.dot(a.v, u)) * u
+    d2 = np.sum((P[idx] - x_par) ** 2, axis=1)
     j = int(np.argmin(d2))
-    if d2[j] > a.max_offset**2:
+    bound = a.hole_factor * float(np.mean(a._spacing[kg])) if a.hole_factor > 0 else np.inf
+    if a.max_offset > 0:
+        bound = min(bound, a.max_offset)
+    if d2[j] > bound**2:
         dist = math.sqrt(d2[j])
         u = (x_par - P[idx[j]]) / dist
-        x_par = P[idx[j]] + (x_par - P[idx[j]]) * (a.max_offset / dist)
+        x_par = P[idx[j]] + (x_par - P[idx[j]]) * (bound / dist)
         vu = float(np.dot(a.v, u))
         if vu > 0:
-            a.v -= vu * u
+            a.v -= 2.0 * vu * u
         d2 = np.sum((P[idx] - x_par) ** 2, axis=1)
         guarded = 1
     kf = ctrl.footprint_neighbors
     ctrl._p[idx[:kf]] += ctrl.coverage_rate * np.exp(-d2[:kf] / (2.0 * ctrl.footprint_sigma**2))
-    ctrl._s[:] = ctrl._q * np.exp(-ctrl._p)
-    ctrl._c[:] = ctrl.basis.project(ctrl._s)
-    u_all = ctrl.basis.reconstruct(ctrl._decay * ctrl._c)
-    t1, t2 = _tangent_basis_np(n)
+    if ctrl.source_kind == "residual":
+        ctrl.resync()  # c = Phi^T M p, P = sum(m p)
+    else:
+        ctrl._s[:] = ctrl._q * np.exp(-ctrl._p)
+        ctrl._c[:] = ctrl.basis.project(ctrl._s)
+    u_all = ctrl.basis.reconstruct(ctrl._decay * ctrl.coefficients)
     dv = P[kg] - x_par
     xi = np.stack([dv @ t1, dv @ t2], axis=1)
     g2 = polynomial_gradient(xi, u_all[kg])
@@ -147,8 +212,8 @@ def numpy_step(ctrl, traj_row, nrm_row, grad_row) -> int:
     traj_row[:] = x_par
     nrm_row[:] = n
     grad_row[:] = g
-    if guarded and float(np.dot(g, u)) > 0:
-        g = g - float(np.dot(g, u)) * u
+    if guarded:
+        _wall_command(g, a.v, u)
     if ctrl.normalize and np.linalg.norm(g) > 0:
         g = g / np.linalg.norm(g)
     v = a.v + a.dt * (ctrl.gain * g - a.damping * a.v)

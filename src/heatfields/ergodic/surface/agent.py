@@ -33,13 +33,22 @@ class SurfaceAgent:
         dt: control period [s].
         max_speed: speed limit [m/s] (default ``0.5 h / dt``: half a spacing per step).
         damping: viscous damping [1/s] (unit mass).
-        max_offset: largest allowed distance [m] to the nearest cloud point (default ``h``).
+        max_offset: optional leash [m]: largest allowed distance to the nearest cloud point
+            (default None: no leash). The open-boundary guard needs no distance: it acts when
+            the agent lies outside its neighbours' tangent hull (see :mod:`heatfields.ergodic.surface`,
+            "Open boundaries"). A global distance bound fires in merely sparse regions of a
+            scan and pins the agent there.
+        hole_factor: inside its neighbours' hull (a notch of the rim, a gap between pieces) the
+            agent stays within this many local spacings (the mean nearest-neighbour distance
+            of its neighbours) of the nearest point (default 2; the farthest a point of a
+            regularly sampled patch is from its nearest sample is about 0.7 spacings; 0
+            disables).
         start_tolerance: largest accepted start distance to the cloud [m] (default ``3 h``).
     """
 
     def __init__(self, cloud, start=None, *, n_neighbors: int = 32, dt: float = 0.1, max_speed: float | None = None,
                  damping: float = 1.0, max_offset: float | None = None, start_tolerance: float | None = None,
-                 search_neighbors: int | None = None):
+                 search_neighbors: int | None = None, hole_factor: float = 2.0):
         self.cloud = as_cloud(cloud)
         N = self.cloud.n_points
         self.K = check_int(n_neighbors, "n_neighbors", minimum=10, maximum=N)
@@ -48,10 +57,13 @@ class SurfaceAgent:
         self.dt = check_positive(dt, "dt")
         self.max_speed = 0.5 * self.h / self.dt if max_speed is None else check_positive(max_speed, "max_speed")
         self.damping = check_nonnegative(damping, "damping")
-        self.max_offset = self.h if max_offset is None else check_positive(max_offset, "max_offset")
+        self.max_offset = 0.0 if max_offset is None else check_positive(max_offset, "max_offset")
+        self.hole_factor = check_nonnegative(hole_factor, "hole_factor")
         self.start_tolerance = 3.0 * self.h if start_tolerance is None else check_positive(start_tolerance, "start_tolerance")
         self._P = np.ascontiguousarray(self.cloud.points, dtype=np.float64)
         self._normals = np.ascontiguousarray(self.cloud.normals, dtype=np.float64)
+        #: nearest-neighbour distance of each point [m] (the local spacing of the hole leash)
+        self._spacing = np.ascontiguousarray(self.cloud.tree.query(self._P, k=2)[0][:, 1], dtype=np.float64)
         self.index = VoxelIndex(self._P, self.K_search, tree=self.cloud.tree)
         self._idx = np.empty(self.K_search, dtype=np.int64)
         self._d2 = np.empty(self.K_search)
@@ -104,7 +116,8 @@ class SurfaceAgent:
         g = int(_locate(x, v, self.K_search, self.K, self._P, self._normals, self.index.cell_start, self.index.cell_points,
                         self.index.origin, self.index.cell_size, self.index.dims, self.max_offset,
                         self.index.scratch_d2, self.index.scratch_idx, self.index.warm if update else self.index.warm.copy(), self._idx,
-                        self._d2, self._xr, self._n, self._t1, self._t2, self._xpar, self._out))
+                        self._d2, self._xr, self._n, self._t1, self._t2, self._xpar, self._out,
+                        self._spacing, self.hole_factor))
         if update:
             self.guard_count += g
             self.x[:] = self._xpar

@@ -14,12 +14,13 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..._validation import as_finite_array, as_points, check_int, check_nonnegative, check_positive
-from ...errors import InputError, RenamedArgumentError
+from ...errors import HeatfieldsWarning, InputError, RenamedArgumentError
 
 __all__ = [
     "SurfaceController",
@@ -31,6 +32,8 @@ __all__ = [
     "array_readout",
     "gaussian_footprint",
     "reject_renamed",
+    "detect_stall",
+    "target_start",
 ]
 
 #: renamed keyword arguments of the surface controllers: old name -> what to pass instead
@@ -130,6 +133,12 @@ class SurfaceRun:
         metric_steps: ``(m,)`` step counts (since the controller's start) of ``metric``.
         guard_count: boundary-guard activations during the run.
         wall_time: seconds spent in the run.
+        stalled: True when the agent made no progress over some window of the run (see
+            :func:`detect_stall`); None when not checked (a run no longer than the window).
+        stall_step: step count (since the controller's start) at the end of the first stalled
+            window, -1 if none.
+        min_window_path: smallest path length over a window, relative to ``max_speed dt window``
+            (1 = full speed throughout; nan when not checked).
     """
 
     positions: np.ndarray
@@ -139,6 +148,83 @@ class SurfaceRun:
     metric_steps: np.ndarray
     guard_count: int
     wall_time: float
+    stalled: bool | None = None
+    stall_step: int = -1
+    min_window_path: float = float("nan")
+
+
+def detect_stall(positions, step_length: float, window: int = 200, fraction: float = 0.25,
+                 confine_radius: float = 0.0) -> tuple[int, float]:
+    """First window of ``window`` steps without progress.
+
+    A window makes no progress when the path length along it is below
+    ``fraction * step_length * window`` (``step_length = max_speed dt`` [m], the path at full
+    speed), or when all its positions lie within ``confine_radius`` [m] of their mean (an
+    agent circling on one spot; 0 disables this test). A constant-speed HEDAC agent moves at
+    about full speed while the field guides it; pinned at a guard or oscillating about a
+    spurious maximum it does not.
+
+    Args:
+        positions: ``(n, 3)`` positions [m], one per step.
+        step_length: full-speed path per step [m].
+        window: steps per sliding window.
+        fraction: progress threshold (see above).
+        confine_radius: see above [m].
+
+    Returns ``(i, r)``: ``i`` the index into ``positions`` of the end of the first stalled
+    window (-1 if none; also -1 when ``n <= window``) and ``r`` the smallest window path
+    relative to ``step_length * window`` (nan when ``n <= window``).
+    """
+    X = as_finite_array(positions, "positions")
+    if X.ndim != 2 or X.shape[1] != 3:
+        raise InputError(f"positions must be (n, 3), got shape {X.shape}")
+    w = check_int(window, "window", minimum=1)
+    L = check_positive(step_length, "step_length")
+    f = check_nonnegative(fraction, "fraction")
+    R = check_nonnegative(confine_radius, "confine_radius")
+    if X.shape[0] <= w:
+        return -1, float("nan")
+    cs = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(X, axis=0), axis=1))]
+    path = (cs[w:] - cs[:-w]) / (L * w)  # path over positions [i, i + w]
+    bad = path < f
+    if R > 0:
+        stride = max(1, w // 10)
+        for i in range(0, X.shape[0] - w, stride):
+            Y = X[i: i + w + 1]
+            if not bad[i] and float(np.max(np.linalg.norm(Y - Y.mean(axis=0), axis=1))) < R:
+                bad[i] = True
+    hit = np.flatnonzero(bad)
+    return (int(hit[0]) + w if hit.size else -1), float(path.min())
+
+
+_METHODS = ("incremental", "naive", "numpy")
+_SOURCES = ("exp", "residual")
+
+
+def target_start(cloud, target) -> int:
+    """Default start: the point nearest the centroid of the cloud's piece (connected component
+    of its k-NN graph) that holds the most target mass. A single-view scan often falls apart
+    into pieces; the agent cannot leave the one it starts on. Warns when some target lies on
+    other pieces (unreachable from the start)."""
+    q = np.asarray(target, dtype=np.float64)
+    n, lab = cloud.components
+    if n == 1:
+        comp = np.arange(cloud.n_points)
+    else:
+        mass = np.bincount(lab, weights=q, minlength=n)
+        best = int(np.argmax(mass))
+        comp = np.flatnonzero(lab == best)
+        lost = 1.0 - float(mass[best] / mass.sum())
+        if lost > 0.01:
+            warnings.warn(
+                f"{100 * lost:.1f}% of the target lies on pieces of the cloud (of {n}) other than the one the agent "
+                f"starts on ({comp.size} points); the agent cannot reach them. Give a target on one piece or clean "
+                "the scan",
+                HeatfieldsWarning,
+                stacklevel=3,
+            )
+    P = np.asarray(cloud.points)[comp]
+    return int(comp[int(np.argmin(np.sum((P - P.mean(axis=0)) ** 2, axis=1)))])
 
 
 class SurfaceController:
@@ -213,13 +299,19 @@ class SurfaceController:
         """One control step; returns the projected position (3,) [m] the command was computed at."""
         return self.run(1).positions[0]
 
-    def run(self, n_steps: int, metric_every: int = 0) -> SurfaceRun:
+    def run(self, n_steps: int, metric_every: int = 0, stall_window: int = 200,
+            stall_fraction: float = 0.25) -> SurfaceRun:
         """Run ``n_steps`` control steps.
 
         Args:
             n_steps: number of steps.
             metric_every: evaluate the ergodic metric every this many steps (0: never; each
                 evaluation costs ``O(N)``).
+            stall_window, stall_fraction: the run is marked ``stalled`` when the agent makes
+                no progress over some ``stall_window`` consecutive steps of this run: a path
+                below ``stall_fraction * max_speed * dt * stall_window`` or all positions
+                within ``sqrt(2) footprint_sigma`` of their mean (:func:`detect_stall`; checked
+                for controllers with an ``agent``).
         """
         n = check_int(n_steps, "n_steps", minimum=0)
         me = check_int(metric_every, "metric_every", minimum=0)
@@ -235,7 +327,13 @@ class SurfaceController:
         self.n_steps = start + n
         self._after_run(guards)
         steps = start + me * np.arange(1, nm + 1) if nm else np.zeros(0, dtype=np.int64)
-        return SurfaceRun(traj, nrm, grad, met, steps, guards, wall)
+        run = SurfaceRun(traj, nrm, grad, met, steps, guards, wall)
+        agent = getattr(self, "agent", None)
+        if agent is not None and n > check_int(stall_window, "stall_window", minimum=1):
+            i, ratio = detect_stall(traj, agent.max_speed * agent.dt, stall_window, stall_fraction,
+                                    math.sqrt(2.0) * getattr(self, "footprint_sigma", 0.0))
+            run.stalled, run.stall_step, run.min_window_path = i >= 0, (start + i if i >= 0 else -1), ratio
+        return run
 
     def _advance(self, n: int, metric_every: int, traj, nrm, grad, met) -> int:
         """``n`` steps filling the record rows; returns the guard activations. Default: one
