@@ -165,6 +165,9 @@ def run_explore_cloud(cloud_path, stiffness, *, stiffness_range=None, method: st
     cloud = load(path)
     if cloud.__class__.__name__ == "Mesh":
         cloud = load(path, as_cloud=True)
+    from ._fieldio import report_normals
+
+    report_normals(cloud)  # prints which rule oriented the normals (and the warning if it guessed)
     truth = stiffness_from_cloud(cloud, stiffness, stiffness_range)
     k = min(check_int(n_eigs, "eigs", minimum=2), cloud.n_points - 2)
     _say(f"building the Laplacian basis ({cloud.n_points} points, {k} eigenpairs)")
