@@ -349,7 +349,7 @@ def test_bad_inputs_raise_clear_errors():
 
 # ---------------------------------------------------------------- environments
 def test_maze_collisions_never_enter_walls_and_slide():
-    maze = Maze(MazeLayout())
+    maze = Maze(MazeLayout(), friction=0.0)
     rng = RNG(9)
     p = np.array(maze.layout.start)
     for _ in range(3000):
@@ -425,7 +425,7 @@ def _maze_policy(ds):
         ds, SE3HeatKernel(0.01),
         controller=ControllerConfig(horizon=10, dt=0.1, v_max=0.15, w_ctrl=1e-2, memory_length=100, dof_mask=PLANAR_MASK),
         diffusion=DiffusionConfig(translation_axes=PLANAR_AXES, rotation=False),
-        config=ImitationConfig(n_neighbors=5, chunk_horizon=30),
+        config=ImitationConfig(n_neighbors=5, chunk_horizon=15),
     )
 
 
@@ -438,23 +438,26 @@ def maze_setup():
 def test_nominal_maze_tracks_demonstration_to_goal_every_trial(maze_setup):
     layout, ds = maze_setup
     pol = _maze_policy(ds)
-    for seed in range(3):
-        res = run_maze_episode(pol, Maze(layout), max_steps=400, rng=seed)
+    free_play = 0.5 * layout.gap_width - layout.agent_radius
+    for seed in range(3):  # with wall friction (mu = 0.5): a wall contact would stall it
+        res = run_maze_episode(pol, Maze(layout, friction=0.5), max_steps=400, rng=seed, reference=ds)
         assert res.success, f"trial {seed} did not reach the goal"
-        # it tracks: stays close to the demonstrations the whole way
-        demo_pts = ds.all_poses()[:, :2, 3]
-        dist = np.min(np.linalg.norm(res.path[:, None] - demo_pts[None], axis=2), axis=1)
-        assert dist.max() < 0.1
+        # it tracks: never touches a wall, and inside the apertures it stays within the free play
+        # of the demonstrations (between the walls it may round the demonstrated corners)
+        assert res.contacts == 0 and res.contact_steps == 0 and res.contact_time == 0.0
+        assert res.aperture_deviation < free_play
+        assert res.max_deviation < 0.05
 
 
 def test_displaced_gaps_explore_and_beat_replay(maze_setup):
     """Gaps shifted beyond the free play of the aperture block pure replay by construction;
-    adaptive ergodic imitation explores and gets through more often (Fig. 5.9)."""
+    adaptive ergodic imitation explores and gets through more often (Fig. 5.9) in the
+    frictionless contact model (with wall friction it stalls against the wall: see docs)."""
     layout, ds = maze_setup
     pol, replay = _maze_policy(ds), ReplayPolicy(ds, dt=0.1, v_max=0.15)
     ours, base = 0, 0
     for i, off in enumerate(([0.06, -0.05], [-0.07, 0.06], [0.05, 0.07])):
-        maze = Maze(layout.shifted(off))
+        maze = Maze(layout.shifted(off), friction=0.0)
         base += run_maze_episode(replay, maze, max_steps=600, rng=i).success
         res = run_maze_episode(pol, maze, max_steps=600, rng=i)
         ours += res.success

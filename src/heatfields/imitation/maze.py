@@ -7,9 +7,16 @@ are shifted. Poses are SE(3) with the position in the plane ``z = 0`` and the id
 rotation; controllers use the planar twist mask (vx, vy).
 
 Collision handling: a step ``p -> p + delta`` is resolved one axis at a time (x, then y)
-against the walls inflated by the agent radius; a blocked axis stops at the wall face, so
-the agent slides along walls instead of passing through them. The agent never enters a
-wall or leaves the workspace.
+against the walls (and the workspace boundary) inflated by the agent radius; a blocked axis
+stops at the wall face. The walls are axis-aligned, so the blocked axis is the contact
+normal and the other axis the tangent. Coulomb friction with coefficient ``mu``: the
+penetrating part ``b_n`` of the normal displacement is removed and the tangential
+displacement is shortened by ``mu |b_n|`` (stopping at zero, never reversing), i.e. the
+tangential impulse is bounded by ``mu`` times the normal impulse that stopped the agent.
+``mu = 0`` is the frictionless per-axis model (a blocked agent slides the full tangential
+step along the wall). The default ``MAZE_FRICTION = 0.5`` is a typical dry-contact value
+(0.3-0.6 for plastic, wood or metal pairs). The agent never enters a wall or leaves the
+workspace.
 """
 
 from __future__ import annotations
@@ -28,7 +35,8 @@ from .dataset import DemonstrationSet
 from .target import DiffusionConfig
 
 __all__ = ["MazeLayout", "Maze", "maze_demonstrations", "sample_layouts", "EpisodeResult", "run_maze_episode",
-           "PLANAR_MASK", "PLANAR_AXES", "maze_policy", "MAZE_TAU", "MAZE_DT", "MAZE_V_MAX"]
+           "PLANAR_MASK", "PLANAR_AXES", "maze_policy", "MAZE_TAU", "MAZE_DT", "MAZE_V_MAX", "MAZE_FRICTION", "MAZE_CHUNK",
+           "Contact", "path_deviation"]
 
 #: Twist mask of planar tasks: (vx, vy) active.
 PLANAR_MASK = (True, True, False, False, False, False)
@@ -41,17 +49,30 @@ MAZE_TAU = 0.01
 MAZE_DT = 0.1
 #: speed limit of the planar tasks [m/s]
 MAZE_V_MAX = 0.15
+#: default Coulomb friction coefficient of the maze walls (typical dry contact)
+MAZE_FRICTION = 0.5
+#: retrieved chunk length of the maze pipeline [samples]: the plan's reach H_p v_max dt / 1 cm
+MAZE_CHUNK = 15
 
 _EPS = 1e-9
 
 
 def maze_policy(ds: DemonstrationSet, *, fixed_theta: float | None = None, tau: float = MAZE_TAU,
-                n_particles: int = 200, n_neighbors: int = 5, unique_demos: bool = False) -> AdaptiveErgodicImitation:
+                n_particles: int = 200, n_neighbors: int = 5, unique_demos: bool = False,
+                chunk_horizon: int = MAZE_CHUNK) -> AdaptiveErgodicImitation:
     """The planar adaptive ergodic imitation pipeline of the maze experiments (Sec. 5.4.2):
     SE(3) heat kernel with diffusion time ``tau``, ``M = n_particles`` target particles diffused
     in the plane only (no rotation), a receding horizon ``H_p = 10`` with memory ``T_m = 100``,
     ``dt = MAZE_DT``, speed limit ``MAZE_V_MAX`` and the planar twist mask (vx, vy); retrieval of
-    ``n_neighbors`` demonstration chunks of 30 steps.
+    ``n_neighbors`` demonstration chunks of ``chunk_horizon`` samples.
+
+    The chunk spans the distance the plan can reach: ``MAZE_CHUNK = 15`` samples of the 1 cm
+    demonstrations = ``H_p v_max dt`` = 15 cm. The MMD of Eq. 5.11 is smallest when the
+    plan's poses are distributed like the target; a chunk three times longer than the plan's
+    reach (30 samples, the earlier default) puts the target's mass ahead of anything the plan
+    can reach, so the optimal plan heads for the middle of the chunk and cuts the corners of
+    the demonstrated path (4.9 cm off it on the nominal layout, into the walls beside the
+    second gap; 2-4 wall contacts per run, and stuck on them under friction).
 
     Args:
         ds: the demonstrations (e.g. :func:`maze_demonstrations`).
@@ -66,7 +87,7 @@ def maze_policy(ds: DemonstrationSet, *, fixed_theta: float | None = None, tau: 
         controller=ControllerConfig(horizon=10, dt=MAZE_DT, v_max=MAZE_V_MAX, w_ctrl=1e-2, memory_length=100,
                                     dof_mask=PLANAR_MASK),
         diffusion=DiffusionConfig(n_particles=n_particles, translation_axes=PLANAR_AXES, rotation=False),
-        config=ImitationConfig(n_neighbors=n_neighbors, chunk_horizon=30, fixed_theta=fixed_theta,
+        config=ImitationConfig(n_neighbors=n_neighbors, chunk_horizon=chunk_horizon, fixed_theta=fixed_theta,
                                unique_demos=unique_demos),
     )
 
@@ -134,16 +155,40 @@ class MazeLayout:
         return np.array(rects, dtype=np.float64).reshape(-1, 4)
 
 
-class Maze:
-    """Collision-handling 2-D maze built from a :class:`MazeLayout`."""
+@dataclass(frozen=True)
+class Contact:
+    """Outcome of one resolved step: ``blocked`` ``(2,)`` the penetrating displacement removed per
+    axis [m] (x, y; >= 0), ``friction`` ``(2,)`` the tangential displacement removed by friction [m]."""
 
-    def __init__(self, layout: MazeLayout | None = None):
+    blocked: np.ndarray
+    friction: np.ndarray
+
+    @property
+    def touching(self) -> bool:
+        """True when the step hit a wall or the workspace boundary."""
+        return bool(np.any(self.blocked > 0.0))
+
+
+class Maze:
+    """Collision-handling 2-D maze built from a :class:`MazeLayout`.
+
+    Args:
+        layout: the geometry (default :class:`MazeLayout`).
+        friction: Coulomb coefficient ``mu >= 0`` of walls and boundary (module docstring);
+            0 is the frictionless sliding model.
+
+    :meth:`step_pose` stores the last step's :class:`Contact` in :attr:`last_contact`.
+    """
+
+    def __init__(self, layout: MazeLayout | None = None, friction: float = MAZE_FRICTION):
         self.layout = layout or MazeLayout()
+        self.friction = check_nonnegative(friction, "friction")
         L = self.layout
         r = L.agent_radius
         self.rects = L.rectangles()
         self._inflated = self.rects + np.array([-r, r, -r, r])
         self.bounds = np.array([r, L.width - r, r, L.height - r])
+        self.last_contact = Contact(np.zeros(2), np.zeros(2))
         if self.collides(L.start) or self.collides(L.goal):
             raise InputError("start or goal lies inside a wall of the maze layout")
 
@@ -156,31 +201,53 @@ class Maze:
         R = self._inflated
         return bool(np.any((x > R[:, 0]) & (x < R[:, 1]) & (y > R[:, 2]) & (y < R[:, 3])))
 
-    def move(self, p: Any, delta: Any) -> np.ndarray:
-        """Resolve the step ``p -> p + delta`` (x then y, sliding along walls); returns the new (x, y)."""
-        x, y = float(p[0]), float(p[1])
-        dx, dy = float(delta[0]), float(delta[1])
-        R = self._inflated
-        b = self.bounds
-        # x sweep at fixed y
+    def _sweep_x(self, x: float, y: float, dx: float) -> float:
+        R, b = self._inflated, self.bounds
         xn = x + dx
         rows = (y > R[:, 2]) & (y < R[:, 3])
         for xmin, xmax in R[rows, :2]:
             if dx > 0 and x <= xmin + _EPS and xn > xmin:
-                xn = xmin - _EPS
+                xn = min(xn, xmin - _EPS)
             elif dx < 0 and x >= xmax - _EPS and xn < xmax:
-                xn = xmax + _EPS
-        xn = min(max(xn, b[0]), b[1])
-        # y sweep at fixed (new) x
+                xn = max(xn, xmax + _EPS)
+        return min(max(xn, b[0]), b[1])
+
+    def _sweep_y(self, x: float, y: float, dy: float) -> float:
+        R, b = self._inflated, self.bounds
         yn = y + dy
-        cols = (xn > R[:, 0]) & (xn < R[:, 1])
+        cols = (x > R[:, 0]) & (x < R[:, 1])
         for ymin, ymax in R[cols, 2:]:
             if dy > 0 and y <= ymin + _EPS and yn > ymin:
-                yn = ymin - _EPS
+                yn = min(yn, ymin - _EPS)
             elif dy < 0 and y >= ymax - _EPS and yn < ymax:
-                yn = ymax + _EPS
-        yn = min(max(yn, b[2]), b[3])
-        return np.array([xn, yn])
+                yn = max(yn, ymax + _EPS)
+        return min(max(yn, b[2]), b[3])
+
+    def resolve(self, p: Any, delta: Any) -> tuple[np.ndarray, Contact]:
+        """Resolve the step ``p -> p + delta`` [m] (x then y, Coulomb friction ``self.friction``);
+        returns the new (x, y) and the :class:`Contact`."""
+        x, y = float(p[0]), float(p[1])
+        dx, dy = float(delta[0]), float(delta[1])
+        mu = self.friction
+        xn = self._sweep_x(x, y, dx)
+        bx = abs(x + dx - xn)  # penetration removed along x (the normal of a vertical face)
+        dy_f = dy
+        if bx > 0.0 and mu > 0.0:  # friction on the tangential (y) motion
+            dy_f = np.sign(dy) * max(abs(dy) - mu * bx, 0.0)
+        yn = self._sweep_y(xn, y, dy_f)
+        by = abs(y + dy_f - yn)
+        fx = 0.0
+        if by > 0.0 and mu > 0.0 and xn != x:  # a horizontal face: friction on the x motion
+            xf = x + np.sign(xn - x) * max(abs(xn - x) - mu * by, 0.0)
+            if self._sweep_y(xf, y, dy_f) == yn:  # the same face stops the y motion at xf
+                fx, xn = abs(xn - xf), xf
+        out = np.array([xn, yn])
+        self.last_contact = Contact(np.array([bx, by]), np.array([fx, abs(dy - dy_f)]))
+        return out, self.last_contact
+
+    def move(self, p: Any, delta: Any) -> np.ndarray:
+        """Resolve the step ``p -> p + delta`` (see :meth:`resolve`); returns the new (x, y)."""
+        return self.resolve(p, delta)[0]
 
     def reached_goal(self, p: Any) -> bool:
         g = self.layout.goal
@@ -273,21 +340,89 @@ def sample_layouts(nominal: MazeLayout, n: int, sigma: float = 0.05, rng: Any = 
     return [nominal.shifted(gen.normal(0.0, sigma, size=len(nominal.gap_centers))) for _ in range(n)]
 
 
+def path_deviation(path: Any, reference: Any) -> np.ndarray:
+    """Distance [m] of every point of ``path`` ``(n, 2)`` to the nearest reference polyline.
+
+    ``reference``: a :class:`DemonstrationSet` (its demonstrations' x, y) or a sequence of
+    ``(m, 2)`` polylines; distances are to the segments, not only to their samples.
+    """
+    P = as_finite_array(path, "path")
+    if P.ndim != 2 or P.shape[1] != 2:
+        raise InputError(f"path must have shape (n, 2), got {P.shape}")
+    lines = [D[:, :2, 3] for D in reference.demos] if isinstance(reference, DemonstrationSet) else [
+        as_finite_array(r, "reference") for r in reference]
+    best = np.full(len(P), np.inf)
+    for C in lines:
+        if C.ndim != 2 or C.shape[1] != 2 or len(C) == 0:
+            raise InputError(f"each reference polyline must have shape (m, 2), got {C.shape}")
+        if len(C) == 1:
+            best = np.minimum(best, np.linalg.norm(P - C[0], axis=1))
+            continue
+        A, B = C[:-1], C[1:]
+        AB = B - A
+        L2 = np.maximum(np.einsum("ij,ij->i", AB, AB), 1e-300)
+        t = np.clip(np.einsum("nij,ij->ni", P[:, None] - A[None], AB) / L2, 0.0, 1.0)
+        d = np.linalg.norm(P[:, None] - (A[None] + t[..., None] * AB[None]), axis=2)
+        best = np.minimum(best, d.min(axis=1))
+    return best
+
+
 @dataclass
 class EpisodeResult:
-    """One maze episode: ``success``, ``steps`` taken (the completion time when successful),
-    the ``path`` ``(steps + 1, 2)`` and per-step ``theta`` (empty for baselines)."""
+    """One maze episode.
+
+    Attributes:
+        success: the goal was reached within the budget.
+        steps: control steps taken (the completion time when successful).
+        path: ``(steps + 1, 2)`` positions [m].
+        theta: per-step diffusion modulation (empty for baselines).
+        contact_steps: steps whose motion was stopped by a wall or the workspace boundary.
+        contacts: separate contact events (runs of consecutive contact steps).
+        contact_time: ``contact_steps * dt`` [s].
+        deviation: ``(steps + 1,)`` distance of each position to the nearest demonstration [m]
+            (empty when no reference was given).
+        in_aperture: ``(steps + 1,)`` True where the position lies within a wall's x range
+            (inflated by the agent radius), i.e. inside an aperture, where the free play is
+            ``gap_width / 2 - agent_radius``.
+    """
 
     success: bool
     steps: int
     path: np.ndarray
     theta: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    contact_steps: int = 0
+    contacts: int = 0
+    contact_time: float = 0.0
+    deviation: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    in_aperture: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+
+    @property
+    def aperture_deviation(self) -> float:
+        """Largest distance to the demonstrations inside the apertures [m] (nan without a
+        reference or when the path never entered an aperture)."""
+        if not len(self.deviation) or not np.any(self.in_aperture):
+            return float("nan")
+        return float(self.deviation[self.in_aperture].max())
+
+    @property
+    def max_deviation(self) -> float:
+        """Largest distance to the demonstrations [m] (nan without a reference)."""
+        return float(self.deviation.max()) if len(self.deviation) else float("nan")
+
+    @property
+    def mean_deviation(self) -> float:
+        """Mean distance to the demonstrations [m] (nan without a reference)."""
+        return float(self.deviation.mean()) if len(self.deviation) else float("nan")
 
 
 def run_maze_episode(policy: Any, maze: Maze, *, max_steps: int = 1000, dt: float = 0.1, rng: Any = None,
-                     record_theta: bool = True) -> EpisodeResult:
+                     record_theta: bool = True, reference: Any = None) -> EpisodeResult:
     """Run ``policy`` (``reset()``, ``act(X, rng) -> twist``) in ``maze`` from the start until the goal
-    is reached or ``max_steps`` control steps have passed."""
+    is reached or ``max_steps`` control steps have passed.
+
+    Wall contacts are counted from :attr:`Maze.last_contact`; with ``reference`` (the
+    demonstrations, see :func:`path_deviation`) the deviation of the path from them is recorded.
+    """
     max_steps = check_int(max_steps, "max_steps", minimum=1)
     dt = check_positive(dt, "dt")
     gen = as_rng(rng)
@@ -295,12 +430,26 @@ def run_maze_episode(policy: Any, maze: Maze, *, max_steps: int = 1000, dt: floa
     X = make_pose(p=[maze.layout.start[0], maze.layout.start[1], 0.0])
     path = [X[:2, 3].copy()]
     thetas = []
+    touching = []
+    success = False
+    steps = max_steps
     for t in range(max_steps):
         u = policy.act(X, gen)
         X = maze.step_pose(X, u, dt)
+        touching.append(maze.last_contact.touching)
         path.append(X[:2, 3].copy())
         if record_theta and hasattr(policy, "modulator"):
             thetas.append(policy.modulator.theta)
         if maze.reached_goal(X[:2, 3]):
-            return EpisodeResult(True, t + 1, np.array(path), np.array(thetas))
-    return EpisodeResult(False, max_steps, np.array(path), np.array(thetas))
+            success, steps = True, t + 1
+            break
+    P = np.array(path)
+    c = np.array(touching, dtype=bool)
+    events = int(c[0]) + int(np.sum(c[1:] & ~c[:-1])) if len(c) else 0
+    dev = path_deviation(P, reference) if reference is not None else np.zeros(0)
+    R = maze._inflated
+    inside = np.zeros(len(P), dtype=bool)
+    for x0, x1 in {(float(a), float(b)) for a, b in R[:, :2]}:
+        inside |= (P[:, 0] >= x0) & (P[:, 0] <= x1)
+    return EpisodeResult(success, steps, P, np.array(thetas), contact_steps=int(c.sum()), contacts=events,
+                         contact_time=float(c.sum()) * dt, deviation=dev, in_aperture=inside)
