@@ -1,4 +1,4 @@
-"""``heatfields reproduce NAME [--quick] [--out DIR] [--seed S]``."""
+"""``heatfields reproduce NAME [--quick] [--out DIR] [--seed S] [--sim kinematic|mujoco]``."""
 
 from __future__ import annotations
 
@@ -12,6 +12,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--quick", action="store_true", help="CI-sized run instead of the thesis scale")
     p.add_argument("--out", type=Path, default=Path("heatfields-out/reproduce"), help="output folder")
     p.add_argument("--seed", type=int, default=0, help="root random seed")
+    p.add_argument("--sim", choices=["kinematic", "mujoco"], default=None,
+                   help="contact model of the insertion experiment fig5.10 (default kinematic; mujoco needs "
+                        "pip install 'heatfields[sim]')")
     p.set_defaults(func=_run)
 
 
@@ -24,7 +27,8 @@ def _run(args) -> int:
             doc = (fn.__doc__ or "").strip().splitlines()
             print(f"{name:12s} {doc[0] if doc else ''}")
         return 0
-    summary = run_experiment(args.name, args.out, quick=args.quick, seed=args.seed, progress=progress_enabled())
+    summary = run_experiment(args.name, args.out, quick=args.quick, seed=args.seed, progress=progress_enabled(),
+                             options={"sim": args.sim})
     print(f"{args.name}: wrote {Path(args.out) / args.name} ({len(summary['files'])} files)")
     for k, v in summary.items():
         if k not in ("files", "experiment") and isinstance(v, (int, float, str, bool)):

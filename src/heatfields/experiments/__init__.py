@@ -35,6 +35,8 @@ class RunContext:
         quick: CI-sized run when True, the thesis scale when False.
         seed: root seed; derive per-run generators with :meth:`rng`.
         progress: show progress bars.
+        options: experiment-specific settings from the command line (e.g. ``{"sim": "mujoco"}``
+            from ``reproduce fig5.10 --sim mujoco``); read them with :meth:`option`.
     """
 
     out_dir: Path
@@ -42,10 +44,17 @@ class RunContext:
     seed: int = 0
     progress: bool = False
     files: list[str] = field(default_factory=list)
+    options: dict[str, Any] = field(default_factory=dict)
+    _read: set = field(default_factory=set, repr=False)
 
     def __post_init__(self):
         self.out_dir = Path(self.out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
+
+    def option(self, key: str, default: Any = None) -> Any:
+        """The command-line option ``key`` (``default`` when not given); marks it as used."""
+        self._read.add(key)
+        return self.options.get(key, default)
 
     def rng(self, *keys: int) -> np.random.Generator:
         """Independent generator for the sub-run identified by integer ``keys``."""
@@ -91,13 +100,23 @@ def registry() -> dict[str, Callable[[RunContext], dict]]:
     return out
 
 
-def run_experiment(name: str, out_dir: str | Path, quick: bool = True, seed: int = 0, progress: bool = False) -> dict:
-    """Run experiment ``name`` into ``out_dir/name`` and return its summary."""
+def run_experiment(name: str, out_dir: str | Path, quick: bool = True, seed: int = 0, progress: bool = False,
+                   options: dict[str, Any] | None = None) -> dict:
+    """Run experiment ``name`` into ``out_dir/name`` and return its summary.
+
+    ``options``: experiment-specific settings (:attr:`RunContext.options`); an option the
+    experiment never reads raises :class:`InputError` after the run (it had no effect).
+    """
     reg = registry()
     if name not in reg:
         raise InputError(f"unknown experiment {name!r}; choose one of {sorted(reg)}")
-    ctx = RunContext(Path(out_dir) / name, quick=quick, seed=seed, progress=progress)
+    opts = {k: v for k, v in (options or {}).items() if v is not None}
+    ctx = RunContext(Path(out_dir) / name, quick=quick, seed=seed, progress=progress, options=opts)
     summary = reg[name](ctx)
-    summary = {"experiment": name, "quick": quick, "seed": seed, **(summary or {}), "files": sorted(set(ctx.files))}
+    unused = sorted(set(opts) - ctx._read)
+    if unused:
+        raise InputError(f"experiment {name!r} does not take the option(s) {unused}; remove them")
+    summary = {"experiment": name, "quick": quick, "seed": seed, **({"options": opts} if opts else {}),
+               **(summary or {}), "files": sorted(set(ctx.files))}
     write_json(ctx.out_dir / "summary.json", summary)
     return summary

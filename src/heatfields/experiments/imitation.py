@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import InputError
 from ..imitation import (
     AdaptiveErgodicImitation,
     AnisotropicDiffusion,
@@ -25,6 +26,7 @@ from ..imitation import (
     Maze,
     MazeLayout,
     MMDErgodicController,
+    MujocoPegInHole,
     PegConfig,
     ReplayPolicy,
     SMCPolicy,
@@ -34,7 +36,7 @@ from ..imitation import (
     run_maze_episode,
     sample_layouts,
 )
-from ..imitation.maze import MAZE_DT, MAZE_TAU, MAZE_V_MAX, PLANAR_AXES, PLANAR_MASK, maze_policy
+from ..imitation.maze import MAZE_DT, MAZE_FRICTION, MAZE_TAU, MAZE_V_MAX, PLANAR_AXES, PLANAR_MASK, maze_policy
 from ..lie import SE3HeatKernel, make_pose
 from ..viz.figures import pyplot
 
@@ -51,16 +53,22 @@ V_MAX = MAZE_V_MAX
 PEG_KERNEL_TAU = 3e-5
 
 
-def peg_policy(ds: DemonstrationSet) -> AdaptiveErgodicImitation:
+def peg_policy(ds: DemonstrationSet, *, thesis_weights: bool = False) -> AdaptiveErgodicImitation:
     """Full SE(3) pipeline for the insertion task: mm-scale kernel (``tau = 3e-5 m^2``,
-    rotational ``tau = 0.003 rad^2``), speed limits 5 mm/s and 0.05 rad/s, union-normalised
-    MMD with the memory weighted by the target density and ``w_memory = 0.6`` (with the
-    thesis weights the robot's own trail pushes it off the target on the entrance plane)."""
+    rotational ``tau = 0.003 rad^2``), speed limits 5 mm/s and 0.05 rad/s.
+
+    ``thesis_weights=False`` (the library's options): union-normalised MMD with the memory
+    weighted by the target density and ``w_memory = 0.6`` (with the thesis weights the robot's
+    own trail pushes it off the target on the entrance plane). ``thesis_weights=True``: the
+    weights of Eq. 5.12 (``1/H^2``, ``2/(H M)``, ``2/(H T)``, uniform memory, ``w_memory = 1``)."""
     kernel = SE3HeatKernel(PEG_KERNEL_TAU, d_rot=0.003 / PEG_KERNEL_TAU)
+    weights: dict[str, Any] = ({"w_memory": 1.0, "normalization": "thesis", "memory_weighting": "uniform"}
+                               if thesis_weights else
+                               {"w_memory": 0.6, "normalization": "union", "memory_weighting": "target"})
     return AdaptiveErgodicImitation(
         ds, kernel,
         controller=ControllerConfig(horizon=10, dt=DT, v_max=0.005, w_max=0.05, w_ctrl=1e-2, memory_length=100,
-                                    w_memory=0.6, normalization="union", memory_weighting="target"),
+                                    **weights),
         diffusion=DiffusionConfig(perp_spread=0.005, parallel_spread=0.001, rot_spread=0.08),
         config=ImitationConfig(n_neighbors=5, chunk_horizon=20),
     )
@@ -295,7 +303,23 @@ def fig5_7(ctx) -> dict:
 
 
 # ------------------------------------------------------------------ Fig. 5.8 / 5.9
-def _maze_run(method: str, layout: MazeLayout, ds: DemonstrationSet, max_steps: int, rng) -> dict:
+#: wall friction coefficients Fig. 5.9 is reported under (0: the frictionless sliding model)
+MAZE_FRICTIONS = (0.0, MAZE_FRICTION)
+
+
+def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion ``k / n`` (95 % for ``z = 1.96``)."""
+    if n <= 0:
+        return (float("nan"), float("nan"))
+    p = k / n
+    den = 1.0 + z**2 / n
+    mid = (p + z**2 / (2 * n)) / den
+    half = z * np.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / den
+    return (float(max(0.0, mid - half)), float(min(1.0, mid + half)))
+
+
+def _maze_run(method: str, layout: MazeLayout, ds: DemonstrationSet, max_steps: int, rng, *,
+              friction: float = MAZE_FRICTION) -> dict:
     if method == "ours":
         pol: Any = maze_policy(ds)
     elif method == "replay":
@@ -303,105 +327,163 @@ def _maze_run(method: str, layout: MazeLayout, ds: DemonstrationSet, max_steps: 
     else:
         pol = SMCPolicy(ds.all_poses()[:, :2, 3], size=(layout.width, layout.height), n_basis=20, v_max=V_MAX, dt=DT)
     t0 = time.perf_counter()
-    res = run_maze_episode(pol, Maze(layout), max_steps=max_steps, dt=DT, rng=rng)
+    res = run_maze_episode(pol, Maze(layout, friction=friction), max_steps=max_steps, dt=DT, rng=rng, reference=ds)
     return {"success": bool(res.success), "steps": int(res.steps), "wall_s": time.perf_counter() - t0,
+            "contacts": int(res.contacts), "contact_steps": int(res.contact_steps),
+            "contact_time_s": float(res.contact_time), "max_deviation": res.max_deviation,
+            "aperture_deviation": res.aperture_deviation,
             "path": res.path[:: max(1, len(res.path) // 400)].tolist()}
 
 
+def _mu_key(mu: float) -> str:
+    return f"mu{mu:g}"
+
+
 def fig5_9(ctx) -> dict:
-    """Fig. 5.8-5.9: maze with shifted gaps: success rate and completion time vs gap displacement."""
+    """Fig. 5.8-5.9: maze with shifted gaps: success rate and completion time vs gap displacement,
+    under frictionless (mu = 0) and Coulomb (mu = 0.5) wall contact, with wall contacts and
+    deviation from the demonstrations."""
     nominal = MazeLayout()
     n_layouts = 6 if ctx.quick else 50
     max_steps = 1000
     ds = maze_demonstrations(nominal, 5, rng=ctx.rng(4, 0))
     layouts = sample_layouts(nominal, n_layouts, sigma=0.05, rng=ctx.rng(4, 1))
     methods = ("ours", "replay", "smc")
-    results: dict[str, list] = {m: [] for m in methods}
     disp = np.array([lay.displacement(nominal) for lay in layouts])
-    for i, lay in enumerate(layouts):
-        for m in methods:
-            r = ctx.cached(f"maze_{m}_{i}",
-                           lambda m=m, lay=lay, i=i: _maze_run(m, lay, ds, max_steps, ctx.rng(4, 2, i)))
-            results[m].append(r)
-    nominal_runs = [ctx.cached(f"maze_ours_nominal_{s}",
-                               lambda s=s: _maze_run("ours", nominal, ds, max_steps, ctx.rng(4, 3, s)))
-                    for s in range(2 if ctx.quick else 5)]
     edges = np.array([0.0, 0.05, 0.1, 0.15, 0.2, 0.3, np.inf])
+    free_play = 0.5 * nominal.gap_width - nominal.agent_radius
+    summary: dict[str, Any] = {"n_layouts": n_layouts, "max_steps": max_steps, "sigma": 0.05,
+                               "frictions": list(MAZE_FRICTIONS), "free_play_m": free_play}
+    all_results: dict[float, dict[str, list]] = {}
     rows = []
-    for lo, hi in zip(edges[:-1], edges[1:]):
-        sel = (disp >= lo) & (disp < hi)
-        if not np.any(sel):
-            continue
-        row = {"displacement_bin": f"[{lo:.2f},{hi:.2f})", "n": int(sel.sum())}
+    for mu in MAZE_FRICTIONS:
+        mk = _mu_key(mu)
+        results: dict[str, list] = {m: [] for m in methods}
+        for i, lay in enumerate(layouts):
+            for m in methods:
+                r = ctx.cached(f"maze_{mk}_{m}_{i}",
+                               lambda m=m, lay=lay, i=i, mu=mu: _maze_run(m, lay, ds, max_steps, ctx.rng(4, 2, i),
+                                                                           friction=mu))
+                results[m].append(r)
+        all_results[mu] = results
+        nominal_runs = {m: [ctx.cached(f"maze_{mk}_{m}_nominal_{s}",
+                                       lambda s=s, m=m, mu=mu: _maze_run(m, nominal, ds, max_steps, ctx.rng(4, 3, s),
+                                                                         friction=mu))
+                            for s in range(2 if ctx.quick else 5)] for m in ("ours", "replay")}
+        for lo, hi in zip(edges[:-1], edges[1:]):
+            sel = (disp >= lo) & (disp < hi)
+            if not np.any(sel):
+                continue
+            row = {"mu": mu, "displacement_bin": f"[{lo:.2f},{hi:.2f})", "n": int(sel.sum())}
+            for m in methods:
+                s = np.array([results[m][i]["success"] for i in np.flatnonzero(sel)])
+                t = np.array([results[m][i]["steps"] for i in np.flatnonzero(sel) if results[m][i]["success"]])
+                row[f"{m}_success"] = float(s.mean())
+                row[f"{m}_steps"] = float(t.mean()) if len(t) else float("nan")
+            rows.append(row)
         for m in methods:
-            s = np.array([results[m][i]["success"] for i in np.flatnonzero(sel)])
-            t = np.array([results[m][i]["steps"] for i in np.flatnonzero(sel) if results[m][i]["success"]])
-            row[f"{m}_success"] = float(s.mean())
-            row[f"{m}_steps"] = float(t.mean()) if len(t) else float("nan")
-        rows.append(row)
+            succ = [r["success"] for r in results[m]]
+            steps = [r["steps"] for r in results[m] if r["success"]]
+            k = int(np.sum(succ))
+            lo_, hi_ = wilson_interval(k, n_layouts)
+            summary[f"{mk}_{m}_successes"] = k
+            summary[f"{mk}_{m}_success_rate"] = k / n_layouts
+            summary[f"{mk}_{m}_success_wilson95"] = [lo_, hi_]
+            summary[f"{mk}_{m}_mean_steps"] = float(np.mean(steps)) if steps else None
+            summary[f"{mk}_{m}_mean_contacts"] = float(np.mean([r["contacts"] for r in results[m]]))
+            summary[f"{mk}_{m}_mean_contact_time_s"] = float(np.mean([r["contact_time_s"] for r in results[m]]))
+        for m, runs in nominal_runs.items():
+            summary[f"{mk}_{m}_nominal_successes"] = int(sum(r["success"] for r in runs))
+            summary[f"{mk}_{m}_nominal_runs"] = len(runs)
+            summary[f"{mk}_{m}_nominal_max_contacts"] = int(max(r["contacts"] for r in runs))
+            summary[f"{mk}_{m}_nominal_max_deviation_m"] = float(max(r["max_deviation"] for r in runs))
+            summary[f"{mk}_{m}_nominal_max_aperture_deviation_m"] = float(max(r["aperture_deviation"] for r in runs))
+        ours_ms = [r["wall_s"] / r["steps"] * 1e3 for r in results["ours"]]
+        summary[f"{mk}_ours_ms_per_step"] = float(np.median(ours_ms))
     ctx.save_text("fig5_9_maze.csv", _table(rows))
-    per_layout = [{"layout": i, "displacement": float(disp[i]),
-                   **{f"{m}_success": results[m][i]["success"] for m in methods},
-                   **{f"{m}_steps": results[m][i]["steps"] for m in methods}} for i in range(n_layouts)]
+    per_layout = [{"mu": mu, "layout": i, "displacement": float(disp[i]),
+                   **{f"{m}_success": all_results[mu][m][i]["success"] for m in methods},
+                   **{f"{m}_steps": all_results[mu][m][i]["steps"] for m in methods},
+                   **{f"{m}_contacts": all_results[mu][m][i]["contacts"] for m in methods},
+                   **{f"{m}_contact_time_s": all_results[mu][m][i]["contact_time_s"] for m in methods}}
+                  for mu in MAZE_FRICTIONS for i in range(n_layouts)]
     ctx.save_text("fig5_9_layouts.csv", _table(per_layout))
     ctx.save_npz("fig5_9_layouts.npz", gap_centers=np.array([lay.gap_centers for lay in layouts]), displacement=disp)
     plt = pyplot()
-    fig, ax = plt.subplots(1, 3, figsize=(15, 4.2))
+    fig, ax = plt.subplots(len(MAZE_FRICTIONS), 3, figsize=(15, 4.2 * len(MAZE_FRICTIONS)), squeeze=False)
     mids = [0.5 * (lo + min(hi, 0.4)) for lo, hi in zip(edges[:-1], edges[1:])]
     used = [mids[k] for k, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])) if np.any((disp >= lo) & (disp < hi))]
-    for m, c, z in zip(methods, ("tab:green", "tab:red", "tab:blue"), (3, 2, 1)):
-        ax[0].plot(used, [r[f"{m}_success"] for r in rows], "o-", color=c, label=m, zorder=z, lw=3 if z == 3 else 1.5,
-                   alpha=0.8)
-        ax[1].plot(used, [r[f"{m}_steps"] for r in rows], "o-", color=c, label=m, zorder=z)
-    ax[0].set_xlabel("gap displacement")
-    ax[0].set_ylabel("success rate")
-    ax[0].legend()
-    ax[1].set_xlabel("gap displacement")
-    ax[1].set_ylabel("completion time [steps]")
-    # Fig. 5.8-like trajectories on the most displaced layout
     k = int(np.argmax(disp))
     lay = layouts[k]
-    for x0, x1, y0, y1 in lay.rectangles():
-        ax[2].add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, color="k"))
-    for D in ds.demos:
-        ax[2].plot(D[:, 0, 3], D[:, 1, 3], "b-", alpha=0.3)
-    for m, c in zip(methods, ("tab:green", "tab:red", "tab:blue")):
-        p = np.array(results[m][k]["path"])
-        ax[2].plot(p[:, 0], p[:, 1], "-", color=c, label=f"{m} ({'ok' if results[m][k]['success'] else 'fail'})")
-    ax[2].set_xlim(0, 1), ax[2].set_ylim(0, 1), ax[2].set_aspect("equal")
-    ax[2].legend(fontsize=8)
-    ax[2].set_title(f"layout {k}, displacement {disp[k]:.2f}")
+    for axr, mu in zip(ax, MAZE_FRICTIONS):
+        mrows = [r for r in rows if r["mu"] == mu]
+        for m, c, z in zip(methods, ("tab:green", "tab:red", "tab:blue"), (3, 2, 1)):
+            axr[0].plot(used, [r[f"{m}_success"] for r in mrows], "o-", color=c, label=m, zorder=z,
+                        lw=3 if z == 3 else 1.5, alpha=0.8)
+            axr[1].plot(used, [r[f"{m}_steps"] for r in mrows], "o-", color=c, label=m, zorder=z)
+        axr[0].set_xlabel("gap displacement")
+        axr[0].set_ylabel(f"success rate (mu = {mu:g})")
+        axr[0].legend()
+        axr[1].set_xlabel("gap displacement")
+        axr[1].set_ylabel("completion time [steps]")
+        # Fig. 5.8-like trajectories on the most displaced layout
+        for x0, x1, y0, y1 in lay.rectangles():
+            axr[2].add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, color="k"))
+        for D in ds.demos:
+            axr[2].plot(D[:, 0, 3], D[:, 1, 3], "b-", alpha=0.3)
+        for m, c in zip(methods, ("tab:green", "tab:red", "tab:blue")):
+            p = np.array(all_results[mu][m][k]["path"])
+            ok = "ok" if all_results[mu][m][k]["success"] else "fail"
+            axr[2].plot(p[:, 0], p[:, 1], "-", color=c, label=f"{m} ({ok})")
+        axr[2].set_xlim(0, 1), axr[2].set_ylim(0, 1), axr[2].set_aspect("equal")
+        axr[2].legend(fontsize=8)
+        axr[2].set_title(f"layout {k}, displacement {disp[k]:.2f}, mu = {mu:g}")
     ctx.save_figure("fig5_9.png", fig)
-    summary = {"n_layouts": n_layouts, "max_steps": max_steps, "sigma": 0.05, "table": rows,
-               "nominal_success": float(np.mean([r["success"] for r in nominal_runs]))}
-    for m in methods:
-        succ = [r["success"] for r in results[m]]
-        steps = [r["steps"] for r in results[m] if r["success"]]
-        summary[f"{m}_success_rate"] = float(np.mean(succ))
-        summary[f"{m}_mean_steps"] = float(np.mean(steps)) if steps else None
-    ours_ms = [r["wall_s"] / r["steps"] * 1e3 for r in results["ours"]]
-    summary["ours_ms_per_step"] = float(np.median(ours_ms))
+    summary["table"] = rows
     return summary
 
 
 # ------------------------------------------------------------------ Fig. 5.10
-def _peg_run(offset, tilt, method: str, ds, cfg: PegConfig, max_steps: int, rng) -> dict:
-    env = KinematicPegInHole(mismatched_hole(offset, tilt), cfg)
-    pol: Any = peg_policy(ds) if method == "ours" else ReplayPolicy(ds, dt=DT, v_max=0.005, planar=False)
+#: contact models of Fig. 5.10 (``reproduce fig5.10 --sim NAME``)
+PEG_SIMS = ("kinematic", "mujoco")
+#: methods of Fig. 5.10: the library's weights, the thesis's weights (Eq. 5.12), pure replay
+PEG_METHODS = ("ours", "ours_thesis", "replay")
+
+
+def _peg_env(sim: str, hole: np.ndarray, cfg: PegConfig):
+    if sim == "mujoco":
+        return MujocoPegInHole(hole, cfg)
+    return KinematicPegInHole(hole, cfg)
+
+
+def _peg_run(offset, tilt, method: str, ds, cfg: PegConfig, max_steps: int, rng, *, sim: str = "kinematic") -> dict:
+    env = _peg_env(sim, mismatched_hole(offset, tilt), cfg)
+    if method == "replay":
+        pol: Any = ReplayPolicy(ds, dt=DT, v_max=0.005, planar=False)
+    else:
+        pol = peg_policy(ds, thesis_weights=method == "ours_thesis")
     pol.reset()
     X = env.reset()
     trace = []
+    max_depth = -np.inf
     for s in range(max_steps):  # noqa: B007 (s is the step count after the loop)
         X = env.step(X, pol.act(X, rng), DT)
         e = env.errors(X)
+        max_depth = max(max_depth, e["depth"])
         trace.append([e["lateral"], e["depth"], e["tilt"], *X[:3, 3]])
         if env.inserted(X):
             break
-    return {"success": bool(env.inserted(X)), "steps": s + 1, "trace": trace[:: max(1, len(trace) // 300)]}
+    e = env.errors(X)
+    return {"success": bool(env.inserted(X)), "steps": s + 1, "final_depth": e["depth"], "max_depth": float(max_depth),
+            "final_lateral": e["lateral"], "final_tilt": e["tilt"], "trace": trace[:: max(1, len(trace) // 300)]}
 
 
 def fig5_10(ctx) -> dict:
-    """Fig. 5.10: SE(3) peg-in-hole insertion with position and orientation mismatch (kinematic contact model)."""
+    """Fig. 5.10: SE(3) peg-in-hole insertion with position and orientation mismatch
+    (``--sim kinematic``: the kinematic contact model; ``--sim mujoco``: MuJoCo)."""
+    sim = ctx.option("sim", "kinematic")
+    if sim not in PEG_SIMS:
+        raise InputError(f"fig5.10: --sim must be one of {PEG_SIMS}, got {sim!r}")
     cfg = PEG_CONFIG
     ds = peg_demonstrations(5, cfg, rng=ctx.rng(5, 0))
     n = 3 if ctx.quick else 20
@@ -414,12 +496,14 @@ def fig5_10(ctx) -> dict:
         off = rng.uniform(0.0032, 0.0042) * np.array([np.cos(a), np.sin(a)])
         tilt = np.deg2rad(rng.uniform(4.5, 6.0)) * np.array([np.cos(b), np.sin(b)])
         trials.append((off, tilt))
-    res = {m: [ctx.cached(f"peg_{m}_{i}",
-                          lambda m=m, o=o, t=t, i=i: _peg_run(o, t, m, ds, cfg, max_steps, ctx.rng(5, 2, i)))
-               for i, (o, t) in enumerate(trials)] for m in ("ours", "replay")}
+    res = {m: [ctx.cached(f"peg_{sim}_{m}_{i}",
+                          lambda m=m, o=o, t=t, i=i: _peg_run(o, t, m, ds, cfg, max_steps, ctx.rng(5, 2, i), sim=sim))
+               for i, (o, t) in enumerate(trials)] for m in PEG_METHODS}
     rows = [{"trial": i, "offset_mm": float(np.linalg.norm(o) * 1e3), "tilt_deg": float(np.rad2deg(np.linalg.norm(t))),
-             "ours_success": res["ours"][i]["success"], "ours_steps": res["ours"][i]["steps"],
-             "replay_success": res["replay"][i]["success"]} for i, (o, t) in enumerate(trials)]
+             **{f"{m}_success": res[m][i]["success"] for m in PEG_METHODS},
+             **{f"{m}_steps": res[m][i]["steps"] for m in PEG_METHODS},
+             **{f"{m}_max_depth_mm": res[m][i]["max_depth"] * 1e3 for m in PEG_METHODS}}
+            for i, (o, t) in enumerate(trials)]
     ctx.save_text("fig5_10_insertion.csv", _table(rows))
     plt = pyplot()
     fig = plt.figure(figsize=(11, 4))
@@ -430,7 +514,7 @@ def fig5_10(ctx) -> dict:
     o = trials[k][0]
     ax.scatter([o[0] * 1e3], [o[1] * 1e3], [0.0], c="k", marker="x")
     ax.set_xlabel("x [mm]"), ax.set_ylabel("y [mm]"), ax.set_zlabel("z [mm]")
-    ax.set_title(f"trial {k}: tip path ({'inserted' if res['ours'][k]['success'] else 'not inserted'})")
+    ax.set_title(f"{sim}, trial {k}: tip path ({'inserted' if res['ours'][k]['success'] else 'not inserted'})")
     ax2 = fig.add_subplot(1, 2, 2)
     t = np.arange(len(tr))
     ax2.plot(t, tr[:, 0] * 1e3, label="lateral error [mm]")
@@ -440,11 +524,17 @@ def fig5_10(ctx) -> dict:
     ax2.set_xlabel("sample")
     ax2.legend(fontsize=8)
     ctx.save_figure("fig5_10.png", fig)
-    return {"n_trials": n, "max_steps": max_steps, "simulator": "kinematic contact model",
-            "ours_success_rate": float(np.mean([r["success"] for r in res["ours"]])),
-            "replay_success_rate": float(np.mean([r["success"] for r in res["replay"]])),
-            "ours_mean_steps": float(np.mean([r["steps"] for r in res["ours"] if r["success"]] or [np.nan])),
-            "table": rows}
+    out: dict[str, Any] = {"n_trials": n, "max_steps": max_steps, "simulator": sim,
+                           "success_depth_mm": cfg.success_depth * 1e3, "table": rows}
+    for m in PEG_METHODS:
+        succ = [r["success"] for r in res[m]]
+        kk = int(np.sum(succ))
+        out[f"{m}_successes"] = kk
+        out[f"{m}_success_rate"] = kk / n
+        out[f"{m}_success_wilson95"] = list(wilson_interval(kk, n))
+        out[f"{m}_mean_max_depth_mm"] = float(np.mean([r["max_depth"] for r in res[m]]) * 1e3)
+        out[f"{m}_mean_steps"] = float(np.mean([r["steps"] for r in res[m] if r["success"]] or [np.nan]))
+    return out
 
 
 EXPERIMENTS = {

@@ -35,8 +35,8 @@ from .dataset import DemonstrationSet
 from .target import DiffusionConfig
 
 __all__ = ["MazeLayout", "Maze", "maze_demonstrations", "sample_layouts", "EpisodeResult", "run_maze_episode",
-           "PLANAR_MASK", "PLANAR_AXES", "maze_policy", "MAZE_TAU", "MAZE_DT", "MAZE_V_MAX", "MAZE_FRICTION", "MAZE_CHUNK",
-           "Contact", "path_deviation"]
+           "PLANAR_MASK", "PLANAR_AXES", "maze_policy", "MAZE_TAU", "MAZE_DT", "MAZE_V_MAX", "MAZE_FRICTION",
+           "MAZE_CHUNK", "Contact", "path_deviation"]
 
 #: Twist mask of planar tasks: (vx, vy) active.
 PLANAR_MASK = (True, True, False, False, False, False)

@@ -34,7 +34,8 @@ from ..errors import InputError, MissingDependencyError
 from ..lie import as_poses, make_pose, se3_exp, se3_inverse, so3_exp
 from .dataset import DemonstrationSet
 
-__all__ = ["PegConfig", "KinematicPegInHole", "MujocoPegInHole", "peg_demonstrations", "mismatched_hole"]
+__all__ = ["PegConfig", "KinematicPegInHole", "MujocoPegInHole", "peg_demonstrations", "mismatched_hole",
+           "workspace_limit"]
 
 
 @dataclass(frozen=True)
@@ -84,6 +85,25 @@ def mismatched_hole(offset: Any = (0.0, 0.0), tilt: Any = (0.0, 0.0)) -> np.ndar
     return make_pose(so3_exp(np.array([tl[0], tl[1], 0.0])), np.array([off[0], off[1], 0.0]))
 
 
+def workspace_limit(X: np.ndarray, config: PegConfig) -> np.ndarray:
+    """Robot safety limits around the nominal hole (world frame), shared by both contact models:
+    the tip is pulled back to ``workspace_radius`` from the world z axis and below
+    ``workspace_height``, and the peg axis is rotated back to ``workspace_tilt`` from world z."""
+    c = config
+    Xn = np.array(X, dtype=np.float64)
+    r = float(np.hypot(Xn[0, 3], Xn[1, 3]))
+    if r > c.workspace_radius:
+        Xn[:2, 3] *= c.workspace_radius / r
+    Xn[2, 3] = min(Xn[2, 3], c.workspace_height)
+    a = Xn[:3, 2]
+    tilt_w = float(np.arctan2(np.hypot(a[0], a[1]), a[2]))
+    if tilt_w > c.workspace_tilt:
+        n = np.cross(a, [0.0, 0.0, 1.0])
+        n /= np.linalg.norm(n)
+        Xn[:3, :3] = so3_exp(n * (tilt_w - c.workspace_tilt)) @ Xn[:3, :3]
+    return Xn
+
+
 class KinematicPegInHole:
     """Kinematic SE(3) insertion (see the module docstring).
 
@@ -127,17 +147,7 @@ class KinematicPegInHole:
         c = self.config
         q_old = self._relative(A)
         Xn = A @ se3_exp(u * dt)
-        # robot safety limits around the nominal hole (world frame)
-        r = float(np.hypot(Xn[0, 3], Xn[1, 3]))
-        if r > c.workspace_radius:
-            Xn[:2, 3] *= c.workspace_radius / r
-        Xn[2, 3] = min(Xn[2, 3], c.workspace_height)
-        a = Xn[:3, 2]
-        tilt_w = float(np.arctan2(np.hypot(a[0], a[1]), a[2]))
-        if tilt_w > c.workspace_tilt:
-            n = np.cross(a, [0.0, 0.0, 1.0])
-            n /= np.linalg.norm(n)
-            Xn[:3, :3] = so3_exp(n * (tilt_w - c.workspace_tilt)) @ Xn[:3, :3]
+        Xn = workspace_limit(Xn, c)
         q = self._T_hole_world @ Xn
         if q[2, 3] < 0.0:
             inside = q_old[2, 3] < -1e-9  # below the entrance (not just resting on it, up to round-off)
@@ -276,6 +286,9 @@ class MujocoPegInHole:
         # set point), the commanded position follows the measured one (no wind-up against contacts)
         self._cmd_R = self._cmd_R @ step[:3, :3]
         target[:3, :3] = self._cmd_R
+        # the same robot safety limits as the kinematic model (on the set point)
+        target = workspace_limit(target, self.config)
+        self._cmd_R = target[:3, :3].copy()
         x, y, z, w = Rotation.from_matrix(target[:3, :3]).as_quat()
         self.data.mocap_pos[0] = target[:3, 3]
         self.data.mocap_quat[0] = [w, x, y, z]
