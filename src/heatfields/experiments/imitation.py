@@ -496,9 +496,11 @@ def fig5_10(ctx) -> dict:
         off = rng.uniform(0.0032, 0.0042) * np.array([np.cos(a), np.sin(a)])
         tilt = np.deg2rad(rng.uniform(4.5, 6.0)) * np.array([np.cos(b), np.sin(b)])
         trials.append((off, tilt))
-    res = {m: [ctx.cached(f"peg_{sim}_{m}_{i}",
-                          lambda m=m, o=o, t=t, i=i: _peg_run(o, t, m, ds, cfg, max_steps, ctx.rng(5, 2, i), sim=sim))
-               for i, (o, t) in enumerate(trials)] for m in PEG_METHODS}
+    res: dict[str, list] = {m: [] for m in PEG_METHODS}
+    for i, (o, t) in enumerate(trials):  # trial-major, so that an interrupted run holds paired trials
+        for m in PEG_METHODS:
+            res[m].append(ctx.cached(f"peg_{sim}_{m}_{i}", lambda m=m, o=o, t=t, i=i: _peg_run(
+                o, t, m, ds, cfg, max_steps, ctx.rng(5, 2, i), sim=sim)))
     rows = [{"trial": i, "offset_mm": float(np.linalg.norm(o) * 1e3), "tilt_deg": float(np.rad2deg(np.linalg.norm(t))),
              **{f"{m}_success": res[m][i]["success"] for m in PEG_METHODS},
              **{f"{m}_steps": res[m][i]["steps"] for m in PEG_METHODS},
