@@ -73,6 +73,7 @@ def test_fig5_10_quick_in_mujoco(tmp_path):
     pytest.importorskip("mujoco")
     s = ex.run_experiment("fig5.10", tmp_path, quick=True, options={"sim": "mujoco"})
     assert s["simulator"] == "mujoco" and s["n_trials"] == 3
-    for m in ("ours", "ours_thesis", "replay"):
-        lo, hi = s[f"{m}_success_wilson95"]
-        assert lo <= s[f"{m}_success_rate"] <= hi
+    assert s["replay_successes"] == 0  # 3.2-4.2 mm off with 0.5 mm clearance: replay lands on the rim
+    for row in s["table"]:
+        for m in ("ours", "ours_thesis", "replay"):
+            assert row[f"{m}_success"] == (row[f"{m}_max_depth_mm"] >= s["success_depth_mm"] - 1e-9)
