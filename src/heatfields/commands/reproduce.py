@@ -1,4 +1,4 @@
-"""``heatfields reproduce NAME [--quick] [--out DIR] [--seed S] [--workers N [--scheduler ADDR]]``.
+"""``heatfields reproduce NAME [--quick] [--out DIR] [--seed S] [--sim kinematic|mujoco] [--workers N [--scheduler ADDR]]``.
 
 With ``--workers`` (or ``--scheduler``) an experiment that defines a sweep runs through
 :mod:`heatfields.sweep`: one record per unit under ``OUT/NAME/records``, resumable, with
@@ -20,6 +20,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     from .sweep import add_execution_args
 
     add_execution_args(p, None)
+    p.add_argument("--sim", choices=["kinematic", "mujoco"], default=None,
+                   help="contact model of the insertion experiment fig5.10 (default kinematic; mujoco needs "
+                        "pip install 'heatfields[sim]')")
     p.set_defaults(func=_run)
 
 
@@ -44,10 +47,13 @@ def _run(args) -> int:
 
         if args.seed != 0:
             raise InputError("--seed does not apply to a sweep (its seeds are the sweep's units); leave it out")
+        if args.sim is not None:
+            raise InputError("--sim applies to reproduce fig5.10 without --workers/--scheduler/--retries")
         spec = builtin_spec(args.name, quick=args.quick)
         return run_and_report(spec, Path(args.out) / args.name, args)
     summary = run_experiment(args.name, args.out, quick=args.quick, seed=args.seed,
-                             progress=progress_enabled() and not args.quiet)
+                             progress=progress_enabled() and not args.quiet,
+                             options={"sim": args.sim})
     print(f"{args.name}: wrote {Path(args.out) / args.name} ({len(summary['files'])} files)")
     for k, v in summary.items():
         if k not in ("files", "experiment") and isinstance(v, (int, float, str, bool)):
