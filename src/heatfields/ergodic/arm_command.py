@@ -159,7 +159,7 @@ class SmoothJointCommand:
         if rows:
             self.n_barrier_active += 1
             x = self._project(x, lo, hi, rows)
-            unmet = sum(g @ x < b - 1e-9 * (1 + abs(b)) for g, b in rows)
+            unmet = sum(bool(g @ x < b - 1e-9 * (1 + abs(b))) for g, b in rows)
             self.n_barrier_unmet += int(unmet > 0)
         x = np.clip(x, lo, hi)
         self.acc = (x - self.qdot) / self.dt

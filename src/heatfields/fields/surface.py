@@ -22,6 +22,7 @@ import time
 import warnings
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -30,6 +31,9 @@ from .._validation import as_points, check_int, check_positive
 from ..errors import GeometryError, HeatfieldsWarning, InputError
 from ..operators import laplacian, surface_gradient_operator
 from .keypoints import AutoKeypoints, Keypoints, auto_keypoints, boundary_keypoints, check_pieces, resolve_keypoints
+
+if TYPE_CHECKING:  # scene imports this module; imported lazily at run time
+    from .scene import FieldScene
 
 __all__ = ["OrientationField", "frames_from_directions", "orthonormal_check"]
 
@@ -194,6 +198,7 @@ class OrientationField:
         timer("normals", lambda: cloud.normals)
         n_comp, labels = cloud.components
 
+        kp_spec: str | Keypoints
         if isinstance(keypoints, str):
             if keypoints not in ("auto", "boundary"):
                 raise InputError(f"keypoints string must be 'auto' or 'boundary', got {keypoints!r}")
@@ -279,7 +284,7 @@ class OrientationField:
         self.gradient = g
         self._frames = F
         self.singular = sing
-        self._scene = None
+        self._scene: FieldScene | None = None
         self.kind = "diffused"
 
     # ------------------------------------------------------------------ surface
@@ -317,8 +322,8 @@ class OrientationField:
         if kp is None:
             raise InputError("this field has no keypoints, so it has no geodesic progress")
         G = self._graph
-        out = None
-        ds = dg = None
+        ds: np.ndarray | None = None
+        dg: Any = None  # a Keypoints has at least one start or goal point, so dg is set whenever ds is None
         if kp.start.size:
             ds = sp.csgraph.dijkstra(G, directed=False, indices=kp.start, min_only=True)
         if kp.goal.size:

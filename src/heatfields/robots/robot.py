@@ -12,12 +12,17 @@ Bundled models:
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, cast
+
 import numpy as np
 
 from .._validation import as_finite_array, as_rng, check_nonnegative
 from ..errors import InputError
 from .chain import SerialChain
 from .shapes import Capsule, LinkGeometry
+
+if TYPE_CHECKING:  # urdf imports this module; the name is only needed for the type checker
+    from .urdf import JointChain
 
 __all__ = ["Robot", "sample_configurations", "planar_arm", "franka_panda", "FRANKA_MDH", "FRANKA_LOWER", "FRANKA_UPPER",
            "FRANKA_VELOCITY",
@@ -79,7 +84,8 @@ class Robot:
         """
         ch = self.chain
         if ch.convention == "urdf":  # origin offsets of the joints (rotations keep lengths)
-            B = np.concatenate([[0.0], np.cumsum(np.linalg.norm(ch.origins[:, :3, 3], axis=1))])
+            origins = cast("JointChain", ch).origins  # only a JointChain has convention "urdf"
+            B = np.concatenate([[0.0], np.cumsum(np.linalg.norm(origins[:, :3, 3], axis=1))])
             travel = [max(abs(ch.lower[i]), abs(ch.upper[i])) if t == "prismatic" else 0.0
                       for i, t in enumerate(ch.joint_types)]
             B = B + np.concatenate([[0.0], np.cumsum(travel)])

@@ -229,19 +229,26 @@ def load_urdf(path, *, tip: str | None = None, acceleration_limit=None, jerk_lim
         raise FileFormatError(f"{path} is not valid XML: {exc}") from None
     if root.tag != "robot":
         raise FileFormatError(f"{path}: the root element must be <robot>, got <{root.tag}>")
-    links = {l.get("name"): l for l in root.findall("link")}
+    links: dict[str, ET.Element] = {}
+    for l in root.findall("link"):
+        link_name = l.get("name")
+        if link_name is None:
+            raise FileFormatError(f"{path}: a <link> element has no name attribute")
+        links[link_name] = l
     joints = root.findall("joint")
-    child_of = {}
-    parent_joint = {}
+    child_of: dict[str, list[str]] = {}
+    parent_joint: dict[str, ET.Element] = {}
+    parent_of: dict[str, str] = {}  # child link -> parent link of its joint
     for j in joints:
         par, ch = j.find("parent"), j.find("child")
         if par is None or ch is None:
             raise FileFormatError(f"{path}: joint {j.get('name')!r} needs <parent link> and <child link>")
         p, c = par.get("link"), ch.get("link")
-        if p not in links or c not in links:
+        if p is None or c is None or p not in links or c not in links:
             raise FileFormatError(f"{path}: joint {j.get('name')!r} refers to unknown link {p!r} or {c!r}")
         child_of.setdefault(p, []).append(c)
         parent_joint[c] = j
+        parent_of[c] = p
     roots = [l for l in links if l not in parent_joint]
     if len(roots) != 1:
         raise FileFormatError(f"{path}: expected one root link, got {roots}")
@@ -254,7 +261,7 @@ def load_urdf(path, *, tip: str | None = None, acceleration_limit=None, jerk_lim
         raise InputError(f"tip link {tip!r} not in {path}; links are {sorted(links)}")
     chain_links = [tip]
     while chain_links[-1] in parent_joint:
-        chain_links.append(parent_joint[chain_links[-1]].find("parent").get("link"))
+        chain_links.append(parent_of[chain_links[-1]])
     chain_links.reverse()  # root .. tip
 
     names, origins, axes, types, lo, hi, vel, acc_x, jerk_x = [chain_links[0]], [], [], [], [], [], [], [], []
@@ -267,7 +274,7 @@ def load_urdf(path, *, tip: str | None = None, acceleration_limit=None, jerk_lim
         T0 = _origin(j.find("origin"))
         if jt == "fixed":
             pending = pending @ T0
-            idx, Tp = owner_of[j.find("parent").get("link")]
+            idx, Tp = owner_of[parent_of[lname]]
             owner_of[lname] = (idx, Tp @ T0)
             fixed_frames[lname] = (idx, Tp @ T0)
             continue
@@ -288,8 +295,8 @@ def load_urdf(path, *, tip: str | None = None, acceleration_limit=None, jerk_lim
         v = float(lim.get("velocity", "1")) if lim is not None and lim.get("velocity") else 1.0
         vel.append(v if v > 0 else 1.0)
         ext = None if lim is None else lim.find("{https://heatfields.invalid/urdf}limits")
-        acc_x.append(float(ext.get("acceleration")) if ext is not None and ext.get("acceleration") else np.inf)
-        jerk_x.append(float(ext.get("jerk")) if ext is not None and ext.get("jerk") else np.inf)
+        acc_x.append(float(acc) if ext is not None and (acc := ext.get("acceleration")) else np.inf)
+        jerk_x.append(float(jerk) if ext is not None and (jerk := ext.get("jerk")) else np.inf)
         names.append(lname)
         owner_of[lname] = (len(names) - 1, np.eye(4))
     if not origins:
@@ -307,4 +314,5 @@ def load_urdf(path, *, tip: str | None = None, acceleration_limit=None, jerk_lim
             shapes.setdefault(names[idx], []).append(_shape(geom, T_own @ _origin(col.find("origin")),
                                                             f"{path}: link {lname!r} collision {k}"))
     geoms = {k: LinkGeometry(v) for k, v in shapes.items()}
-    return Robot(chain, geoms, name=name or root.get("name", path.stem), planar=False)
+    robot_name = name if name else root.get("name", str(path.stem))
+    return Robot(chain, geoms, name=robot_name, planar=False)

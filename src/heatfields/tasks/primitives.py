@@ -84,7 +84,7 @@ class LocalPrimitive:
         self.done = False
         self.latched = False
         self.events: list[tuple[int, str]] = []
-        self._anchor = None
+        self._anchor: np.ndarray | None = None
         self._t = 0
 
     def reset(self, obs: Observation) -> None:
