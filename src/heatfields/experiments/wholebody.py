@@ -17,6 +17,7 @@ from __future__ import annotations
 import functools
 import time
 from dataclasses import asdict, dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -92,7 +93,7 @@ def planar_targets(grid: Grid) -> dict[str, np.ndarray]:
 
 def _planar_explorer(method: str, cfg: PlanarConfig, grid, robot, target, q0):
     cells2 = grid.dx**2
-    kw = dict(dt=cfg.dt, speed=cfg.speed)
+    kw: dict[str, Any] = dict(dt=cfg.dt, speed=cfg.speed)
     if method == "smc":
         return TipExplorer(robot, SMC(grid, target, cfg.n_basis), q0, **kw)
     if method == "passive":
@@ -186,8 +187,8 @@ def fig3_3(ctx: RunContext) -> dict:
     grid, robot = planar_setup(cfg)
     targets = planar_targets(grid)
     q0s = [ctx.rng(i).uniform(-np.pi, np.pi, 3) for i in range(cfg.n_configs)]
-    results = {t: {m: [] for m in METHODS} for t in targets}
-    steps = None
+    results: dict[str, dict[str, list]] = {t: {m: [] for m in METHODS} for t in targets}
+    steps: Any = None  # the record steps, set by every job (there is at least one)
     jobs = [(t, m, i) for t in targets for i in range(cfg.n_configs) for m in METHODS]
     for tname, method, i in progress(jobs, desc="fig3.3", enabled=ctx.progress):
         key = f"{tname}_{method}_{i:03d}"
@@ -195,7 +196,7 @@ def fig3_3(ctx: RunContext) -> dict:
         results[tname][method].append(r["ergodicity"])
         steps = r["steps"]
 
-    summary = {"config": asdict(cfg)}
+    summary: dict[str, Any] = {"config": asdict(cfg)}
     rows = []
     for tname in targets:
         for m in METHODS:
@@ -308,7 +309,7 @@ def franka_config_explorer(cfg: FrankaConfig, grid, robot, agents, q0, active, m
                            command=cfg.command if command is None else command)
 
 
-SETTINGS = {
+SETTINGS: dict[str, tuple[list[str], str] | tuple[list[str], str, str]] = {
     "1 link (7)": (["link7"], "task"),
     "2 links (6, 7)": (["link7", "link6"], "task"),
     "3 links (5, 6, 7)": (["link7", "link6", "link5"], "task"),
@@ -357,11 +358,11 @@ def fig3_4(ctx: RunContext) -> dict:
         cfg.n_configs, cfg.n_steps = 3, 200
     grid, robot, _ = franka_setup(cfg)
     q0s = sample_franka_configurations(robot, grid, cfg.n_configs, ctx.rng(1000))
-    res = {s: [] for s in SETTINGS}
-    rates = {s: [] for s in SETTINGS}
-    motion = {s: [] for s in SETTINGS}
+    res: dict[str, list] = {s: [] for s in SETTINGS}
+    rates: dict[str, list[float]] = {s: [] for s in SETTINGS}
+    motion: dict[str, list[dict]] = {s: [] for s in SETTINGS}
     jobs = [(s, i) for i in range(cfg.n_configs) for s in SETTINGS]
-    steps = None
+    steps: Any = None  # the record steps, set by every job (there is at least one)
     for s, i in progress(jobs, desc="fig3.4", enabled=ctx.progress):
         key = f"{s.replace(' ', '_').replace(',', '').replace('(', '').replace(')', '')}_{i:03d}"
         r = ctx.cached(key, lambda: run_franka(s, q0s[i], cfg))
@@ -370,7 +371,8 @@ def fig3_4(ctx: RunContext) -> dict:
         motion[s].append(r["motion"])
         steps = r["steps"]
     i500 = min(range(len(steps)), key=lambda k: abs(steps[k] - 500))
-    rows, summary = [], {"config": asdict(cfg)}
+    rows = []
+    summary: dict[str, Any] = {"config": asdict(cfg)}
     for s in SETTINGS:
         arr = np.asarray(res[s])
         rows.append((s, f"{arr[:, i500].mean():.5f} ± {arr[:, i500].std():.5f}", f"{arr[:, -1].mean():.5f} ± {arr[:, -1].std():.5f}",
@@ -567,8 +569,11 @@ def fig3_5(ctx: RunContext) -> dict:
     fl = Fe[:, 7, :3, 3] + FRANKA_FLANGE * Fe[:, 7, :3, 2]
     ee_speed = float(np.mean(np.linalg.norm(np.diff(fl, axis=0), axis=1)) / cfg.dt)
     for pname, w, q0 in (("path 1-2", wps, pose1), ("path 2-1", wps[::-1], pose2)):
-        qs = np.asarray(ctx.cached(f"planned_{pname.replace(' ', '')}", lambda w=w, q0=q0: {
-            "q": track_path(robot, w, q0, ee_speed, cfg.dt, 0.5 if cfg.speed is None else cfg.speed, cfg.contact_steps).tolist()})["q"])
+        def _plan(w=w, q0=q0):
+            speed = 0.5 if cfg.speed is None else cfg.speed
+            return {"q": track_path(robot, w, q0, ee_speed, cfg.dt, speed, cfg.contact_steps).tolist()}
+
+        qs = np.asarray(ctx.cached(f"planned_{pname.replace(' ', '')}", _plan)["q"])
         paths[f"planned {pname}"] = qs
         results[f"planned {pname}"] = first_contact(robot, qs, centers, r)
     rows, summary = [], {"config": asdict(cfg), "ee_speed_m_per_s": ee_speed}
