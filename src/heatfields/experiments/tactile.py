@@ -22,15 +22,20 @@ from __future__ import annotations
 
 import math
 import warnings
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..operators import laplacian
 from . import RunContext
 
+if TYPE_CHECKING:
+    from ..diffusion.spectral import SpectralBasis
+    from ..geometry.pointcloud import PointCloud
+
 __all__ = ["EXPERIMENTS", "phantom_setup"]
 
-_SETUP_CACHE: dict = {}
+_SETUP_CACHE: dict[tuple[str, int, int], tuple[PointCloud, np.ndarray, SpectralBasis]] = {}
 _DENSE_CACHE: dict = {}
 
 
@@ -73,7 +78,8 @@ def _scale(quick: bool) -> dict:
     return dict(n_points=3000, n_eigs=500, lengthscale=0.005, dt=0.1, runs=30)
 
 
-def phantom_setup(kind: str = "gaussian_dimple", n_points: int = 800, n_eigs: int = 150):
+def phantom_setup(kind: str = "gaussian_dimple", n_points: int = 800,
+                  n_eigs: int = 150) -> tuple[PointCloud, np.ndarray, SpectralBasis]:
     """``(cloud, truth [kPa], basis)`` of a phantom (cached per process)."""
     from ..diffusion.spectral import SpectralBasis
     from ..geometry import shapes
@@ -167,7 +173,7 @@ def table41(ctx: RunContext) -> dict:
     for ia, a in enumerate(_progress(ctx, alphas, "alpha")):
         cfg = _config(sc, alpha=a)
         res = [_one(ctx, f"table41v2_a{a:.1f}_r{r}", cfg, setup, (41, ia, r), ref, dense) for r in range(sc["runs"])]
-        row = dict(alpha=a, runs=len(res), converged=float(np.mean([r["stop_reason"] == "rmse" for r in res])))
+        row: dict[str, Any] = dict(alpha=a, runs=len(res), converged=float(np.mean([r["stop_reason"] == "rmse" for r in res])))
         for k, name in [("final_metric", "metric"), ("final_rmse", "rmse"), ("t_stop", "time"),
                         ("share_high", "share"), ("final_rmse_truth", "rmse_truth")]:
             m, sd, lo, hi = _ci([r[k] for r in res])
@@ -199,9 +205,9 @@ def table41(ctx: RunContext) -> dict:
     panels = [("time", "convergence time [s]", 2), ("rmse", "RMSE [kPa]", 1), ("metric", "ergodic metric", 0),
               ("share", "samples on inclusions", None)]
     for axi, (k, lab, ti) in zip(ax, panels):
-        m = np.array([r[f"{k}_mean"] for r in rows])
+        means = np.array([r[f"{k}_mean"] for r in rows])
         err = np.array([[r[f"{k}_mean"] - r[f"{k}_ci_low"], r[f"{k}_ci_high"] - r[f"{k}_mean"]] for r in rows]).T
-        axi.errorbar(A, m, yerr=np.nan_to_num(err), marker="o", capsize=3, label="this library (95% CI)")
+        axi.errorbar(A, means, yerr=np.nan_to_num(err), marker="o", capsize=3, label="this library (95% CI)")
         if ti is not None:
             axi.plot(A, [float(str(th[a][ti]).split("±")[0]) for a in alphas], "x--", color="gray", label="thesis")
             axi.legend(fontsize=8)
@@ -279,13 +285,13 @@ def fig46(ctx: RunContext) -> dict:
     tune_runs = 2 if ctx.quick else 5
     tuned, tuning = {}, {}
     for im, m in enumerate(_progress(ctx, methods, "tune")):
-        scores = {}
+        scores: dict[float, float] = {}
         for ia, a in enumerate(_FIG46_ALPHAS):
             cfg = _config(sc, method=m, alpha=a, stop_rules=("time",))
             res = [_one(ctx, f"fig46tune_{m}_a{a:.1f}_r{r}", cfg, setup, (460, im, ia, r), ref, dense)
                    for r in range(tune_runs)]
             scores[a] = float(np.mean([r["final_rmse"] for r in res]))
-        tuned[m] = min(scores, key=scores.get)
+        tuned[m] = min(scores, key=scores.__getitem__)
         tuning[m] = scores
     curves, finals, tstops = {}, {}, {}
     for im, m in enumerate(_progress(ctx, methods, "method")):
@@ -314,7 +320,7 @@ def fig46(ctx: RunContext) -> dict:
     ax[1].grid(alpha=0.3)
     fig.suptitle(f"Fig. 4.6: methods ({runs} evaluation runs each, alpha tuned on {tune_runs} other seeds)")
     ctx.save_figure("fig4.6.png", fig)
-    summary = {}
+    summary: dict[str, dict[str, Any]] = {}
     for m in methods:
         fm, fs, flo, fhi = _ci(finals[m])
         summary[m] = {"alpha": tuned[m], "tuning_final_rmse": tuning[m], "final_rmse_mean": fm, "final_rmse_std": fs,
