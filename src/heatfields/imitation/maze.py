@@ -131,7 +131,7 @@ class MazeLayout:
         if self.gap_width <= 2 * self.agent_radius:
             raise InputError(f"gap_width {self.gap_width} must exceed the agent diameter {2 * self.agent_radius}")
 
-    def shifted(self, offsets: Sequence[float]) -> MazeLayout:
+    def shifted(self, offsets: Sequence[float] | np.ndarray) -> MazeLayout:
         """Layout with gap centres moved by ``offsets`` [m] (clipped to keep the gap inside)."""
         off = as_finite_array(offsets, "offsets").reshape(-1)
         if off.shape[0] != len(self.gap_centers):
@@ -302,25 +302,25 @@ def maze_demonstrations(layout: MazeLayout | None = None, n_demos: int = 5, *, s
     free = 0.5 * L.gap_width - L.agent_radius
     jit = 0.25 * free if jitter is None else check_nonnegative(jitter, "jitter")
     maze = Maze(L)
-    demos = []
+    demos: list = []
     attempts = 0
     while len(demos) < n_demos:
         attempts += 1
         if attempts > 50 * n_demos:
             raise InputError("could not generate collision-free demonstrations; widen the gaps or reduce jitter")
         ys = [g + gen.uniform(-jit, jit) for g in L.gap_centers]
-        way = [np.array(L.start)]
+        pts = [np.array(L.start)]
         x_prev = L.start[0]
         walls = list(L.walls_x)
         for i, (xw, y) in enumerate(zip(walls, ys)):
             if i == 0:
-                way.append(np.array([0.5 * (x_prev + xw), ys[0]]))
+                pts.append(np.array([0.5 * (x_prev + xw), ys[0]]))
             nxt = 0.5 * (xw + walls[i + 1]) if i + 1 < len(walls) else 0.5 * (xw + L.goal[0])
-            way.append(np.array([nxt, y]))
+            pts.append(np.array([nxt, y]))
             if i + 1 < len(walls):
-                way.append(np.array([nxt, ys[i + 1]]))
-        way.append(np.array(L.goal))
-        way = np.array(way)
+                pts.append(np.array([nxt, ys[i + 1]]))
+        pts.append(np.array(L.goal))
+        way = np.array(pts)
         way[0, 1] = L.start[1]
         path = _resample(_round_corners(way, 0.04), step)
         if any(maze.collides(p) for p in path) or any(

@@ -16,6 +16,7 @@ import math
 import time
 import warnings
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -238,6 +239,15 @@ class SurfaceController:
     """
 
     n_steps: int = 0
+    # set by the subclass constructor (see the class docstring)
+    cloud: Any
+    agent: Any
+    dt: Any  # [s]; an attribute or a property of the subclass
+    _mass: np.ndarray
+    _p: np.ndarray
+    _q: np.ndarray
+    _qbar: np.ndarray
+    _index: Any
 
     # -------------------------------------------------------------- read-outs
     @property
