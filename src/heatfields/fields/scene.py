@@ -35,6 +35,7 @@ unit mistake); between, walks that escape to infinity are topped up until each q
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -196,7 +197,7 @@ class FieldScene:
             )
         self.primitives = prims
         scene = Scene()
-        self._kinds = []  # per boundary: ("field", field) or ("primitive", prim, enclosing)
+        self._kinds: list[Any] = []  # per boundary: ("field", field) or ("primitive", prim, enclosing)
         from ..wos.covering import estimate_covering_radius
 
         self.covering = []
@@ -225,7 +226,7 @@ class FieldScene:
             if isinstance(data, str):
                 if data != "analytic":
                     raise InputError(f"primitive frames must be 'analytic', a (3, 3) rotation or a callable, got {data!r}")
-                payload = "frames"
+                payload: Any = "frames"
             else:
                 payload = data if callable(data) else as_finite_array(data, "primitive frames", shape=(3, 3))
             # an enclosing primitive gets the objects' shell width by default (not 1e-3 of the
@@ -456,7 +457,8 @@ class FieldScene:
             return {"status": st.reshape(Q, W), "steps": steps.reshape(Q, W), "boundary": tb.reshape(Q, W),
                     "sample": ti.reshape(Q, W), "position": tp.reshape(Q, W, 3)}
         res = self.wos.estimate(X, n_walks=W, rng=gen, return_walks=True)
-        return dict(res.walks)
+        walks: Any = res.walks  # set when return_walks=True
+        return dict(walks)
 
     def _aggregate(self, X, walks, sd, is_inside) -> FieldQuery:
         from scipy.spatial.transform import Rotation

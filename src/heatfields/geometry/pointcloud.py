@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import warnings
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -132,7 +133,9 @@ def oriented_normals_with_rule(points, normals, nbr_idx, viewpoint=None, viewpoi
     # the boundary test does not depend on the normals' signs: pieces without open boundary
     # (closed surfaces) point outward without the visibility programme
     edge = boundary_mask(points, tangent_frames_from_normals(n0), nbr_idx)
-    rules, amb, cams = [], [], []
+    rules: list = []
+    amb: list = []
+    cams: list = []
     for c in np.argsort(-sizes):
         members = np.flatnonzero(labels == c)
         if members.size < min_piece:
@@ -301,7 +304,8 @@ class PointCloud:
             raise InputError(f"viewpoint_source must be 'user' or 'file', got {viewpoint_source!r}")
         self.viewpoint_source = viewpoint_source
         self.warn_ambiguous = bool(warn_ambiguous)
-        self.normals_report: dict | None = None
+        self.normals_report: Any = None  # dict once the normals exist
+        self._given_report: dict | None = None
         self._given_normals = None
         if normals is not None:
             nrm = as_finite_array(normals, "normals", shape=(pts.shape[0], 3))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from typing import Any
 
 import numpy as np
 
@@ -87,7 +88,7 @@ def benchmark_wos(cloud, n_queries: int = 200, n_walks: int = 256, rng=0, *, dis
     warm = time.perf_counter() - t0
     seed = int(gen.integers(0, 2**31))
     times = []
-    res = None
+    res: Any = None
     for _ in range(repeat):
         t0 = time.perf_counter()
         res = solver.estimate(X, n_walks, rng=seed)

@@ -262,10 +262,10 @@ class Scene:
                 vkind, vshape = ("vector", (3,)) if data == "normals" else ("rotation", (4,))
             else:
                 attr = "vertex_normals" if data == "normals" else "vertex_frames"
-                arr = getattr(shape, attr, None)
-                if arr is None or "faces" not in extra:
+                arr_attr = getattr(shape, attr, None)
+                if arr_attr is None or "faces" not in extra:
                     raise InputError(f"{where}: data={data!r} needs a mesh with {attr}; pass an array or callable")
-                vkind, vshape, arr = _as_value_array(np.asarray(arr, dtype=np.float64),
+                vkind, vshape, arr = _as_value_array(np.asarray(arr_attr, dtype=np.float64),
                                                      "vector" if data == "normals" else "rotation", where, True)
                 mode, payload = "array", arr
             if kind is not None and kind != vkind:

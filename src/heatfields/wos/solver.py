@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -188,7 +189,7 @@ class WalkOnSpheres:
         self.scene = scene
         self.boundaries = list(scene.boundaries)
         self.kind = scene.value_kind
-        self.value_shape = scene.value_shape
+        self.value_shape: Any = scene.value_shape  # set once the scene has data
         self.max_steps = check_int(max_steps, "max_steps", minimum=1)
         self.leafsize = check_int(leafsize, "leafsize", minimum=1)
         self.far_factor = check_positive(far_factor, "far_factor")
@@ -219,7 +220,8 @@ class WalkOnSpheres:
         else:
             v = as_finite_array(0.0 if value_at_infinity is None else value_at_infinity, "value_at_infinity")
             if v.ndim == 0:
-                v = np.full(self.value_shape, float(v))
+                vshape: Any = self.value_shape  # scalar or vector data: a tuple
+                v = np.full(vshape, float(v))
             if v.shape != self.value_shape:
                 raise InputError(f"value_at_infinity must be a number or have shape {self.value_shape}, got {v.shape}")
             self.value_at_infinity = v
@@ -236,13 +238,14 @@ class WalkOnSpheres:
                 "that contains every boundary"
             )
         self.bounded = not has_plane
+        c: Any
         if center is not None:
             c = as_finite_array(center, "center", shape=(3,))
         elif known:
             pts = np.concatenate([b.bounding_points() for b in known])
             c = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
         else:
-            c = None
+            c = None  # unbounded: no enclosing ball
         if c is not None and known:
             scale = max(b.bounding_radius_about(c) for b in known)
         elif radius is not None:
@@ -337,7 +340,7 @@ class WalkOnSpheres:
         from .surface_fit import fit_local_surfaces
 
         fe = None if fit_epsilon is None else check_positive(fit_epsilon, "fit_epsilon")
-        out = []
+        out: list = []
         for b, dl in zip(self.boundaries, self.covering_radius):
             if not on or b.kind != "cloud" or dl <= 0:
                 out.append(None)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from itertools import chain
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -80,7 +81,7 @@ def read_obj(path: Path) -> GeometryData:
         if "/" in body:
             parts = [t.split("/") for t in flat]
             vtok = [q[0] for q in parts]
-            ntok = [q[2] if len(q) >= 3 else "" for q in parts]
+            ntok: Any = [q[2] if len(q) >= 3 else "" for q in parts]
             has_n = all(ntok)
             ntok = ntok if has_n else None
         else:
@@ -97,7 +98,7 @@ def read_obj(path: Path) -> GeometryData:
             fidx = np.flatnonzero(kind == 3)[line_of]
             nv_before, nn_before = cv[fidx], cn[fidx]
         vi = _obj_indices(vtok, nv_before, path, "vertex")
-        ni = _obj_indices(ntok, nn_before, path, "normal") if has_n else None
+        ni: Any = _obj_indices(ntok, nn_before, path, "normal") if has_n else None
         # fan triangulation, grouped by polygon size, then restored to file order
         starts = np.r_[0, np.cumsum(lens)[:-1]]
         tris, order = [], []
@@ -125,7 +126,7 @@ def write_obj(path: Path, d: GeometryData) -> None:
     out = ["# written by heatfields"]
     P = d.points
     if d.colors is not None:
-        C = _colors_to_float(d.colors)
+        C: Any = _colors_to_float(d.colors)
         out += [f"v {x!r} {y!r} {z!r} {r!r} {g!r} {b!r}" for (x, y, z), (r, g, b) in zip(P.tolist(), C.tolist())]
     else:
         out += [f"v {x!r} {y!r} {z!r}" for x, y, z in P.tolist()]

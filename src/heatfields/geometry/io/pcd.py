@@ -61,7 +61,7 @@ def read_pcd(path: Path) -> GeometryData:
         if (t, s) not in _PCD_TYPES:
             raise _fail(path, f"unsupported PCD field type {t}{s}")
     uniq = []
-    seen = {}
+    seen: dict[str, int] = {}
     for nme in names:  # PCL pads with "_" fields; make names unique
         seen[nme] = seen.get(nme, 0) + 1
         uniq.append(nme if seen[nme] == 1 else f"{nme}__{seen[nme]}")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -42,7 +43,7 @@ def _ply_header(raw: bytes, path):
     except UnicodeDecodeError:
         raise _fail(path, "PLY header is not ASCII text") from None
     fmt = None
-    elements = []  # [name, count, [(prop, kind, dtype, count_dtype)]]
+    elements: list[Any] = []  # [name, count, [(prop, kind, dtype, count_dtype)]]
     for ln, line in enumerate(header.splitlines()[1:], start=2):
         tok = line.split()
         if not tok or tok[0] in ("comment", "obj_info"):
@@ -89,7 +90,7 @@ def _ply_binary_element(buf: memoryview, off: int, name, count, props, endian, p
     # elements with list properties: try "every list has the length of the first record"
     first = {}
     o = off
-    fields = []
+    fields: list[Any] = []
     for p, k, t, ct in props:
         if k == "scalar":
             fields.append((p, endian + t))
@@ -110,7 +111,7 @@ def _ply_binary_element(buf: memoryview, off: int, name, count, props, endian, p
     if off + need <= len(buf):
         arr = np.frombuffer(buf, dtype=dt, count=count, offset=off)
         if all(np.all(arr[p + "__n"] == n) for p, n in first.items()):
-            out = {}
+            out: dict[str, Any] = {}
             for p, _k, _, _ in props:
                 out[p] = arr[p]
             return out, off + need
@@ -136,7 +137,7 @@ def _ply_binary_element(buf: memoryview, off: int, name, count, props, endian, p
 def _ply_ascii_elements(body: str, elements, path):
     toks = body.split()
     pos = 0
-    out = {}
+    out: dict[str, Any] = {}
     for name, count, props in elements:
         if all(k == "scalar" for _, k, _, _ in props):
             n = count * len(props)
@@ -162,7 +163,7 @@ def _ply_ascii_elements(body: str, elements, path):
                         continue
             except (ValueError, IndexError):
                 pass
-        rec = {p: [] for p, _, _, _ in props}
+        rec: dict[str, list] = {p: [] for p, _, _, _ in props}
         try:
             for _ in range(count):
                 for p, k, _t, _ in props:
@@ -267,7 +268,7 @@ def write_ply(path: Path, d: GeometryData, *, binary: bool = True, big_endian: b
             c = _colors_to_uint8(d.colors)
             props += [(n, "u1", "uchar") for n in ("red", "green", "blue")]
         else:
-            c = _colors_to_float(d.colors).astype(np.float32)
+            c = np.asarray(_colors_to_float(d.colors), dtype=np.float32)
             props += [(n, "f4", "float") for n in ("red", "green", "blue")]
         cols += [c[:, i] for i in range(3)]
     fmt = "ascii" if not binary else ("binary_big_endian" if big_endian else "binary_little_endian")
@@ -297,8 +298,8 @@ def write_ply(path: Path, d: GeometryData, *, binary: bool = True, big_endian: b
                 fh.write(np.asarray(d.viewpoint, dtype=e + "f8").tobytes())
         else:
             fmts = []
-            for _, c, _ in props:
-                fmts.append("%d" if c == "u1" else ("%.17g" if c == "f8" else "%.9g"))
+            for _, code_p, _ in props:
+                fmts.append("%d" if code_p == "u1" else ("%.17g" if code_p == "f8" else "%.9g"))
             table = np.empty((N, len(props)), dtype=object)
             for i, col in enumerate(cols):
                 table[:, i] = col.tolist()
