@@ -23,7 +23,8 @@ import numpy as np
 
 from .._numba import njit
 from .._validation import as_finite_array, check_positive
-from ..errors import InputError, RenamedArgumentError
+from ..errors import InputError
+from ._moved import laplacian_moved
 
 __all__ = ["Grid"]
 
@@ -291,13 +292,7 @@ class Grid:
         """Per-grid cache of derived operators, filled by :mod:`heatfields.operators`."""
         return self._cache
 
-    def laplacian(self, *args, **kwargs):
-        """Moved: operators are built by :func:`heatfields.laplacian` (``heatfields.operators``),
-        which caches them in :attr:`operator_cache`; geometry never imports operators."""
-        raise RenamedArgumentError(
-            f"{type(self).__name__}.laplacian() moved to heatfields.laplacian({type(self).__name__.lower()}, ...) "
-            "(heatfields.operators.laplacian); it takes the same options and caches on this object"
-        )
+    laplacian = laplacian_moved
 
 
 def _axis_gradient(u: np.ndarray, ax: int, dx: float) -> np.ndarray:

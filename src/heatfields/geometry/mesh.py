@@ -13,8 +13,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from .._validation import as_finite_array, as_points, as_rng, check_int
-from ..errors import GeometryError, InputError, RenamedArgumentError
+from ..errors import GeometryError, InputError
 from ..spatial import KDTree, TriangleBVH, closest_points_on_triangles
+from ._moved import laplacian_moved
 
 __all__ = ["Mesh", "closest_points_on_triangles", "triangle_areas_normals"]
 
@@ -344,13 +345,7 @@ class Mesh:
         """Per-mesh cache of derived operators, filled by :mod:`heatfields.operators`."""
         return self.__dict__.setdefault("_operator_cache", {})
 
-    def laplacian(self, *args, **kwargs):
-        """Moved: operators are built by :func:`heatfields.laplacian` (``heatfields.operators``),
-        which caches them in :attr:`operator_cache`; geometry never imports operators."""
-        raise RenamedArgumentError(
-            f"{type(self).__name__}.laplacian() moved to heatfields.laplacian({type(self).__name__.lower()}, ...) "
-            "(heatfields.operators.laplacian); it takes the same options and caches on this object"
-        )
+    laplacian = laplacian_moved
 
     # ------------------------------------------------------------------ queries
     @cached_property

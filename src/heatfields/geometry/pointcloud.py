@@ -16,6 +16,7 @@ import scipy.sparse as sp
 from .._validation import as_finite_array, as_index_array, as_points, check_int
 from ..errors import GeometryError, HeatfieldsWarning, InputError, RenamedArgumentError
 from ..spatial import KDTree
+from ._moved import laplacian_moved
 
 __all__ = ["PointCloud", "pca_normals", "orient_normals", "oriented_normals_with_rule", "boundary_mask",
            "tangent_frames_from_normals"]
@@ -493,13 +494,7 @@ class PointCloud:
         """Per-cloud cache of derived operators, filled by :mod:`heatfields.operators`."""
         return self.__dict__.setdefault("_operator_cache", {})
 
-    def laplacian(self, *args, **kwargs):
-        """Moved: operators are built by :func:`heatfields.laplacian` (``heatfields.operators``),
-        which caches them in :attr:`operator_cache`; geometry never imports operators."""
-        raise RenamedArgumentError(
-            f"{type(self).__name__}.laplacian() moved to heatfields.laplacian({type(self).__name__.lower()}, ...) "
-            "(heatfields.operators.laplacian); it takes the same options and caches on this object"
-        )
+    laplacian = laplacian_moved
 
     @property
     def gradient_operator(self):
