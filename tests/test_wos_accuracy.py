@@ -8,20 +8,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from _shapes import fibonacci_sphere
 from heatfields._numba import HAVE_NUMBA
 from heatfields.geometry.pointcloud import PointCloud
 from heatfields.wos import Scene, WalkOnSpheres
 from heatfields.wos.surface_fit import fit_local_surfaces
 
 needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed or disabled (100k walks)")
-
-
-def fibonacci_sphere(n: int, radius: float = 1.0) -> np.ndarray:
-    i = np.arange(n) + 0.5
-    z = 1.0 - 2.0 * i / n
-    phi = np.pi * (1.0 + 5**0.5) * i
-    r = np.sqrt(1.0 - z * z)
-    return radius * np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
 
 
 R = 0.4  # not 1, so that a length-scale slip would show
