@@ -19,10 +19,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import as_finite_array, as_index_array, check_int, check_positive
+from .._validation import as_finite_array, as_index_array
 from ..errors import InputError
 from .factor import SPDFactor
-from .heat import as_laplacian, diffusion_time
+from .heat import as_laplacian, step_times
 
 __all__ = ["DirichletHeatSolver"]
 
@@ -49,15 +49,7 @@ class DirichletHeatSolver:
                  backend: str | None = None):
         self.L = as_laplacian(laplacian)
         n = self.L.n
-        if tau is not None and beta is None:
-            self.tau = check_positive(tau, "tau")
-        elif beta is not None and tau is None:
-            self.tau = diffusion_time(self.L.h, beta)
-        else:
-            raise InputError("give exactly one of tau (absolute, m^2) and beta (tau = beta * h**2)")
-        self.beta = self.tau / self.L.h**2
-        self.n_steps = check_int(n_steps, "n_steps", minimum=1)
-        self.dt = self.tau / self.n_steps
+        self.tau, self.beta, self.n_steps, self.dt = step_times(self.L.h, tau, beta, n_steps)
         K = as_index_array(fixed, n, "fixed")
         if np.unique(K).size != K.size:
             raise InputError("Dirichlet points must be distinct indices")

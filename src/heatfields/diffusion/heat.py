@@ -39,6 +39,16 @@ def diffusion_time(geom, beta: float) -> float:
     return beta * h * h
 
 
+def step_times(h: float, tau: float | None, beta: float | None, n_steps: int) -> tuple[float, float, int, float]:
+    """``(tau, beta, n_steps, dt)`` from exactly one of ``tau`` [m^2] and ``beta`` (``tau = beta
+    h^2``, Eq. 4.26 / 6.3) and the number of implicit sub-steps (``dt = tau / n_steps``)."""
+    if (tau is None) == (beta is None):
+        raise InputError("give exactly one of tau (absolute, m^2) and beta (tau = beta * h**2)")
+    t = check_positive(tau, "tau") if tau is not None else diffusion_time(h, float(beta))  # type: ignore[arg-type]
+    n = check_int(n_steps, "n_steps", minimum=1)
+    return t, t / h**2, n, t / n
+
+
 def as_laplacian(obj) -> Laplacian:
     """A :class:`Laplacian` from a Laplacian, a ``(C, M)`` pair or a geometry."""
     if isinstance(obj, Laplacian) or isinstance(obj, tuple):
@@ -69,12 +79,7 @@ class HeatSolver:
 
     def __init__(self, laplacian, tau: float | None = None, *, beta: float | None = None, n_steps: int = 1, backend: str | None = None):
         self.L = as_laplacian(laplacian)
-        if (tau is None) == (beta is None):
-            raise InputError("give exactly one of tau (absolute, m^2) and beta (tau = beta * h**2)")
-        self.tau = check_positive(tau, "tau") if tau is not None else diffusion_time(self.L.h, float(beta))  # type: ignore[arg-type]
-        self.beta = self.tau / self.L.h**2
-        self.n_steps = check_int(n_steps, "n_steps", minimum=1)
-        self.dt = self.tau / self.n_steps
+        self.tau, self.beta, self.n_steps, self.dt = step_times(self.L.h, tau, beta, n_steps)
         self._mass = self.L.mass
         A = (self.L.M + self.dt * self.L.C).tocsr()
         self._factor = SPDFactor(A, backend=backend)

@@ -124,26 +124,25 @@ class SweepDef:
     doc: str = ""
 
 
-def sweep_registry() -> dict[str, SweepDef]:
-    """Every experiment that defines a sweep (``SWEEPS`` in its module), by name."""
-    out: dict[str, SweepDef] = {}
+def _collect(attr: str) -> dict:
+    """Merge the ``attr`` dicts of every public module of this package."""
+    out: dict = {}
     for info in pkgutil.iter_modules(__path__):
         if info.name.startswith("_"):
             continue
         mod = importlib.import_module(f"{__name__}.{info.name}")
-        out.update(getattr(mod, "SWEEPS", {}))
+        out.update(getattr(mod, attr, {}))
     return out
+
+
+def sweep_registry() -> dict[str, SweepDef]:
+    """Every experiment that defines a sweep (``SWEEPS`` in its module), by name."""
+    return _collect("SWEEPS")
 
 
 def registry() -> dict[str, Callable[[RunContext], dict]]:
     """All experiments found in this package, by name."""
-    out: dict[str, Callable] = {}
-    for info in pkgutil.iter_modules(__path__):
-        if info.name.startswith("_"):
-            continue
-        mod = importlib.import_module(f"{__name__}.{info.name}")
-        out.update(getattr(mod, "EXPERIMENTS", {}))
-    return out
+    return _collect("EXPERIMENTS")
 
 
 def run_experiment(name: str, out_dir: str | Path, quick: bool = True, seed: int = 0, progress: bool = False,
