@@ -59,12 +59,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args) -> int:
+    # the options both sources share (phantom or the user's cloud)
+    common = dict(method=args.method, alpha=args.alpha, n_eigs=args.eigs, lengthscale=args.lengthscale,
+                  noise_std=args.noise, max_time=args.max_time, rmse_threshold=args.rmse,
+                  update_interval=args.interval,
+                  stop_rules=tuple(x.strip() for x in args.stop.split(",") if x.strip()), seed=args.seed,
+                  out_dir=args.out, gp_kernel=args.gp_kernel)
     if args.cloud is not None:
-        s = run_explore_cloud(args.cloud, args.stiffness, stiffness_range=args.stiffness_range, method=args.method,
-                              alpha=args.alpha, n_eigs=args.eigs, lengthscale=args.lengthscale, noise_std=args.noise,
-                              max_time=args.max_time, rmse_threshold=args.rmse, update_interval=args.interval,
-                              stop_rules=tuple(x.strip() for x in args.stop.split(",") if x.strip()), seed=args.seed,
-                              out_dir=args.out, gp_kernel=args.gp_kernel)
+        s = run_explore_cloud(args.cloud, args.stiffness, stiffness_range=args.stiffness_range, **common)
         print(f"{s['cloud']} / {s['method']}: stopped by {s['stop_reason']} at {s['t_stop']:.0f} s, "
               f"RMSE {s['final_rmse']:.2f} (vs the map {s['final_rmse_truth']:.2f}), {s['n_samples']} samples; "
               f"wrote {args.out}")
@@ -73,11 +75,7 @@ def _run(args) -> int:
         from ..errors import InputError
 
         raise InputError("--stiffness and --stiffness-range need --cloud FILE")
-    s = run_explore(args.phantom, method=args.method, alpha=args.alpha, n_points=args.points, n_eigs=args.eigs,
-                    lengthscale=args.lengthscale, noise_std=args.noise, max_time=args.max_time,
-                    rmse_threshold=args.rmse, update_interval=args.interval,
-                    stop_rules=tuple(x.strip() for x in args.stop.split(",") if x.strip()), seed=args.seed,
-                    out_dir=args.out, gp_kernel=args.gp_kernel)
+    s = run_explore(args.phantom, n_points=args.points, **common)
     print(f"{s['phantom']} / {s['method']}: stopped by {s['stop_reason']} at {s['t_stop']:.0f} s, "
           f"RMSE {s['final_rmse']:.2f} kPa (vs raw map {s['final_rmse_truth']:.2f}), {s['n_samples']} samples; "
           f"wrote {args.out}")
