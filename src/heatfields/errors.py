@@ -17,7 +17,11 @@ __all__ = [
     "StabilityError",
     "FileFormatError",
     "MissingDependencyError",
+    "TaskFailedError",
     "HeatfieldsWarning",
+    "DegenerateResultWarning",
+    "ClampedParameterWarning",
+    "UnitsWarning",
 ]
 
 
@@ -54,6 +58,26 @@ class MissingDependencyError(HeatfieldsError, ImportError):
     """An optional dependency needed for a feature is not installed."""
 
 
+class TaskFailedError(HeatfieldsError, RuntimeError):
+    """The computation ran but its result is unusable: a controller stalled or lost contact,
+    a solver did not converge, a field is singular almost everywhere. The command line maps it
+    to exit status 1 (bad usage or input is 2)."""
+
+
 class HeatfieldsWarning(UserWarning):
     """Warnings emitted by heatfields (e.g. a degenerate but recoverable input)."""
+
+
+class DegenerateResultWarning(HeatfieldsWarning):
+    """A result was computed but part of it is degenerate (singular frames, unreachable
+    geodesic regions, boundary keypoints on a closed surface, ...); the message says how much."""
+
+
+class ClampedParameterWarning(HeatfieldsWarning):
+    """A parameter was outside what the data supports and was clamped; the message gives the
+    value asked for and the value used."""
+
+
+class UnitsWarning(HeatfieldsWarning):
+    """The input's extent suggests other units than assumed (e.g. a millimetre scan read as metres)."""
 
