@@ -15,6 +15,8 @@ from typing import TYPE_CHECKING, Any
 
 from ._version import __version__
 from .errors import (
+    ClampedParameterWarning,
+    DegenerateResultWarning,
     FileFormatError,
     GeometryError,
     HeatfieldsError,
@@ -23,6 +25,8 @@ from .errors import (
     MissingDependencyError,
     SolverError,
     StabilityError,
+    TaskFailedError,
+    UnitsWarning,
 )
 
 # public name -> module (relative to heatfields) that defines it
@@ -195,6 +199,10 @@ __all__ = [
     "FileFormatError",
     "MissingDependencyError",
     "HeatfieldsWarning",
+    "TaskFailedError",
+    "DegenerateResultWarning",
+    "ClampedParameterWarning",
+    "UnitsWarning",
 ]
 
 
