@@ -1,60 +1,36 @@
-"""``heatfields demo``: the main job, on built-in procedural objects, no downloads.
+"""Demo section "fields": diffused orientation fields on built-in objects (thesis Ch. 6).
 
 For a banana-like shape, a bent capsule and a pear-like shape with noise and half its
 surface missing (a single-view scan), it finds the end keypoints automatically (App. B.1.1),
 builds the diffused orientation fields (Ch. 6) and runs slicing and peeling in their local
 frames (Sec. 6.2.4); on a bowl it runs coverage from boundary keypoints; it compares workspace
-diffusion with its alternatives and the nearest-frame baseline on a slice (Table B.1, Fig. B.5),
-and writes ``heatfields-out/demo/``:
-
-* ``index.html`` -- interactive 3-D views (cloud, keypoints, frames, trajectories), one
-  self-contained file with no external URL;
-* PNG figures (one per object, the slice deviation maps);
-* ``summary.json`` -- timings, smoothness, keypoint errors and trajectory statistics.
+diffusion with its alternatives and the nearest-frame baseline on a slice (Table B.1, Fig. B.5).
+Writes PNG figures (one per object, the slice deviation maps) and ``summary.json`` into its
+folder; its 3-D views go into the demo page.
 """
 
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["register", "run_demo"]
+from .common import Check, SectionResult
 
+__all__ = ["run_fields"]
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "demo",
-        help="main job: orientation fields, slicing, peeling and coverage on built-in objects -> heatfields-out/demo/",
-        description=__doc__.split("\n\n")[0],
-    )
-    p.add_argument("--out", type=Path, default=Path("heatfields-out/demo"), help="output folder")
-    p.add_argument("--seed", type=int, default=0, help="random seed (noise, walks)")
-    p.add_argument("--points", type=int, default=3000, help="points per object (default 3000)")
-    p.add_argument("--quick", action="store_true", help="small clouds and grids (a few seconds; for tests)")
-    p.set_defaults(func=_run)
-
-
-def _run(args) -> int:
-    summary = run_demo(args.out, seed=args.seed, n_points=args.points, quick=args.quick, verbose=True)
-    print(f"wrote {args.out}/index.html, summary.json and {len(summary['figures'])} figures "
-          f"in {summary['wall_time_s']:.1f} s")
-    return 0
-
-
-def _log(verbose: bool, msg: str) -> None:
-    if verbose:
-        print(msg, flush=True)
+#: tolerances of the section's checks
+ORTHONORMAL_TOL = 1e-9
+KEYPOINT_TOL_M = 0.02
 
 
 def _objects(n: int, rng: np.random.Generator):
     """The demo objects: (name, cloud, true ends (2, 3) or None, tasks)."""
-    from ..geometry import shapes
-    from ..geometry.noise import gaussian_noise, remove_half
-    from ..geometry.pointcloud import PointCloud
+    from ...geometry import shapes
+    from ...geometry.noise import gaussian_noise, remove_half
+    from ...geometry.pointcloud import PointCloud
 
     banana = shapes.banana(n, rng=rng)
     capsule = shapes.bent_capsule(n, rng=rng)
@@ -72,16 +48,16 @@ def _objects(n: int, rng: np.random.Generator):
     ]
 
 
-def run_demo(out_dir="heatfields-out/demo", *, seed: int = 0, n_points: int = 3000, quick: bool = False,
-             verbose: bool = False) -> dict:
-    """Run the demo and write its outputs into ``out_dir``; returns the summary dict."""
-    from .._io import save_figure, write_json
-    from ..errors import InputError
-    from ..fields import OrientationField, compare_on_slice, orthonormal_check, surface_smoothness
-    from ..tasks import Cover, LocalPrimitive, Peel, Slice, rollout, start_position, trajectory_stats
-    from ..viz import SceneView, write_viewer
-    from ..viz.figures import deviation_maps_figure, field_figure
+def run_fields(out_dir, *, seed: int = 0, n_points: int = 3000, quick: bool = False, say=None) -> SectionResult:
+    """Run the orientation-field section into ``out_dir`` (created); ``say(msg)`` reports progress."""
+    from ..._io import save_figure, write_json
+    from ...errors import InputError
+    from ...fields import OrientationField, compare_on_slice, orthonormal_check, surface_smoothness
+    from ...tasks import Cover, LocalPrimitive, Peel, Slice, rollout, start_position, trajectory_stats
+    from ...viz import SceneView
+    from ...viz.figures import deviation_maps_figure, field_figure
 
+    say = say or (lambda msg: None)
     t_start = time.perf_counter()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -93,7 +69,7 @@ def run_demo(out_dir="heatfields-out/demo", *, seed: int = 0, n_points: int = 30
     views = []
     for name, cloud, ends, tasks in _objects(n, rng):
         t_obj = time.perf_counter()
-        _log(verbose, f"[{time.perf_counter() - t_start:5.1f} s] {name}: {cloud.n_points} points")
+        say(f"fields: {name}, {cloud.n_points} points")
         if ends is not None:  # elongated object: automatic end keypoints, long diffusion
             field = OrientationField(cloud, keypoints="auto", beta=1000.0)
             auto: Any = field.auto  # keypoints='auto' always records how they were found
@@ -141,7 +117,7 @@ def run_demo(out_dir="heatfields-out/demo", *, seed: int = 0, n_points: int = 30
             st = trajectory_stats(tr, policy=pol)
             info["trajectories"][task] = st
             trajs.append((task, tr.positions))
-            _log(verbose, f"        {task}: {st['n_steps']} steps, done={st['done']}, {st['rate_hz']:.0f} Hz")
+            say(f"fields:   {task}: {st['n_steps']} steps, done={st['done']}, {st['rate_hz']:.0f} Hz")
         # figure
         safe = name.split(" ")[0].replace("(", "")
         fig = field_figure(cloud.points, field.surface_frames, color=field.progress, keypoints=kp,
@@ -170,14 +146,14 @@ def run_demo(out_dir="heatfields-out/demo", *, seed: int = 0, n_points: int = 30
             banana_field = field
 
     # workspace slice through the banana's plane of symmetry (x-z): Table B.1 / Fig. B.5
-    _log(verbose, f"[{time.perf_counter() - t_start:5.1f} s] workspace slice ({grid_n}x{grid_n} grid, 256 walks)")
+    say(f"fields: workspace slice ({grid_n}x{grid_n} grid, 256 walks)")
     P = banana_field.cloud.points
     c = 0.5 * (P.max(axis=0) + P.min(axis=0))
     ext = 0.5 * float((P.max(axis=0) - P.min(axis=0))[[0, 2]].max()) + 0.03
     try:
         cmp = compare_on_slice(banana_field, c, [1.0, 0.0, 0.0], [0.0, 0.0, 1.0], ext, grid_n, n_walks=256, rng=seed)
     except InputError as exc:  # pragma: no cover - the banana slice always has free points
-        _log(verbose, f"        slice skipped: {exc}")
+        say(f"fields: slice skipped: {exc}")
         cmp = None
     if cmp is not None:
         table = cmp.table()
@@ -200,13 +176,57 @@ def run_demo(out_dir="heatfields-out/demo", *, seed: int = 0, n_points: int = 30
         views[0].frames = np.vstack([v0_frames, cmp.frames["orientation diffusion"][sel]])
         views[0].info["slice: nearest-frame / ours (mean neighbour angle)"] = round(cmp.ratio("nearest frame"), 2)
 
-    header = ("<p>Diffused orientation fields (thesis Ch. 6) on procedural objects: point colour = geodesic progress "
-              "from the start keypoint (0) to the goal (1); red/green/blue segments = local x/y/z axes on the surface "
-              "and, along the tool paths, from Walk on Spheres; lines = closed-loop slicing, peeling and coverage "
-              "trajectories expressed in local frames (Eq. 6.7).</p>")
-    write_viewer(out / "index.html", views, title="heatfields demo: diffused orientation fields", header=header)
-    summary["html"] = "index.html"
+    checks = _checks(summary)
+    summary["checks"] = [c.as_dict() for c in checks]
     summary["wall_time_s"] = time.perf_counter() - t_start
     write_json(out / "summary.json", summary)
-    _log(verbose, f"[{summary['wall_time_s']:5.1f} s] done")
-    return summary
+    return SectionResult("fields", "Orientation fields, slicing, peeling and coverage (Ch. 6)", checks, summary,
+                         views=views, figures=list(summary["figures"]), text=_text(summary),
+                         wall_time_s=summary["wall_time_s"])
+
+
+def _checks(summary: dict) -> list[Check]:
+    """Expected outcomes: orthonormal right-handed frames on every object, every primitive
+    done, automatic keypoints within 2 cm of the true ends, and diffusion smoother than the
+    nearest-frame baseline on the workspace slice (Table B.1)."""
+    objs = summary["objects"]
+    err = max(o["frames_orthonormality_error"] for o in objs.values())
+    det = min(o["frames_min_det"] for o in objs.values())
+    not_done = [f"{name}/{task}" for name, o in objs.items() for task, st in o["trajectories"].items() if not st["done"]]
+    kp = [max(o["keypoints"]["distance_to_true_ends_m"]) for o in objs.values() if "distance_to_true_ends_m" in
+          o["keypoints"]]
+    out = [
+        Check("frames orthonormality error (max over objects)", err, f"< {ORTHONORMAL_TOL:g}", err < ORTHONORMAL_TOL),
+        Check("frames det (min over objects)", det, "within 1e-9 of 1", abs(det - 1.0) < ORTHONORMAL_TOL),
+        Check("primitives not done", ", ".join(not_done) or "none", "none", not not_done),
+        Check("automatic keypoints: largest distance to the true ends [m]", max(kp), f"< {KEYPOINT_TOL_M}",
+              max(kp) < KEYPOINT_TOL_M),
+    ]
+    ws = summary.get("workspace_slice")
+    ratio = float("nan") if ws is None else ws["nearest_frame_over_ours_mean_angle"]
+    out.append(Check("slice: nearest-frame / diffusion mean neighbour angle", ratio, "> 1 (diffusion smoother)",
+                     bool(ratio > 1.0)))
+    return out
+
+
+def _text(summary: dict) -> str:
+    objs = summary["objects"]
+    rows = "".join(
+        f"<li><b>{name}</b>: {o['n_points']} points, preprocessing {o['preprocessing_total_s']:.2f} s, "
+        + ", ".join(f"{t} {st['n_steps']} steps ({'done' if st['done'] else 'NOT done'})"
+                    for t, st in o["trajectories"].items())
+        + (f"; keypoints {1e3 * max(o['keypoints']['distance_to_true_ends_m']):.1f} mm from the true ends"
+           if "distance_to_true_ends_m" in o["keypoints"] else "")
+        + "</li>" for name, o in objs.items())
+    ws = summary.get("workspace_slice")
+    slice_txt = "" if ws is None else (
+        f"<p>On a slice through the banana's symmetry plane ({ws['grid'][0]}&times;{ws['grid'][1]} grid) the mean "
+        f"angle between neighbouring local x-axes of the nearest-surface-frame baseline is "
+        f"{ws['nearest_frame_over_ours_mean_angle']:.2f}&times; that of the diffused field (Table B.1, Fig. B.5): "
+        "the workspace field is smooth where the nearest frame jumps.</p>")
+    return ("<p><b>What is shown.</b> Diffused orientation fields (thesis Ch. 6) on procedural objects: point colour "
+            "= geodesic progress from the start keypoint (0) to the goal (1); red/green/blue segments = local "
+            "x/y/z axes on the surface and, along the tool paths, from Walk on Spheres in the workspace; lines = "
+            "closed-loop slicing, peeling and coverage trajectories expressed in the local frames (Eq. 6.7, Sec. "
+            "6.2.4). Elongated objects get their end keypoints automatically (App. B.1.1); the bowl starts from "
+            f"its boundary (Table B.4).</p><ul>{rows}</ul>{slice_txt}")
