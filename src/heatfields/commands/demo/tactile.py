@@ -50,8 +50,8 @@ class TactileConfig:
 
     shape: str = "bumpy"
     view: str = "oblique"
-    n_points: int = 5000
-    n_eigs: int = 120
+    n_points: int = 4000
+    n_eigs: int = 100
     steps: int = 2000
     metric_every: int = 50
     gp: bool = True

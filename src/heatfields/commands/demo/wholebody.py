@@ -104,7 +104,7 @@ def _robot_checks(label: str, r: dict) -> list[Check]:
 
 def run_wholebody(out_dir, *, seed: int = 0, config: WholeBodyConfig | None = None, say=None) -> SectionResult:
     """Run the whole-body section into ``out_dir`` (created); see the module docstring."""
-    from ..._io import save_figure, write_json
+    from ..._io import save_figure, save_npz, write_json
     from ...ergodic.arm_command import motion_statistics
     from ...ergodic.hedac import HEDAC
     from ...ergodic.wholebody import WholeBodyExplorer
@@ -226,7 +226,9 @@ def run_wholebody(out_dir, *, seed: int = 0, config: WholeBodyConfig | None = No
         line_trace(fsteps * fc.dt, fmetric / fmetric[0], "Panda (links 5-7)")],
         layout={"xaxis": {"title": {"text": "time [s]"}},
                 "yaxis": {"title": {"text": "metric / metric at t = 0"}, "rangemode": "tozero"}})
-    summary = {"config": asdict(cfg), "seed": seed, "planar": planar, "panda": franka,
+    save_npz(out / "paths.npz", planar_q=qs, planar_dt=np.float64(cfg.planar_dt), panda_q=fqs,
+             panda_dt=np.float64(fc.dt), planar_coverage=planar_cov, panda_coverage=fcov)
+    summary = {"config": asdict(cfg), "seed": seed, "planar": planar, "panda": franka, "arrays": "paths.npz",
                "checks": [ch.as_dict() for ch in checks], "figures": figures,
                "wall_time_s": time.perf_counter() - t_start}
     write_json(out / "summary.json", summary)
