@@ -77,7 +77,8 @@ def _run(args) -> int:
     for key, s in summary["sections"].items():
         failed = "; ".join(f"{c['name']} = {c['value']} (expected {c['rule']})" for c in s["checks"]
                            if c["required"] and not c["passed"])
-        print(f"{key}: {s['status']} in {s['wall_time_s']:.1f} s" + (f" -- FAILED: {failed}" if failed else ""))
+        print(f"{key}: {s['status']} in {s['wall_time_s']:.1f} s (CPU {s['cpu_time_s']:.1f} s)"
+              + (f" -- FAILED: {failed}" if failed else ""))
     print(f"wrote {args.out}/index.html, summary.json and {len(summary['figures'])} figures "
           f"in {summary['wall_time_s']:.1f} s; exit status {summary['exit_status']}")
     return int(summary["exit_status"])
@@ -119,7 +120,7 @@ def run_demo(out_dir="heatfields-out/demo", *, seed: int = 0, n_points: int = 30
     keys = parse_sections(only)
     seed = check_int(seed, "seed", minimum=0)
     n_points = check_int(n_points, "points", minimum=100)
-    t_start = time.perf_counter()
+    t_start, c_start = time.perf_counter(), time.process_time()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     say = Progress(quiet)
@@ -134,9 +135,10 @@ def run_demo(out_dir="heatfields-out/demo", *, seed: int = 0, n_points: int = 30
     results = []
     for key in keys:
         say(f"== section {key}")
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         r = runners[key](out / key)
         r.wall_time_s = time.perf_counter() - t0
+        r.summary["cpu_time_s"] = time.process_time() - c0
         say(f"== section {key}: {r.status} in {r.wall_time_s:.1f} s"
             + ("" if r.ok else " (failed: " + "; ".join(c.name for c in r.failed_checks) + ")"))
         results.append(r)
@@ -153,13 +155,15 @@ def run_demo(out_dir="heatfields-out/demo", *, seed: int = 0, n_points: int = 30
     write_page(out / "index.html", sections, title="heatfields demo", header=header)
     summary = {
         "seed": seed, "quick": quick, "sections_run": keys,
-        "sections": {r.key: {"status": r.status, "wall_time_s": r.wall_time_s, "folder": r.key,
+        "sections": {r.key: {"status": r.status, "wall_time_s": r.wall_time_s,
+                             "cpu_time_s": r.summary["cpu_time_s"], "folder": r.key,
                              "checks": [c.as_dict() for c in r.checks]} for r in results},
         "figures": [f"{r.key}/{f}" for r in results for f in r.figures],
         "html": "index.html",
         "exit_rule": "0 when every section run is ok (all its required checks pass), else 1",
         "exit_status": 0 if ok else 1,
         "wall_time_s": time.perf_counter() - t_start,
+        "cpu_time_s": time.process_time() - c_start,
     }
     write_json(out / "summary.json", summary)
     say(f"done in {summary['wall_time_s']:.1f} s: " + ", ".join(f"{r.key} {r.status}" for r in results))

@@ -27,8 +27,6 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from .common import Check, SectionResult
 
 __all__ = ["ImitationConfig", "run_imitation", "SHIFT"]
@@ -47,7 +45,7 @@ class ImitationConfig:
 
     @classmethod
     def quick(cls) -> ImitationConfig:
-        return cls()  # the runs take a second or two; the step budget is part of the experiment
+        return cls(max_steps=400)  # the frictionless displaced run needs about 200-350 steps
 
 
 def run_imitation(out_dir, *, seed: int = 0, config: ImitationConfig | None = None, say=None) -> SectionResult:
@@ -145,7 +143,7 @@ def run_imitation(out_dir, *, seed: int = 0, config: ImitationConfig | None = No
     views = [maze_view(nominal, ["nominal"], "nominal layout, wall friction mu = 0.5"),
              maze_view(displaced, [lab for lab in runs if lab != "nominal"],
                        f"displaced layout (gaps {cfg.shift[0]:+.2f}, {cfg.shift[1]:+.2f} m)")]
-    summary = {"config": asdict(cfg), "seed": seed, "default_friction": MAZE_FRICTION, "runs": runs,
+    summary: dict = {"config": asdict(cfg), "seed": seed, "default_friction": MAZE_FRICTION, "runs": runs,
                "free_play_m": 0.5 * nominal.gap_width - nominal.agent_radius,
                "checks": [c.as_dict() for c in checks], "figures": figures,
                "wall_time_s": time.perf_counter() - t_start}

@@ -61,7 +61,7 @@ class TactileConfig:
 
     @classmethod
     def quick(cls) -> TactileConfig:
-        return cls(n_points=2500, n_eigs=80, steps=2000, gp_points=800, gp_eigs=60, gp_max_time=50.0)
+        return cls(n_points=2500, n_eigs=80, steps=2000, gp_points=600, gp_eigs=60, gp_max_time=40.0)
 
 
 def stiffness_map(points: np.ndarray) -> np.ndarray:
@@ -231,7 +231,7 @@ def run_tactile(out_dir, *, seed: int = 0, config: TactileConfig | None = None, 
     views.insert(1, PlotView("coverage metric and GP error over control time", curves,
                              layout={"xaxis": {"title": {"text": "control time [s]"}},
                                      "yaxis": {"title": {"text": "relative to the start"}, "rangemode": "tozero"}}))
-    summary = {"config": asdict(cfg), "seed": seed, "coverage": cover, "gp": gp,
+    summary: dict = {"config": asdict(cfg), "seed": seed, "coverage": cover, "gp": gp,
                "checks": [c.as_dict() for c in checks], "figures": figures,
                "wall_time_s": time.perf_counter() - t_start}
     write_json(out / "summary.json", summary)

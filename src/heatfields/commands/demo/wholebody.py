@@ -90,6 +90,13 @@ def _run(ex, n_steps: int, record_every: int):
     return np.asarray(qs), np.asarray(steps), np.asarray(metric), time.perf_counter() - t0
 
 
+def _unmet(ex) -> int:
+    """Steps where the smooth command could not meet a barrier row."""
+    if ex.command is None:  # pragma: no cover - the demo always runs the smooth command
+        raise RuntimeError("the demo's explorers run the smooth command")
+    return int(ex.command.n_barrier_unmet)
+
+
 def _robot_checks(label: str, r: dict) -> list[Check]:
     lim = r["limit_ratios"]
     return [
@@ -135,7 +142,7 @@ def run_wholebody(out_dir, *, seed: int = 0, config: WholeBodyConfig | None = No
               "dt_s": cfg.planar_dt, "q0_rad": q0.tolist(), "metric_initial": float(metric[0]),
               "metric_final": float(metric[-1]), "metric_fall": 1.0 - float(metric[-1] / metric[0]),
               "control_rate_hz": cfg.planar_steps / wall, "limit_ratios": limit_ratios(qs, cfg.planar_dt, arm.chain),
-              "motion": motion_statistics(qs, cfg.planar_dt, arm), "barrier_unmet_steps": int(ex.command.n_barrier_unmet),
+              "motion": motion_statistics(qs, cfg.planar_dt, arm), "barrier_unmet_steps": _unmet(ex),
               "metric_steps": steps.tolist(), "metric": metric.tolist()}
     checks = _robot_checks("planar arm", planar)
     planar_cov = h.coverage.raw.copy()
@@ -154,7 +161,7 @@ def run_wholebody(out_dir, *, seed: int = 0, config: WholeBodyConfig | None = No
               "n_agents": int(sum(len(v) for v in fex.agents.values())), "metric_initial": float(fmetric[0]),
               "metric_final": float(fmetric[-1]), "metric_fall": 1.0 - float(fmetric[-1] / fmetric[0]),
               "control_rate_hz": cfg.panda_steps / fwall, "limit_ratios": limit_ratios(fqs, fc.dt, panda.chain),
-              "motion": fmotion, "barrier_unmet_steps": int(fex.command.n_barrier_unmet),
+              "motion": fmotion, "barrier_unmet_steps": _unmet(fex),
               "metric_steps": fsteps.tolist(), "metric": fmetric.tolist()}
     checks += _robot_checks("Panda", franka)
     checks += [
@@ -226,9 +233,9 @@ def run_wholebody(out_dir, *, seed: int = 0, config: WholeBodyConfig | None = No
         line_trace(fsteps * fc.dt, fmetric / fmetric[0], "Panda (links 5-7)")],
         layout={"xaxis": {"title": {"text": "time [s]"}},
                 "yaxis": {"title": {"text": "metric / metric at t = 0"}, "rangemode": "tozero"}})
-    save_npz(out / "paths.npz", planar_q=qs, planar_dt=np.float64(cfg.planar_dt), panda_q=fqs,
-             panda_dt=np.float64(fc.dt), planar_coverage=planar_cov, panda_coverage=fcov)
-    summary = {"config": asdict(cfg), "seed": seed, "planar": planar, "panda": franka, "arrays": "paths.npz",
+    save_npz(out / "paths.npz", planar_q=qs, planar_dt=np.asarray(cfg.planar_dt), panda_q=fqs,
+             panda_dt=np.asarray(fc.dt), planar_coverage=planar_cov, panda_coverage=fcov)
+    summary: dict = {"config": asdict(cfg), "seed": seed, "planar": planar, "panda": franka, "arrays": "paths.npz",
                "checks": [ch.as_dict() for ch in checks], "figures": figures,
                "wall_time_s": time.perf_counter() - t_start}
     write_json(out / "summary.json", summary)
