@@ -111,7 +111,8 @@ def run_imitation(out_dir, *, seed: int = 0, config: ImitationConfig | None = No
             ax.plot(D[:, 0, 3], D[:, 1, 3], "b-", alpha=0.25, lw=0.8)
         for lab in labels:
             r = runs[lab]
-            ax.plot(paths[lab][:, 0], paths[lab][:, 1], "-", color=colors[lab],
+            ax.plot(paths[lab][:, 0], paths[lab][:, 1], "--" if "replay" in lab else "-", color=colors[lab],
+                    lw=1.2 if "replay" in lab else 2.0,
                     label=f"{lab}: {'success' if r['success'] else 'FAILURE'}, {r['wall_contacts']} contacts")
         ax.plot(*layout.goal, "g*", ms=12)
         ax.set_xlim(0, layout.width)
