@@ -200,6 +200,22 @@ def test_a_failing_section_gives_a_nonzero_exit(tmp_path, capsys, monkeypatch):
     assert "imitation: failed" in out and "FAILED: nominal" in out and "exit status 1" in out
 
 
+def test_a_section_stopped_by_a_library_error_fails_and_the_others_run(tmp_path, monkeypatch):
+    from heatfields.commands.demo import run_demo, wholebody
+    from heatfields.errors import SolverError
+
+    def broken(*args, **kwargs):
+        raise SolverError("the factorisation did not converge")
+
+    monkeypatch.setattr(wholebody, "run_wholebody", broken)
+    s = run_demo(tmp_path, only="wholebody,imitation", quick=True)
+    assert s["exit_status"] == 1 and s["sections"]["imitation"]["status"] == "ok"
+    (chk,) = s["sections"]["wholebody"]["checks"]
+    assert s["sections"]["wholebody"]["status"] == "failed" and "did not converge" in chk["value"]
+    assert "did not converge" in (tmp_path / "index.html").read_text()
+    assert json.loads((tmp_path / "wholebody" / "summary.json").read_text())["error"].startswith("SolverError")
+
+
 def test_field_command_on_a_file(tmp_path, capsys):
     f = tmp_path / "banana.ply"
     save(f, shapes.banana(900))

@@ -24,12 +24,15 @@ Four sections, each a thesis part run end to end on built-in data:
 pass/fail; see each section module). A check is *required* or *reported only* (a documented
 limitation such as the displaced maze under friction, or a baseline expected to fail). A
 section is "ok" when all its required checks pass, else "failed" (the page and stderr say which
-checks failed). The demo exits 0 only when every section it ran is "ok", else 1.
+checks failed); a section the library stops with an error (a :class:`~heatfields.errors.HeatfieldsError`
+other than bad input) is "failed" with the error as its check, and the other sections still
+run. The demo exits 0 only when every section it ran is "ok", else 1.
 """
 
 from __future__ import annotations
 
 import argparse
+import html
 import time
 from pathlib import Path
 
@@ -110,8 +113,9 @@ def run_demo(out_dir="heatfields-out/demo", *, seed: int = 0, n_points: int = 30
     """
     from ..._io import write_json
     from ..._validation import check_int
+    from ...errors import HeatfieldsError, InputError
     from ...viz.page import PageSection, write_page
-    from .common import Progress, checks_table
+    from .common import Check, Progress, SectionResult, checks_table
     from .fields import run_fields
     from .imitation import run_imitation
     from .tactile import run_tactile
@@ -136,7 +140,16 @@ def run_demo(out_dir="heatfields-out/demo", *, seed: int = 0, n_points: int = 30
     for key in keys:
         say(f"== section {key}")
         t0, c0 = time.perf_counter(), time.process_time()
-        r = runners[key](out / key)
+        try:
+            r = runners[key](out / key)
+        except HeatfieldsError as exc:  # the library reported that the task failed: the section failed
+            if isinstance(exc, InputError):
+                raise
+            r = SectionResult(key, key, [Check("section ran to the end", f"{type(exc).__name__}: {exc}", "no error",
+                                               False)], {"error": f"{type(exc).__name__}: {exc}"},
+                              text=f"<p>The section stopped with {html.escape(type(exc).__name__)}: "
+                                   f"{html.escape(str(exc))}</p>")
+            write_json(out / key / "summary.json", {**r.summary, "checks": [c.as_dict() for c in r.checks]})
         r.wall_time_s = time.perf_counter() - t0
         r.summary["cpu_time_s"] = time.process_time() - c0
         say(f"== section {key}: {r.status} in {r.wall_time_s:.1f} s"
