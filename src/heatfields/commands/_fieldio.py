@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ._args import nonneg_int, pos_float
+from ._runtime import stem_of
 
 
 def add_field_arguments(p: argparse.ArgumentParser, *, default_keypoints: str = "auto",
@@ -18,7 +20,7 @@ def add_field_arguments(p: argparse.ArgumentParser, *, default_keypoints: str = 
     p.add_argument("--keypoints", default=default_keypoints,
                    help=f"'i,j' (start and goal point indices), 'auto' (two ends, App. B.1.1) or 'boundary' "
                         f"(open boundary, coverage); default {default_keypoints}")
-    p.add_argument("--beta", type=float, default=default_beta,
+    p.add_argument("--beta", type=pos_float, default=default_beta,
                    help=f"diffusion time in units of h^2 (tau = beta h^2, Eq. 6.3); default {default_beta:g}")
     p.add_argument("--viewpoint", default=None,
                    help="camera position 'x,y,z' [m] for a single-view scan (normals then face it)")
@@ -32,8 +34,10 @@ def add_field_arguments(p: argparse.ArgumentParser, *, default_keypoints: str = 
     p.add_argument("--keep-piece", dest="fragments", action="store_const", const="keep",
                    help=argparse.SUPPRESS)  # the former opt-in, now the default
     p.add_argument("--out", type=Path, default=None,
-                   help="output folder (default heatfields-out/<command>/<file stem>)")
-    p.add_argument("--seed", type=int, default=0, help="random seed for the walks")
+                   help="parent folder of the run folder, which is named by the --cloud file stem "
+                        "(default heatfields-out/<command>)")
+    p.add_argument("--seed", type=nonneg_int, default=0, help="random seed for the walks")
+    p.set_defaults(run_folder=stem_of("cloud"), writes_html=True)
 
 
 def parse_vector(text: str | None, name: str):
@@ -43,8 +47,8 @@ def parse_vector(text: str | None, name: str):
         v = [float(t) for t in text.split(",")]
     except ValueError:
         raise InputError(f"{name} must be three comma-separated numbers 'x,y,z', got {text!r}") from None
-    if len(v) != 3:
-        raise InputError(f"{name} must be three comma-separated numbers 'x,y,z', got {text!r}")
+    if len(v) != 3 or not all(np.isfinite(v)):
+        raise InputError(f"{name} must be three finite comma-separated numbers 'x,y,z', got {text!r}")
     return np.array(v)
 
 
@@ -59,6 +63,8 @@ def parse_keypoints(text: str):
         i, j = (int(p) for p in parts)
     except ValueError:
         raise InputError(f"--keypoints indices must be integers, got {text!r}") from None
+    if not all(0 <= k < 2**63 for k in (i, j)):
+        raise InputError(f"--keypoints indices must be row numbers >= 0 of the file, got {text!r}")
     return (np.int64(i), np.int64(j))
 
 
@@ -97,10 +103,11 @@ class _printed_warnings:
         import warnings
 
         from ..errors import HeatfieldsWarning
+        from ._runtime import capturing
 
         self._cm.__exit__(*exc)
         for w in self.caught:
-            if issubclass(w.category, HeatfieldsWarning):
+            if issubclass(w.category, HeatfieldsWarning) and not capturing():
                 print(f"warning: {w.message}", file=sys.stderr)
             else:
                 warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
@@ -110,12 +117,13 @@ class _printed_warnings:
 def report_normals(cloud) -> dict:
     """Print (stderr) which rule oriented the cloud's normals, and its warning if the camera
     side was a guess; returns the report."""
-    import sys
 
     with _printed_warnings():
         _ = cloud.normals
+    from .._progress import note
+
     rep = cloud.normals_report
-    print(f"{cloud.name or 'cloud'}: normals [{rep['rule']}] {rep['detail']}", file=sys.stderr)
+    note(f"{cloud.name or 'cloud'}: normals [{rep['rule']}] {rep['detail']}")
     return rep
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 
+from .._progress import stage
 from ._fieldio import add_field_arguments, build_field, load_cloud, out_dir, write_field_outputs
 
 
@@ -18,14 +19,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _run(args) -> int:
     import numpy as np
 
-    cloud = load_cloud(args)
-    field = build_field(args, cloud)
+    with stage("loading", file=args.cloud):
+        cloud = load_cloud(args)
+    with stage("orientation field", n=cloud.n_points):
+        field = build_field(args, cloud)
     out = out_dir(args, "field")
-    s = write_field_outputs(out, field, f"{cloud.name or 'cloud'}: orientation field",
-                            rng=np.random.default_rng(args.seed))
+    with stage("writing outputs"):
+        s = write_field_outputs(out, field, f"{cloud.name or 'cloud'}: orientation field",
+                                rng=np.random.default_rng(args.seed))
     f = s["field"]
     print(f"{cloud.name}: {f['n_points']} points, keypoints {f['keypoints']['kind']} "
           f"(start {f['keypoints']['start'][:3]}, goal {f['keypoints']['goal'][:3]}), beta {f['beta']:g}, "
           f"{f['singular_points']} singular points, preprocessing {f['preprocessing_total_s'] * 1e3:.0f} ms")
-    print(f"wrote {out}/field.npz, field.png, index.html, summary.json")
     return 0

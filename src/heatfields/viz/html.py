@@ -8,6 +8,13 @@ from cdn.plot.ly, the MathJax CDN, Chart Studio) are removed, so the file contai
 external URL at all (only the escaped XML namespace ``http:\\/\\/www.w3.org/2000/svg``,
 an identifier that is never fetched); a test checks this. The data shown are also
 stored as JSON in ``<script type="application/json" id="heatfields-data">``.
+
+Where plotly.js comes from is the ``plotly`` argument of :func:`write_viewer` and
+:func:`write_figure_page`: ``"inline"`` (the default: one offline file, about 4.8 MB),
+``"file"`` (one shared ``plotly.min.js`` written once into ``js_dir``, by default the page's
+folder, and referenced by a relative path: a tree of pages holds one copy) or ``"cdn"`` (a
+script URL of the same plotly.js version; needs a network). ``set_plotly_default(mode,
+js_dir)`` changes the default for the pages written afterwards (the CLI's ``--plotly``).
 """
 
 from __future__ import annotations
@@ -22,7 +29,12 @@ import numpy as np
 from .._io import to_jsonable, write_text
 from .._validation import as_points
 
-__all__ = ["SceneView", "write_viewer", "viewer_html", "external_urls"]
+__all__ = ["SceneView", "write_viewer", "write_figure_page", "viewer_html", "external_urls", "set_plotly_default",
+           "PLOTLY_MODES"]
+
+PLOTLY_MODES = ("inline", "file", "cdn")
+_PLOTLY_DEFAULT: dict = {"mode": "inline", "js_dir": None}
+PLOTLY_JS_NAME = "plotly.min.js"
 
 _URL = re.compile(r"(https?):(//)")
 _FULL_URL = re.compile(r"https?://([A-Za-z0-9.\-]+)([^\s\"'<>)\\`]*)")
@@ -167,10 +179,61 @@ def _show(value) -> str:
     return str(v)
 
 
-def viewer_html(views: list[SceneView], title: str = "heatfields", header: str = "") -> str:
-    """The HTML text of a page showing ``views`` (see :func:`write_viewer`)."""
+def set_plotly_default(mode: str = "inline", js_dir=None) -> None:
+    """Where pages written from now on get plotly.js (see the module docstring)."""
+    _PLOTLY_DEFAULT["mode"] = _check_mode(mode)
+    _PLOTLY_DEFAULT["js_dir"] = js_dir
+
+
+def _check_mode(mode: str) -> str:
+    from ..errors import InputError
+
+    if mode not in PLOTLY_MODES:
+        raise InputError(f"plotly must be one of {list(PLOTLY_MODES)}, got {mode!r}")
+    return mode
+
+
+def _plotly_script(page_path, mode: str | None, js_dir) -> str:
+    """The ``<script>`` element that loads plotly.js into the page written at ``page_path``."""
+    import os
+    from pathlib import Path
+
     from plotly.offline import get_plotlyjs
 
+    mode = _check_mode(_PLOTLY_DEFAULT["mode"] if mode is None else mode)
+    if mode == "inline":
+        return f"<script type=\"text/javascript\">{_neutralise_bundle(get_plotlyjs())}</script>"
+    if mode == "cdn":
+        from plotly.offline import get_plotlyjs_version
+
+        return f'<script src="https://cdn.plot.ly/plotly-{get_plotlyjs_version()}.min.js" charset="utf-8"></script>'
+    page = Path(page_path)
+    folder = Path(js_dir) if js_dir is not None else (
+        Path(_PLOTLY_DEFAULT["js_dir"]) if _PLOTLY_DEFAULT["js_dir"] is not None else page.parent)
+    js = folder / PLOTLY_JS_NAME
+    text = _neutralise_bundle(get_plotlyjs())
+    if not js.is_file() or js.stat().st_size != len(text.encode()):
+        write_text(js, text)
+    rel = os.path.relpath(js, page.parent).replace(os.sep, "/")
+    return f'<script src="{html.escape(rel)}" charset="utf-8"></script>'
+
+
+def _page(title: str, body: str, script: str) -> str:
+    head = (
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+        f"<title>{html.escape(title)}</title>"
+        "<style>body{font-family:sans-serif;margin:1.5em;max-width:1100px}section{margin-bottom:2em}"
+        ".info{font-size:0.9em;color:#333}</style>"
+        f"<script type=\"text/javascript\">window.PlotlyConfig = {{MathJaxConfig: 'local'}};</script>"
+    )
+    # the script element is added after escaping: a 'cdn' src must stay a plain URL
+    return _escape_urls(head) + script + _escape_urls("</head><body>" + body + "</body></html>\n")
+
+
+def viewer_html(views: list[SceneView], title: str = "heatfields", header: str = "", *,
+                plotly_script: str | None = None) -> str:
+    """The HTML text of a page showing ``views`` (see :func:`write_viewer`); ``plotly_script``
+    replaces the inlined plotly.js (a ``<script src=...>`` element)."""
     config = {"displaylogo": False, "responsive": True, "toImageButtonOptions": {"format": "png"}}
     parts = []
     for i, v in enumerate(views):
@@ -184,23 +247,32 @@ def viewer_html(views: list[SceneView], title: str = "heatfields", header: str =
         parts.append(f'<section><h2>{html.escape(v.name)}</h2>{div}<ul class="info">{info}</ul></section>')
     page_data = json.dumps(to_jsonable({"title": title, "views": [v.data() for v in views]}))
     page_data = page_data.replace("</", "<\\/")
-    js = _neutralise_bundle(get_plotlyjs())
-    page = (
-        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
-        f"<title>{html.escape(title)}</title>"
-        "<style>body{font-family:sans-serif;margin:1.5em;max-width:1100px}section{margin-bottom:2em}"
-        ".info{font-size:0.9em;color:#333}</style>"
-        f"<script type=\"text/javascript\">window.PlotlyConfig = {{MathJaxConfig: 'local'}};</script>"
-        f"<script type=\"text/javascript\">{js}</script></head><body>"
-        f"<h1>{html.escape(title)}</h1>{header}"
-        + "".join(parts)
-        + f'<script type="application/json" id="heatfields-data">{page_data}</script>'
-        "</body></html>\n"
-    )
-    return _escape_urls(page)
+    body = (f"<h1>{html.escape(title)}</h1>{header}" + "".join(parts)
+            + f'<script type="application/json" id="heatfields-data">{page_data}</script>')
+    if plotly_script is None:
+        plotly_script = _plotly_script(".", "inline", None)
+    return _page(title, body, plotly_script)
 
 
-def write_viewer(path, views: list[SceneView], title: str = "heatfields", header: str = ""):
-    """Write a self-contained interactive page with one 3-D view per :class:`SceneView`
-    (atomically); returns the path."""
-    return write_text(path, viewer_html(views, title=title, header=header))
+def write_viewer(path, views: list[SceneView], title: str = "heatfields", header: str = "", *,
+                 plotly: str | None = None, js_dir=None):
+    """Write an interactive page with one 3-D view per :class:`SceneView` (atomically); returns
+    the path. ``plotly``: "inline" | "file" | "cdn" (default: :func:`set_plotly_default`'s,
+    initially "inline"); ``js_dir``: the folder of the shared ``plotly.min.js`` in "file" mode."""
+    script = _plotly_script(path, plotly, js_dir)
+    return write_text(path, viewer_html(views, title=title, header=header, plotly_script=script))
+
+
+def write_figure_page(path, figure, title: str = "heatfields", *, plotly: str | None = None, js_dir=None):
+    """Write a page showing one plotly figure (a ``Figure`` or its dict) with the same plotly.js
+    choice as :func:`write_viewer`; returns the path."""
+    fig = figure.to_plotly_json() if hasattr(figure, "to_plotly_json") else dict(figure)
+    config = {"displaylogo": False, "responsive": True}
+    from .._io import to_jsonable
+
+    data = json.dumps(to_jsonable(fig.get("data", [])), separators=(",", ":")).replace("</", "<\\/")
+    lay = json.dumps(to_jsonable(fig.get("layout", {}))).replace("</", "<\\/")
+    body = (f"<h1>{html.escape(title)}</h1>"
+            '<div id="fig0" class="plotly-graph-div" style="height:700px;width:100%;"></div>'
+            f'<script type="text/javascript">Plotly.newPlot("fig0", {data}, {lay}, {json.dumps(config)});</script>')
+    return write_text(path, _page(title, body, _plotly_script(path, plotly, js_dir)))
