@@ -90,7 +90,7 @@ class HelpFormatter(argparse.HelpFormatter):
 class ArgumentParser(argparse.ArgumentParser):
     """One-line usage errors: ``heatfields <command>: error: --flag: message`` (exit 2)."""
 
-    def error(self, message: str):  # type: ignore[override]
+    def error(self, message: str):
         message = re.sub(r"^argument ([^:]+): ", r"\1: ", message)
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
@@ -265,7 +265,8 @@ def _execute(args, argv: list[str], sub: argparse.ArgumentParser | None) -> int:
 
             set_plotly_default("inline")
     if folder is not None:
-        if code in (EXIT_OK, EXIT_FAILED) or folder.mode == "resume":
+        wrote_some = folder.path is not None and folder.path.is_dir() and any(folder.path.iterdir())
+        if code in (EXIT_OK, EXIT_FAILED) or (folder.mode == "resume" and wrote_some):
             from .commands._runtime import manifest
 
             data = manifest(command=cmd, argv=argv, args=args, status=status, exit_code=code, reason=reason,

@@ -106,6 +106,7 @@ class RunFolder:
         self.path: Path | None = None
         self.removed_stale: list[Path] = []
         self._created = False
+        self._made_root: list[Path] = []
 
     # -- checks -------------------------------------------------------------------------
     def check_root(self) -> None:
@@ -142,6 +143,7 @@ class RunFolder:
         """Check, clean up and create the folder the command writes into; returns it."""
         self.check_root()
         self._clean_stale()
+        self._made_root = [] if self.root.exists() else [p for p in [self.root, *self.root.parents] if not p.exists()]
         exists = self.final.is_dir() and any(self.final.iterdir())
         if exists and self.mode == "atomic" and not self.overwrite:
             raise InputError(f"{self.flag}: {self.final} already holds a run; pass --overwrite to replace it "
@@ -198,6 +200,11 @@ class RunFolder:
             self.staging = None
         elif self.mode == "resume" and self._created and self.final.is_dir() and not any(self.final.iterdir()):
             self.final.rmdir()  # made by prepare() and never written to
+        for p in self._made_root:  # the --out folders prepare() made, when still empty
+            try:
+                p.rmdir()
+            except OSError:
+                break
 
 
 def _sha256(path: Path, limit: int = 1 << 31) -> str | None:
@@ -313,10 +320,9 @@ class Captured:
         if self.echo:
             print(f"warning: {key[1]} [{key[0]}]", file=sys.stderr)
 
-    def __exit__(self, *exc) -> bool:
+    def __exit__(self, *exc) -> None:
         _capture_depth[0] -= 1
         self._cm.__exit__(*exc)
-        return False
 
 
 def check_output_file(path, flag: str) -> None:

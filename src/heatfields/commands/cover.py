@@ -28,6 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ._args import int_range, nonneg_int, pos_float, pos_int
+from ._runtime import stem_of
+
 __all__ = ["register", "run_cover", "target_reached", "reach_radius"]
 
 
@@ -36,24 +39,29 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description=__doc__.split("\n\n")[0])
     p.add_argument("--cloud", type=Path, required=True, help="point-cloud file (red channel = target)")
     p.add_argument("--target", type=Path, default=None, help="optional .npy target, one value >= 0 per point")
-    p.add_argument("--steps", type=int, default=2000, help="control steps (default 2000)")
-    p.add_argument("--out", type=Path, default=Path("heatfields-out/cover"), help="output folder")
-    p.add_argument("--eigs", type=int, default=200, help="eigenpairs of the spectral basis (default 200)")
-    p.add_argument("--beta", type=float, default=None, help="diffusion time / h^2 (default: automatic)")
-    p.add_argument("--start", type=int, default=None, help="start point index (default: nearest the centroid)")
-    p.add_argument("--metric-every", type=int, default=10, help="steps between metric samples (default 10)")
+    p.add_argument("--steps", type=pos_int, default=2000, help="control steps (default 2000)")
+    p.add_argument("--out", type=Path, default=Path("heatfields-out/cover"),
+                   help="parent folder of the run folder, which is named by the --cloud file stem")
+    p.add_argument("--eigs", type=int_range(2), default=200,
+                   help="eigenpairs of the spectral basis (default 200; at most the number of points - 2)")
+    p.add_argument("--beta", type=pos_float, default=None, help="diffusion time / h^2 (default: automatic)")
+    p.add_argument("--start-point", "--start", dest="start", type=nonneg_int, default=None,
+                   help="start point index (default: nearest the centroid; --start is the "
+                        "former name)")
+    p.add_argument("--metric-every", type=pos_int, default=10, help="steps between metric samples (default 10)")
     p.add_argument("--viewpoint", default=None,
                    help="camera position 'x,y,z' [m] for a single-view scan (normals then face it; default: the "
                         "file's viewpoint, else the automatic rule, printed)")
     p.add_argument("--source", choices=("residual", "exp"), default="residual",
                    help="coverage source: 'residual' (normalised deficit, does not saturate; default) or "
                         "'exp' (q exp(-p), thesis Eq. 2.27)")
-    p.add_argument("--stall-window", type=int, default=200,
+    p.add_argument("--stall-window", type=pos_int, default=200,
                    help="steps without progress that mark the run as stalled (default 200)")
-    p.set_defaults(func=_run)
+    p.set_defaults(func=_run, run_folder=stem_of("cloud"), writes_html=True)
 
 
 def _run(args) -> int:
+    from ..errors import TaskFailedError
     from ._fieldio import parse_vector
 
     s = run_cover(args.cloud, steps=args.steps, out_dir=args.out, target=args.target, n_eigs=args.eigs,
@@ -61,12 +69,10 @@ def _run(args) -> int:
                   stall_window=args.stall_window, viewpoint=parse_vector(args.viewpoint, "--viewpoint"))
     print(f"covered {s['n_points']} points for {s['steps']} steps ({s['steps_per_s']:.0f} steps/s): "
           f"metric {s['metric_initial']:.4g} -> {s['metric_final']:.4g} (min {s['metric_min']:.4g}); "
-          f"target reached {100 * s['target_reached']:.1f}%, guard on {100 * s['guard_fraction']:.1f}% of steps; "
-          f"wrote {args.out}")
-    if s["status"] == "stalled":
-        print(f"STALLED: the agent made no progress over {s['stall_window']} steps (first at step "
-              f"{s['stall_step']}; slowest window {s['min_window_path']:.3g} of full speed)")
-        return 1
+          f"target reached {100 * s['target_reached']:.1f}%, guard on {100 * s['guard_fraction']:.1f}% of steps")
+    if s["status"] == "stalled":  # the outputs stay: the run folder records why it stopped
+        raise TaskFailedError(f"STALLED: the agent made no progress over {s['stall_window']} steps (first at step "
+                              f"{s['stall_step']}; slowest window {s['min_window_path']:.3g} of full speed)")
     return 0
 
 
@@ -91,11 +97,16 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
     metric_every = check_int(metric_every, "metric_every", minimum=1)
     stall_window = check_int(stall_window, "stall_window", minimum=1)
     t0 = time.perf_counter()
+    from .._progress import stage
     from ._fieldio import report_normals
 
-    cloud = load(cloud_path, as_cloud=True, **({} if viewpoint is None else {"viewpoint": viewpoint}))
-    normals = report_normals(cloud)
+    with stage("loading", file=cloud_path):
+        cloud = load(cloud_path, as_cloud=True, **({} if viewpoint is None else {"viewpoint": viewpoint}))
+        normals = report_normals(cloud)
     N = cloud.n_points
+    if N < 12:
+        raise InputError(f"--cloud {cloud_path}: {N} points; coverage needs at least 12 (the agent's neighbourhood "
+                         "is 10 points)")
     if target is not None:
         try:
             q = np.load(Path(target))
@@ -108,16 +119,27 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
             raise InputError(f"{cloud_path} has no colours, so no red target channel; pass --target FILE.npy")
         q = validate_target(target_weights(cloud), N, name="red-channel target")
         target_source = "red channel"
-    k = min(check_int(n_eigs, "eigs", minimum=2), N - 2)
+    k_asked = check_int(n_eigs, "eigs", minimum=2)
+    k = min(k_asked, N - 2)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", HeatfieldsWarning)
         t1 = time.perf_counter()
-        basis = SpectralBasis(laplacian(cloud), k)
+        with stage("laplacian and eigenpairs", n=N, k=k):
+            basis = SpectralBasis(laplacian(cloud), k)
         t_basis = time.perf_counter() - t1
     notes = [str(w.message) for w in caught]
+    for w in caught:  # shown and recorded by the command line too
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    if k < k_asked:
+        from ..errors import ClampedParameterWarning
+
+        msg = f"--eigs {k_asked} is more than the cloud's {N} points allow; used {k} eigenpairs"
+        notes.append(msg)
+        warnings.warn(msg, ClampedParameterWarning, stacklevel=2)
     ctrl = SurfaceErgodicController(cloud, q, basis=basis, beta=beta, start=start, source=source)
     m0 = ctrl.metric()
-    run = ctrl.run(steps, metric_every=metric_every, stall_window=stall_window)
+    with stage("coverage control", steps=steps):
+        run = ctrl.run(steps, metric_every=metric_every, stall_window=stall_window)
     t_run = run.wall_time
     out.mkdir(parents=True, exist_ok=True)
     times = np.r_[0.0, run.metric_steps * ctrl.dt]

@@ -24,6 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ._args import int_range, nonneg_float, nonneg_int, pos_float, pos_int, probability
+from ._runtime import safe_name
+
 __all__ = ["register", "run_explore"]
 
 # heatfields.estimation.explore.METHODS, spelled out so that register() imports no numerics
@@ -43,19 +46,34 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--gp-kernel", choices=["auto", "full", "truncated"], default="auto",
                    help="GP kernel: all eigenpairs (full, O(N^3) once) or --eigs of them; auto: full up to 4000 points")
     p.add_argument("--method", choices=list(METHODS), default="hedac", help="controller (default hedac)")
-    p.add_argument("--alpha", type=float, default=0.6, help="exploitation weight of Eq. 4.31 (default 0.6)")
-    p.add_argument("--points", type=int, default=1500, help="phantom cloud size (default 1500)")
-    p.add_argument("--eigs", type=int, default=300, help="eigenpairs (default 300)")
-    p.add_argument("--lengthscale", type=float, default=None,
+    p.add_argument("--alpha", type=probability, default=0.6, help="exploitation weight of Eq. 4.31, 0..1 (default 0.6)")
+    p.add_argument("--points", type=int_range(50), default=1500, help="phantom cloud size (default 1500)")
+    p.add_argument("--eigs", type=int_range(2), default=300, help="eigenpairs (default 300)")
+    p.add_argument("--lengthscale", type=pos_float, default=None,
                    help="GP lengthscale [m] (default 0.005 of Table A.2 when the basis resolves it, else 0.01)")
-    p.add_argument("--noise", type=float, default=1.0, help="measurement noise std [kPa] (default 1)")
-    p.add_argument("--max-time", type=float, default=400.0, help="time budget [s] (default 400)")
-    p.add_argument("--rmse", type=float, default=2.0, help="RMSE stopping threshold [kPa] (default 2)")
-    p.add_argument("--interval", type=int, default=50, help="samples per GP update (default 50)")
-    p.add_argument("--stop", default="rmse,time", help="stopping rules, comma-separated from rmse,time,plateau")
-    p.add_argument("--seed", type=int, default=0, help="random seed (start point, noise)")
-    p.add_argument("--out", type=Path, default=Path("heatfields-out/explore"), help="output folder")
-    p.set_defaults(func=_run)
+    p.add_argument("--noise", type=pos_float, default=1.0, help="measurement noise std [kPa] (default 1)")
+    p.add_argument("--max-time", type=pos_float, default=400.0, help="time budget [s] (default 400)")
+    p.add_argument("--rmse", type=nonneg_float, default=2.0, help="RMSE stopping threshold [kPa] (default 2)")
+    p.add_argument("--interval", type=pos_int, default=50, help="samples per GP update (default 50)")
+    p.add_argument("--stop", type=_stop_rules, default="rmse,time",
+                   help="stopping rules, comma-separated from rmse,time,plateau")
+    p.add_argument("--seed", type=nonneg_int, default=0, help="random seed (start point, noise)")
+    p.add_argument("--out", type=Path, default=Path("heatfields-out/explore"),
+                   help="parent folder of the run folder, named by the --cloud file stem or the phantom")
+    p.set_defaults(func=_run, run_folder=_run_name, writes_html=True)
+
+
+def _run_name(args) -> str:
+    return safe_name(Path(args.cloud).stem) if args.cloud is not None else safe_name(args.phantom)
+
+
+def _stop_rules(text: str) -> str:
+    rules = [x.strip() for x in str(text).split(",") if x.strip()]
+    bad = [r for r in rules if r not in ("rmse", "time", "plateau")]
+    if not rules or bad:
+        raise argparse.ArgumentTypeError(f"expected comma-separated rules from rmse,time,plateau, got {text!r}")
+    return ",".join(rules)
+
 
 
 def _run(args) -> int:
@@ -68,8 +86,7 @@ def _run(args) -> int:
     if args.cloud is not None:
         s = run_explore_cloud(args.cloud, args.stiffness, stiffness_range=args.stiffness_range, **common)
         print(f"{s['cloud']} / {s['method']}: stopped by {s['stop_reason']} at {s['t_stop']:.0f} s, "
-              f"RMSE {s['final_rmse']:.2f} (vs the map {s['final_rmse_truth']:.2f}), {s['n_samples']} samples; "
-              f"wrote {args.out}")
+              f"RMSE {s['final_rmse']:.2f} (vs the map {s['final_rmse_truth']:.2f}), {s['n_samples']} samples")
         return 0
     if args.stiffness is not None or args.stiffness_range is not None:
         from ..errors import InputError
@@ -77,8 +94,7 @@ def _run(args) -> int:
         raise InputError("--stiffness and --stiffness-range need --cloud FILE")
     s = run_explore(args.phantom, n_points=args.points, **common)
     print(f"{s['phantom']} / {s['method']}: stopped by {s['stop_reason']} at {s['t_stop']:.0f} s, "
-          f"RMSE {s['final_rmse']:.2f} kPa (vs raw map {s['final_rmse_truth']:.2f}), {s['n_samples']} samples; "
-          f"wrote {args.out}")
+          f"RMSE {s['final_rmse']:.2f} kPa (vs raw map {s['final_rmse_truth']:.2f}), {s['n_samples']} samples")
     return 0
 
 
@@ -101,9 +117,9 @@ def run_explore(phantom: str = "dimple", *, method: str = "hedac", alpha: float 
 
 
 def _say(msg: str) -> None:
-    import sys
+    from .._progress import note
 
-    print(f"[explore] {msg}", file=sys.stderr, flush=True)
+    note(f"[explore] {msg}")
 
 
 def stiffness_from_cloud(cloud, stiffness, stiffness_range=None) -> np.ndarray:
@@ -169,8 +185,11 @@ def run_explore_cloud(cloud_path, stiffness, *, stiffness_range=None, method: st
     truth = stiffness_from_cloud(cloud, stiffness, stiffness_range)
     k = min(check_int(n_eigs, "eigs", minimum=2), cloud.n_points - 2)
     _say(f"building the Laplacian basis ({cloud.n_points} points, {k} eigenpairs)")
+    from ..errors import HeatfieldsWarning
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
+        warnings.simplefilter("always", HeatfieldsWarning)  # ours are shown (and recorded in run.json)
         basis = SpectralBasis(laplacian(cloud), k)
     return _explore_and_write(cloud, truth, basis, {"cloud": str(path)}, path.name, method=method, alpha=alpha,
                               lengthscale=lengthscale, noise_std=noise_std, max_time=max_time,
@@ -244,8 +263,9 @@ def _explore_and_write(cloud, truth, basis, head: dict, label: str, *, method, a
         a.set_aspect("equal")
     ax[1].plot(res.trajectory[:, 0], res.trajectory[:, 1], "r-", lw=0.4)
     save_figure(fig, out / "maps.png")
-    views = [SceneView(name="ground truth stiffness [kPa]", points=P, color=truth),
+    views = [SceneView(name="ground truth stiffness [kPa]", points=P, color=truth, color_label="stiffness [kPa]"),
              SceneView(name="GP estimate [kPa] and trajectory", points=P, color=res.estimate,
+                       color_label="GP mean [kPa]",
                        trajectories=[("agent", res.trajectory[:: max(1, res.trajectory.shape[0] // 4000)])],
                        info=res.summary())]
     write_viewer(out / "view.html", views, title=f"heatfields explore: {label}")

@@ -24,6 +24,9 @@ import argparse
 import time
 from pathlib import Path
 
+from ._args import finite_float, float_range, nonneg_float, nonneg_int, pos_float, pos_int
+from ._runtime import stem_of
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("explore-arm",
@@ -35,36 +38,39 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--urdf", type=Path, default=None, help="robot URDF file (serial chain, primitive collision shapes)")
     p.add_argument("--robot", choices=("panda", "ur5"), default=None,
                    help="a shipped URDF robot (default with --cloud: panda)")
-    p.add_argument("--place", type=float, nargs=3, default=(0.5, 0.0, 0.3),
+    p.add_argument("--place", type=finite_float, nargs=3, default=(0.5, 0.0, 0.3),
                    help="where the cloud's bounding-box centre goes in the robot base frame [m] (default 0.5 0 0.3)")
-    p.add_argument("--pad", type=float, default=0.1,
+    p.add_argument("--pad", type=nonneg_float, default=0.1,
                    help="free space around the cloud inside the grid [m] (default 0.1: the sensing links stay "
                         "in the field)")
-    p.add_argument("--attempts", type=int, default=40,
+    p.add_argument("--attempts", type=pos_int, default=40,
                    help="batches of 256 random draws when searching the initial configuration (default 40)")
-    p.add_argument("--dx", type=float, default=None, help="cell size [m] (required for a .npy target)")
-    p.add_argument("--origin", type=float, nargs="+", default=None, help="lower corner of the grid [m] (default 0s)")
-    p.add_argument("--steps", type=int, default=1000, help="control steps (default 1000)")
+    p.add_argument("--dx", type=pos_float, default=None,
+                   help="cell size [m] (required for a .npy target; default with --cloud: the extent / 30)")
+    p.add_argument("--origin", type=finite_float, nargs="+", default=None,
+                   help="lower corner of the grid [m] (default 0s)")
+    p.add_argument("--steps", type=pos_int, default=1000, help="control steps (default 1000)")
     p.add_argument("--active", nargs="+", default=None, help="active links (default: last link planar, link5-7 Franka)")
-    p.add_argument("--lengths", type=float, nargs="+", default=None,
+    p.add_argument("--lengths", type=pos_float, nargs="+", default=None,
                    help="planar arm link lengths [m] (default: 3 links filling the grid)")
-    p.add_argument("--base", type=float, nargs=2, default=None,
+    p.add_argument("--base", type=finite_float, nargs=2, default=None,
                    help="planar arm base position [m] (default: grid centre)")
-    p.add_argument("--q0", type=float, nargs="+", default=None,
+    p.add_argument("--q0", type=finite_float, nargs="+", default=None,
                    help="initial joint angles [rad] (default: random / Franka ready pose)")
-    p.add_argument("--n-k", type=int, default=None,
+    p.add_argument("--n-k", type=pos_int, default=None,
                    help="explicit diffusion steps per control step (default 1 planar, 3 Franka)")
     p.add_argument("--stationary", action="store_true", help="use the stationary screened-Poisson field (Eq. 2.28)")
-    p.add_argument("--alpha", type=float, default=None,
+    p.add_argument("--alpha", type=pos_float, default=None,
                    help="diffusion coefficient in cell^2 (default 16 planar, 4 Franka)")
-    p.add_argument("--gain", type=float, default=0.2, help="coverage gain inside exp(-p_s) (default 0.2)")
-    p.add_argument("--speed", type=float, default=None,
+    p.add_argument("--gain", type=pos_float, default=0.2, help="coverage gain inside exp(-p_s) (default 0.2)")
+    p.add_argument("--speed", type=float_range(0.0, 1.0, open_min=True), default=None,
                    help="fraction of the joint velocity limits (default 0.5 with a .npy target, 1 with --cloud: the "
                         "smooth command saturates there)")
-    p.add_argument("--dt", type=float, default=None, help="control period [s] (default 0.05 planar, 0.02 Franka)")
-    p.add_argument("--seed", type=int, default=0, help="seed for the initial configuration and agent sampling")
-    p.add_argument("--out", type=Path, default=Path("heatfields-out/explore-arm"), help="output folder")
-    p.set_defaults(func=_run)
+    p.add_argument("--dt", type=pos_float, default=None, help="control period [s] (default 0.05 planar, 0.02 Franka)")
+    p.add_argument("--seed", type=nonneg_int, default=0, help="seed for the initial configuration and agent sampling")
+    p.add_argument("--out", type=Path, default=Path("heatfields-out/explore-arm"),
+                   help="parent folder of the run folder, named by the target (or --cloud) file stem")
+    p.set_defaults(func=_run, run_folder=stem_of("target", "cloud", default="explore-arm"), writes_html=True)
 
 
 def _run(args) -> int:
@@ -209,18 +215,20 @@ def _run_model(args) -> int:
 def _explore_and_write(args, ex, h, grid, robot, planar, target_name) -> int:
     import numpy as np
 
-    from .._io import save_figure, save_npz, write_json, write_text
+    from .._io import save_figure, save_npz, write_json
+    from .._progress import progress, stage
 
     q_list = [ex.q.copy()]
     steps, metric = [], []
     every = max(args.steps // 40, 1)
     t0 = time.perf_counter()
-    for t in range(1, args.steps + 1):
-        ex.step()
-        q_list.append(ex.q.copy())
-        if t % every == 0 or t == args.steps:
-            steps.append(t)
-            metric.append(ex.ergodicity())
+    with stage("whole-body exploration", steps=args.steps):
+        for t in progress(range(1, args.steps + 1), desc="explore-arm steps"):
+            ex.step()
+            q_list.append(ex.q.copy())
+            if t % every == 0 or t == args.steps:
+                steps.append(t)
+                metric.append(ex.ergodicity())
     wall = time.perf_counter() - t0
     qs = np.asarray(q_list)
     out = args.out
@@ -249,15 +257,18 @@ def _explore_and_write(args, ex, h, grid, robot, planar, target_name) -> int:
     if planar:
         ext = [grid.origin[0], grid.upper[0], grid.origin[1], grid.upper[1]]
         axs[0].imshow(h.target.T, origin="lower", extent=ext, cmap="Greys")
-        axs[0].imshow(h.coverage.raw.T, origin="lower", extent=ext, alpha=0.5)
+        im = axs[0].imshow(h.coverage.raw.T, origin="lower", extent=ext, alpha=0.5)
         for k in range(0, len(F), max(len(F) // 20, 1)):
             axs[0].plot(F[k, :, 0, 3], F[k, :, 1, 3], "r-", lw=0.8, alpha=0.5)
     else:
-        axs[0].imshow(h.coverage.raw.max(axis=2).T, origin="lower",
+        im = axs[0].imshow(h.coverage.raw.max(axis=2).T, origin="lower",
                       extent=[grid.origin[0], grid.upper[0], grid.origin[1], grid.upper[1]])
         fl = F[:, -1, :3, 3]
         axs[0].plot(fl[:, 0], fl[:, 1], "r-", lw=0.6)
     axs[0].set_title("coverage (top view)")
+    axs[0].set_xlabel("x [m]")
+    axs[0].set_ylabel("y [m]")
+    fig.colorbar(im, ax=axs[0], shrink=0.8, label="coverage")
     axs[1].plot(steps, metric)
     axs[1].set_xlabel("step")
     axs[1].set_ylabel("normalised ergodicity (Eq. 3.14)")
@@ -273,7 +284,9 @@ def _explore_and_write(args, ex, h, grid, robot, planar, target_name) -> int:
     sel = c > 0.05
     pts = centers[sel]
     figh.add_trace(go.Scatter3d(x=pts[:, 0], y=pts[:, 1], z=pts[:, 2], mode="markers",
-                                marker=dict(size=2, color=c[sel], colorscale="Viridis", opacity=0.4), name="coverage"))
+                                marker=dict(size=2, color=c[sel], colorscale="Viridis", opacity=0.4, showscale=True,
+                                            colorbar=dict(title=dict(text="coverage (normalised)"), len=0.5)),
+                                name="coverage"))
     tsel = h.target > 0.5 * h.target.max()
     tp = centers[tsel][:: max(int(tsel.sum()) // 5000, 1)]
     figh.add_trace(go.Scatter3d(x=tp[:, 0], y=tp[:, 1], z=tp[:, 2], mode="markers",
@@ -288,8 +301,12 @@ def _explore_and_write(args, ex, h, grid, robot, planar, target_name) -> int:
                 ys += [a[1], b[1], None]
                 zs += [a[2], b[2], None]
         figh.add_trace(go.Scatter3d(x=xs, y=ys, z=zs, mode="lines", line=dict(width=8), name=f"robot at step {idx}"))
-    figh.update_layout(title=f"explore-arm: {target_name}", scene=dict(aspectmode="data"))
-    write_text(out / "view.html", figh.to_html(include_plotlyjs=True, full_html=True))
+    figh.update_layout(title=f"explore-arm: {target_name}",
+                       scene=dict(aspectmode="data", xaxis=dict(title=dict(text="x [m]")),
+                                  yaxis=dict(title=dict(text="y [m]")), zaxis=dict(title=dict(text="z [m]"))))
+    from ..viz.html import write_figure_page
+
+    write_figure_page(out / "view.html", figh, title=f"heatfields explore-arm: {target_name}")
     print(f"explore-arm: {robot.name}, {args.steps} steps at {summary['control_rate_hz']:.0f} Hz, "
-          f"ergodicity {summary['ergodicity_start']:.4g} -> {summary['ergodicity_final']:.4g}; wrote {out}")
+          f"ergodicity {summary['ergodicity_start']:.4g} -> {summary['ergodicity_final']:.4g}")
     return 0

@@ -5,18 +5,26 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ._args import finite_float, int_range, nonneg_int, pos_int
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("imitate", help="run adaptive ergodic imitation (thesis Ch. 5) in the 2-D maze")
     p.add_argument("task", choices=["maze"], help="environment")
-    p.add_argument("--shift", type=float, nargs=2, default=[0.0, 0.0], metavar=("DY1", "DY2"),
+    p.add_argument("--shift", type=finite_float, nargs=2, default=[0.0, 0.0], metavar=("DY1", "DY2"),
                    help="test-time offsets of the two gap centres [m] (default: nominal layout)")
     p.add_argument("--method", choices=["ours", "replay", "smc"], default="ours", help="controller")
-    p.add_argument("--steps", type=int, default=1000, help="step budget (default 1000)")
-    p.add_argument("--demos", type=int, default=5, help="number of demonstrations (default 5)")
-    p.add_argument("--seed", type=int, default=0, help="random seed")
-    p.add_argument("--out", type=Path, default=Path("heatfields-out/imitate"), help="output folder")
-    p.set_defaults(func=_run)
+    p.add_argument("--steps", type=pos_int, default=1000, help="step budget (default 1000)")
+    p.add_argument("--demos", type=int_range(1, MAX_DEMOS), default=5,
+                   help=f"number of demonstrations, 1..{MAX_DEMOS} (default 5)")
+    p.add_argument("--seed", type=nonneg_int, default=0, help="random seed")
+    p.add_argument("--out", type=Path, default=Path("heatfields-out/imitate"),
+                   help="parent folder of the run folder, named by the task")
+    p.set_defaults(func=_run, run_folder=lambda a: a.task)
+
+
+# the demonstrations are drawn and stored whole; beyond this the policy's setup takes minutes
+MAX_DEMOS = 200
 
 
 def _run(args) -> int:
@@ -39,8 +47,16 @@ def _run(args) -> int:
 
     steps = check_int(args.steps, "--steps", minimum=1)
     pol: AdaptiveErgodicImitation | ReplayPolicy | SMCPolicy
+    from ..errors import InputError, TaskFailedError
+
     nominal = MazeLayout()
     layout = nominal.shifted(args.shift)
+    lo, hi = 0.5 * nominal.gap_width, nominal.height - 0.5 * nominal.gap_width
+    for g, dy, got in zip(nominal.gap_centers, args.shift, layout.gap_centers):
+        if abs(g + dy - got) > 1e-12:  # shifted() clips a gap back inside the wall
+            raise InputError(f"--shift {dy:g} moves a gap centre from {g:g} m to {g + dy:g} m, outside the wall; "
+                             f"each offset must keep the centre in [{lo:g}, {hi:g}] m "
+                             f"(offsets {lo - g:+.3g} .. {hi - g:+.3g} for this gap)")
     ds = maze_demonstrations(nominal, check_int(args.demos, "--demos", minimum=1), rng=args.seed)
     if args.method == "ours":
         pol = maze_policy(ds)
@@ -70,7 +86,9 @@ def _run(args) -> int:
     ax.set_title(f"{args.method}: {'success' if res.success else 'failure'} in {res.steps} steps")
     save_figure(fig, out / "maze.png")
     print(f"{args.method}: {'success' if res.success else 'failure'} after {res.steps} steps "
-          f"(gap displacement {summary['displacement']:.2f}); wrote {out}")
+          f"(gap displacement {summary['displacement']:.2f})")
     if len(res.theta):
         print(f"  max theta {np.max(res.theta):.2f}")
+    if not res.success:  # the outputs stay: the run folder records the failure
+        raise TaskFailedError(f"{args.method} did not reach the goal within {res.steps} steps")
     return 0

@@ -10,20 +10,36 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ._args import nonneg_int
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("reproduce", help="reproduce a thesis experiment (table/figure); 'list' shows all")
     p.add_argument("name", help="experiment name, e.g. fig3.3, table4.1; 'list' shows all")
     p.add_argument("--quick", action="store_true", help="CI-sized run instead of the thesis scale")
-    p.add_argument("--out", type=Path, default=Path("heatfields-out/reproduce"), help="output folder")
-    p.add_argument("--seed", type=int, default=0, help="root random seed")
+    p.add_argument("--out", type=Path, default=Path("heatfields-out/reproduce"),
+                   help="parent folder of the run folder NAME (which a rerun resumes: finished parts are kept)")
+    p.add_argument("--seed", type=nonneg_int, default=0, help="root random seed")
     from .sweep import add_execution_args
 
     add_execution_args(p, None)
     p.add_argument("--sim", choices=["kinematic", "mujoco"], default=None,
                    help="contact model of the insertion experiment fig5.10 (default kinematic; mujoco needs "
                         "pip install 'heatfields[sim]')")
-    p.set_defaults(func=_run)
+    # a reproduction resumes its folder (ctx.cached results), so it is written in place, not atomically
+    p.set_defaults(func=_run, run_folder=_run_name, run_folder_mode="resume", run_folder_parent=True)
+
+
+def _run_name(args) -> str | None:
+    if args.name == "list":
+        return None
+    from ..errors import InputError
+    from ..experiments import registry
+
+    reg = registry()
+    if args.name not in reg:  # before any folder is made
+        raise InputError(f"unknown experiment {args.name!r}; choose one of {sorted(reg)} ('list' describes them)")
+    return args.name
 
 
 def _run(args) -> int:

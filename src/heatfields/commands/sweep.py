@@ -10,24 +10,38 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ._args import nonneg_int, pos_int
+from ._runtime import safe_name
+
 
 def add_execution_args(p: argparse.ArgumentParser, workers_default: int | None) -> None:
     """The execution flags shared by ``sweep`` and ``reproduce``."""
-    p.add_argument("--workers", type=int, default=workers_default, metavar="N",
+    p.add_argument("--workers", type=pos_int, default=workers_default, metavar="N",
                    help="parallel workers: a Dask LocalCluster (the 'sweep' extra) or a process pool; 1 = serial")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="address of a running Dask scheduler (e.g. tcp://host:8786) instead of a local cluster")
-    p.add_argument("--retries", type=int, default=None, metavar="K", help="extra attempts for a unit that raises")
+    p.add_argument("--retries", type=nonneg_int, default=None, metavar="K",
+                   help="extra attempts for a unit that raises")
     p.add_argument("--quiet", action="store_true", help="no progress line")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sweep", help="run an experiment sweep (grid x seeds) in parallel, resumable, with CIs")
     p.add_argument("file", help="sweep description (.toml), or a built-in experiment name such as fig3.3")
-    p.add_argument("--out", type=Path, default=Path("heatfields-out/sweep"), help="output folder")
+    p.add_argument("--out", type=Path, default=Path("heatfields-out/sweep"),
+                   help="parent folder of the sweep folder EXPERIMENT (which a rerun resumes)")
     p.add_argument("--quick", action="store_true", help="the CI-sized variant of the sweep")
     add_execution_args(p, 1)
-    p.set_defaults(func=_run)
+    # a sweep resumes its folder (one record per unit), so it is written in place, not atomically
+    p.set_defaults(func=_run, run_folder=lambda a: safe_name(_spec(a).experiment), run_folder_mode="resume",
+                   run_folder_parent=True)
+
+
+def _spec(args):
+    from ..sweep import builtin_spec, load_spec
+
+    f = Path(args.file)
+    return load_spec(f, quick=args.quick) if f.suffix == ".toml" or f.exists() else builtin_spec(args.file, quick=args.quick)
 
 
 def run_and_report(spec, out_dir: Path, args) -> int:
@@ -53,8 +67,5 @@ def run_and_report(spec, out_dir: Path, args) -> int:
 
 
 def _run(args) -> int:
-    from ..sweep import builtin_spec, load_spec
-
-    f = Path(args.file)
-    spec = load_spec(f, quick=args.quick) if f.suffix == ".toml" or f.exists() else builtin_spec(args.file, quick=args.quick)
-    return run_and_report(spec, args.out / spec.experiment, args)
+    spec = _spec(args)
+    return run_and_report(spec, args.out / safe_name(spec.experiment), args)
