@@ -169,10 +169,10 @@ def test_cli_exits_1_with_the_lost_contact_message(narrow_scan, tmp_path, capsys
     rc = main(["peel", "--cloud", str(path), "--side-step", "0.03", "--walks", "64", "--out", str(tmp_path / "p")])
     err = capsys.readouterr().err
     assert rc == 1
-    assert "FAILED (lost_contact)" in err and "lost contact" in err
+    assert "failed:" in err and "FAILED (lost_contact)" in err and "lost contact" in err
     import json
 
-    s = json.loads((tmp_path / "p" / "summary.json").read_text())
+    s = json.loads((tmp_path / "p" / "banana_scan" / "summary.json").read_text())
     assert s["trajectory"]["status"] == "lost_contact" and not s["trajectory"]["done"]
     # the same scan with strokes that fit on it succeeds
     rc = main(["peel", "--cloud", str(path), "--side-step", "0.005", "--walks", "64", "--out", str(tmp_path / "q")])

@@ -71,12 +71,16 @@ def test_field_command_on_a_file(tmp_path, capsys):
     save(f, shapes.banana(900))
     out = tmp_path / "field"
     assert main(["field", "--cloud", str(f), "--out", str(out)]) == 0
+    out = out / "banana"  # the run folder is named by the input file stem
     s = json.loads((out / "summary.json").read_text())
     assert s["field"]["keypoints"]["kind"] == "auto" and s["field"]["frames_min_det"] > 0.999
     z = np.load(out / "field.npz")
     assert z["frames"].shape == (900, 3, 3)
     assert (out / "index.html").is_file() and (out / "field.png").is_file()
-    assert main(["field", "--cloud", str(f), "--keypoints", "0,10", "--beta", "50", "--out", str(out)]) == 0
+    assert main(["field", "--cloud", str(f), "--keypoints", "0,10", "--beta", "50", "--out", str(out.parent)]) == 2
+    assert "already holds a run" in capsys.readouterr().err  # refused, the first run is untouched
+    assert main(["field", "--cloud", str(f), "--keypoints", "0,10", "--beta", "50", "--out", str(out.parent),
+                 "--overwrite"]) == 0
     assert json.loads((out / "summary.json").read_text())["field"]["beta"] == 50.0
 
 
@@ -86,12 +90,12 @@ def test_action_commands_on_a_file(tmp_path):
     bowl = tmp_path / "bowl.xyz"
     save(bowl, shapes.bowl(900))
     assert main(["peel", "--cloud", str(ban), "--n-peels", "2", "--out", str(tmp_path / "p"), "--walks", "64"]) == 0
-    s = json.loads((tmp_path / "p" / "summary.json").read_text())
+    s = json.loads((tmp_path / "p" / "banana" / "summary.json").read_text())
     assert s["primitive"] == "peel" and s["trajectory"]["done"]
     assert main(["slice", "--cloud", str(ban), "--n-slices", "2", "--out", str(tmp_path / "s"), "--walks", "64"]) == 0
     assert main(["surface-cover", "--cloud", str(bowl), "--max-loops", "3", "--out", str(tmp_path / "c"),
                  "--walks", "64"]) == 0
-    assert "cover_positions" in np.load(tmp_path / "c" / "field.npz").files
+    assert "cover_positions" in np.load(tmp_path / "c" / "bowl" / "field.npz").files
 
 
 def test_commands_report_bad_input(tmp_path, capsys):

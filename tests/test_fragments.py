@@ -34,6 +34,7 @@ def test_field_keeps_the_largest_piece_by_default(tmp_path, capsys):
     save(f, P)
     out = tmp_path / "o"
     assert main(["field", "--cloud", str(f), "--out", str(out)]) == 0
+    out = out / "frag"
     err = capsys.readouterr().err
     assert "dropped 2 disconnected piece(s) of 100 points (sizes [60, 40])" in err
     s = json.loads((out / "summary.json").read_text())
@@ -66,13 +67,13 @@ def test_user_keypoints_are_rows_of_the_file(tmp_path, capsys):
     out = tmp_path / "o"
     i, j = off + 5, off + 700
     assert main(["field", "--cloud", str(f), "--keypoints", f"{i},{j}", "--beta", "50", "--out", str(out)]) == 0
-    z = np.load(out / "field.npz")
+    z = np.load(out / "frag_nan" / "field.npz")
     np.testing.assert_array_equal(np.sort(z["keypoint_rows"]), [i, j])
     np.testing.assert_allclose(z["points"][z["keypoint_indices"]], P[z["keypoint_rows"]])
     # a dropped row and a row past the end are named
-    assert main(["field", "--cloud", str(f), "--keypoints", f"1,{j}", "--out", str(out)]) == 2
+    assert main(["field", "--cloud", str(f), "--keypoints", f"1,{j}", "--out", str(out), "--overwrite"]) == 2
     assert "row 1 of the file was dropped" in capsys.readouterr().err
-    assert main(["field", "--cloud", str(f), "--keypoints", f"{i},{len(P) + 4}", "--out", str(out)]) == 2
+    assert main(["field", "--cloud", str(f), "--keypoints", f"{i},{len(P) + 4}", "--out", str(out), "--overwrite"]) == 2
     assert "is not a point" in capsys.readouterr().err
 
 

@@ -219,6 +219,7 @@ def test_explore_arm_command(tmp_path):
     out = tmp_path / "run"
     rc = main(["explore-arm", str(tmp_path / "ring.npy"), "--dx", str(grid.dx), "--steps", "60", "--out", str(out)])
     assert rc == 0
+    out = out / "ring"
     import json
 
     summary = json.loads((out / "summary.json").read_text())

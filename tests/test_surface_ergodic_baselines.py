@@ -85,6 +85,7 @@ def test_cover_command_writes_self_contained_outputs(tmp_path):
     save(path, plate)
     out = tmp_path / "out"
     assert main(["cover", "--cloud", str(path), "--steps", "300", "--eigs", "50", "--out", str(out)]) == 0
+    out = out / "plate"
     s = json.loads((out / "summary.json").read_text())
     assert s["n_points"] == 900 and s["steps"] == 300 and s["target_source"] == "red channel"
     assert s["metric_final"] < s["metric_initial"]

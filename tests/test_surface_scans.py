@@ -231,7 +231,7 @@ def test_cover_command_on_a_virtual_scan(tmp_path, capsys):
     out = tmp_path / "run"
     rc = main(["cover", "--cloud", str(tmp_path / "scan.npy"), "--target", str(tmp_path / "q.npy"), "--steps", "2000",
                "--eigs", "100", "--out", str(out)])
-    s = json.loads((out / "summary.json").read_text())
+    s = json.loads((out / "scan" / "summary.json").read_text())
     assert rc == 0 and s["status"] == "ok" and s["stalled"] is False and s["stall_step"] == -1, s
     assert s["source"] == "residual" and s["target_reached"] >= 0.9 and s["guard_fraction"] < 0.2
     assert s["min_window_path"] >= 0.5 and s["metric_final"] <= 0.7 * s["metric_initial"]
@@ -247,10 +247,12 @@ def test_cover_command_reports_a_stall_and_exits_1(tmp_path, capsys):
     out = tmp_path / "run"
     rc = main(["cover", "--cloud", str(tmp_path / "scan.npy"), "--target", str(tmp_path / "q.npy"), "--steps", "50",
                "--eigs", "40", "--stall-window", "1", "--out", str(out)])
-    s = json.loads((out / "summary.json").read_text())
+    s = json.loads((out / "scan" / "summary.json").read_text())
     assert rc == 1 and s["status"] == "stalled" and s["stall_step"] == 1
     assert math.isclose(s["min_window_path"], 0.2, rel_tol=1e-6)
-    assert "STALLED" in capsys.readouterr().out
+    assert "failed: STALLED" in capsys.readouterr().err
+    run = json.loads((out / "scan" / "run.json").read_text())  # the failed run is kept, with its reason
+    assert run["status"] == "failed" and run["exit_code"] == 1 and "STALLED" in run["reason"]
 
 
 _KNOWN_SLOW = "narrow tube: slow windows (0.31-0.34 of full speed: the agent hovers on field maxima it digs out " \

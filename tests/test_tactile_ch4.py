@@ -176,6 +176,7 @@ def test_explore_command_on_a_user_cloud(tmp_path, capsys):
     assert "building the Laplacian basis" in err and "exploring" in err and "stopped by" in err
     import json
 
+    out = out / "cloud"
     s = json.loads((out / "summary.json").read_text())
     assert s["n_points"] == 256 and s["gp_kernel"] == "full" and s["t_stop"] == pytest.approx(30.0)
     est = np.load(out / "result.npz")["estimate"]
@@ -187,7 +188,7 @@ def test_explore_command_on_a_user_cloud(tmp_path, capsys):
     rc = main(["explore", "--cloud", str(tmp_path / "cloud.ply"), "--stiffness", "green", "--stiffness-range", "30,50",
                "--max-time", "10", "--eigs", "40", "--out", str(tmp_path / "run2")])
     assert rc == 0
-    np.testing.assert_allclose(np.load(tmp_path / "run2" / "result.npz")["truth"], stiff, atol=1e-2)
+    np.testing.assert_allclose(np.load(tmp_path / "run2" / "cloud" / "result.npz")["truth"], stiff, atol=1e-2)
     # mistakes are clear errors
     from heatfields.commands.explore import stiffness_from_cloud
 

@@ -115,7 +115,7 @@ def test_explore_arm_urdf_cloud_end_to_end_and_unreachable_exits_fast(tmp_path):
     rc = main(["explore-arm", "--urdf", str(bundled_urdf("panda")), "--cloud", str(cloud), "--steps", "40", "--dx", "0.02",
                "--out", str(out)])
     assert rc == 0
-    s = json.loads((out / "summary.json").read_text())
+    s = json.loads((out / "ball" / "summary.json").read_text())
     assert s["robot"] == "franka_panda" and s["command"] == "smooth"
     assert s["active_links"] == ["panda_link5", "panda_link6", "panda_link7"]
     assert s["motion"]["acceleration_exceed_fraction"] == 0.0 and s["motion"]["min_floor_clearance"] > 0
@@ -131,5 +131,5 @@ def test_explore_arm_on_a_real_scan(tmp_path, shared_data):
     out = tmp_path / "bunny"
     rc = main(["explore-arm", "--robot", "panda", "--cloud", str(shared_data / "bun270_X.ply"), "--steps", "30", "--out", str(out)])
     assert rc == 0
-    s = json.loads((out / "summary.json").read_text())
+    s = json.loads((out / "bun270_X" / "summary.json").read_text())
     assert s["motion"]["acceleration_exceed_fraction"] == 0.0

@@ -128,7 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
         register = getattr(mod, "register", None)
         if register is not None:
             register(sub)
-    from .commands._args import nonneg_int
+    from .commands import nonneg_int
 
     for name, p in _subparsers(parser).items():
         p.formatter_class = HelpFormatter
@@ -193,7 +193,7 @@ def _execute(args, argv: list[str], sub: argparse.ArgumentParser | None) -> int:
     import traceback
 
     from . import _progress
-    from .commands._runtime import Captured, RunFolder
+    from .commands import Captured, RunFolder
     from .errors import SolverError, TaskFailedError
 
     cmd = args.command
@@ -208,7 +208,7 @@ def _execute(args, argv: list[str], sub: argparse.ArgumentParser | None) -> int:
     html_mode = getattr(args, "plotly", None)
     try:
         with cap:
-            from .commands._runtime import check_output_file
+            from .commands import check_output_file
 
             for flag, attr in (("--json", "json"),):
                 if getattr(args, attr, None) is not None and getattr(args, "run_folder", None) is None:
@@ -267,7 +267,7 @@ def _execute(args, argv: list[str], sub: argparse.ArgumentParser | None) -> int:
     if folder is not None:
         wrote_some = folder.path is not None and folder.path.is_dir() and any(folder.path.iterdir())
         if code in (EXIT_OK, EXIT_FAILED) or (folder.mode == "resume" and wrote_some):
-            from .commands._runtime import manifest
+            from .commands import manifest
 
             data = manifest(command=cmd, argv=argv, args=args, status=status, exit_code=code, reason=reason,
                             started=started, warnings_=cap.records, out=folder.final)
