@@ -7,7 +7,7 @@
   writable), refuses an existing non-empty ``root/name`` unless ``overwrite``, removes the
   staging folders that dead processes left beside it (reported on stderr) and returns the
   folder the command writes into: a hidden staging folder
-  ``root/.heatfields-tmp-<name>-<pid>-<token>/<name>`` in ``atomic`` mode, ``root/name``
+  ``root/.heatfields-tmp-<name>-<pid>-<token>`` in ``atomic`` mode, ``root/name``
   itself in ``resume`` mode (sweeps and reproductions, which continue an unfinished folder);
 * ``commit(manifest)`` writes ``run.json`` into it and, in ``atomic`` mode, renames it into
   place (replacing an old run only when ``overwrite``), so ``root/name`` is always one whole
@@ -155,8 +155,10 @@ class RunFolder:
                 self.path = self.final
             else:
                 token = os.urandom(4).hex()
+                # a sibling of the final folder (same depth: relative links such as the shared
+                # plotly.min.js stay right after the rename)
                 self.staging = self.root / f"{STAGING_PREFIX}{self.name}-{os.getpid()}-{token}"
-                self.path = self.staging / self.name
+                self.path = self.staging
                 self.path.mkdir(parents=True)
         except OSError as exc:
             raise InputError(f"{self.flag} {self.root}: cannot create the run folder: "
@@ -187,7 +189,6 @@ class RunFolder:
             if old is not None and exc.errno != errno.EXDEV:
                 os.replace(old, self.final)
             raise
-        shutil.rmtree(self.staging, ignore_errors=True)
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
         self.staging = None
