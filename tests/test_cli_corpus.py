@@ -420,3 +420,40 @@ def test_sigkill_leftover_is_cleaned_by_the_next_run(tmp_path):
     _, err = q.communicate(timeout=300)
     assert q.returncode == 0 and "removed" in err and left.name in err, err
     assert not left.exists() and (out / "dimple" / "run.json").is_file()
+
+
+def test_library_names_are_translated_to_flags():
+    from heatfields.cli import _translate
+
+    p = SUBS["cover"]
+    assert _translate("stall_window must be >= 1, got 0", p) == "--stall-window must be >= 1, got 0"
+    assert _translate("metric_every must be >= 1", p) == "--metric-every must be >= 1"
+    assert _translate("an_unknown_name must be >= 1", p) == "an_unknown_name must be >= 1"
+    assert "--merge-duplicates" in _translate("3 points coincide. Pass on_duplicates='merge' to merge them", SUBS["field"])
+    assert "on_duplicates" not in _translate("x. Pass on_duplicates='merge' to merge them", p)
+
+
+def test_debug_environment_variable_shows_the_traceback(monkeypatch, tmp_path, capsys):
+    monkeypatch.setenv("HEATFIELDS_DEBUG", "1")
+    code, _, err = run(["field", "--cloud", tmp_path / "missing.ply", "--out", tmp_path / "o"], capsys)
+    assert code == 2 and "Traceback" in err and "no such file" in err
+
+
+def test_strip_rst_and_help_of_the_top_level(capsys):
+    from heatfields.cli import strip_rst
+
+    assert strip_rst("see :func:`heatfields.geometry.load` and ``--out``") == "see heatfields.geometry.load and '--out'"
+    assert strip_rst(":class:`~heatfields.fields.OrientationField`") == "heatfields.fields.OrientationField"
+    assert main(["--help"]) == 0
+    assert "Exit status: 0 success" in capsys.readouterr().out
+
+
+def test_sigterm_exits_143_and_leaves_no_partial_folder(tmp_path):
+    out = tmp_path / "o"
+    p = _cli("explore", "--points", "300", "--eigs", "30", "--max-time", "100000", "--rmse", "0", "--out", out)
+    assert _wait_for(lambda: any(out.glob(f"{STAGING_PREFIX}*")) or p.poll() is not None)
+    time.sleep(1.0)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 143 and "terminated" in err and "Traceback" not in err, err
+    assert not out.exists() or list(out.iterdir()) == []

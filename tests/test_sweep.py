@@ -342,6 +342,10 @@ def test_cli_exit_codes(tmp_path, capsys):
                                 f'metrics = ["mean"]\nretries = 0\n[grid]\nk = [0, 3]\n[fixed]\nscale = 1.0\n'
                                 f'count_dir = "{tmp_path / "count"}"\n')
     assert main(["sweep", str(spec_file), "--out", str(tmp_path / "o"), "--quiet"]) == 1  # k = 3 fails
+    import json
+
+    run = json.loads((tmp_path / "o" / "synthetic" / "run.json").read_text())  # the sweep folder's manifest
+    assert run["status"] == "failed" and run["exit_code"] == 1 and run["command"] == "sweep"
     assert main(["sweep", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "o")]) == 2
     assert main(["reproduce", "fig3.4", "--workers", "2", "--out", str(tmp_path / "o")]) == 2
     assert main(["sweep", str(spec_file), "--workers", "0", "--out", str(tmp_path / "o")]) == 2

@@ -11,7 +11,8 @@ The contract every command shares (docs/cli.md) lives here and in ``commands/_ru
 
 * exit status 0 success; 1 the task ran but failed (``TaskFailedError``, ``SolverError``, or a
   command returning 1); 2 bad usage or input (argparse errors and every other
-  ``HeatfieldsError``); 3 an unexpected exception (a bug); 130 interrupted (SIGINT);
+  ``HeatfieldsError``); 3 an unexpected exception (a bug); 130 interrupted (SIGINT), 143
+  terminated (SIGTERM), neither leaving a partial run folder;
 * every error is one line ``heatfields <command>: error: ...`` on stderr; ``--debug`` or
   ``HEATFIELDS_DEBUG=1`` adds the traceback;
 * ``--quiet`` silences progress and information on stderr (warnings and errors stay);
@@ -35,9 +36,14 @@ from pathlib import Path
 from ._version import __version__
 from .errors import HeatfieldsError
 
-__all__ = ["build_parser", "main", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_BUG", "EXIT_INTERRUPTED"]
+__all__ = ["build_parser", "main", "strip_rst", "HelpFormatter", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_BUG",
+           "EXIT_INTERRUPTED", "EXIT_TERMINATED"]
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_BUG, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_BUG, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 3, 130, 143
+
+
+class _Terminated(BaseException):
+    """SIGTERM arrived: unwind like Ctrl-C so that no partial run folder is left."""
 
 _RST = [
     (re.compile(r":[a-z]+:`~?([^`<]*?)(?:\s*<[^>]*>)?`"), r"\1"),  # :func:`name` -> name
@@ -185,6 +191,32 @@ def main(argv: list[str] | None = None) -> int:
     return _execute(args, argv, _subparsers(parser).get(args.command))
 
 
+def _on_sigterm():
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def handler(signum, frame):
+        raise _Terminated()
+
+    try:
+        return signal.signal(signal.SIGTERM, handler)
+    except (ValueError, OSError):  # pragma: no cover (no signals here)
+        return None
+
+
+def _restore_sigterm(prev) -> None:
+    import signal
+
+    if prev is not None:
+        try:
+            signal.signal(signal.SIGTERM, prev)
+        except (ValueError, OSError):  # pragma: no cover
+            pass
+
+
 def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
 
@@ -206,6 +238,7 @@ def _execute(args, argv: list[str], sub: argparse.ArgumentParser | None) -> int:
     code, status, reason = EXIT_OK, "ok", None
     cap = Captured()
     html_mode = getattr(args, "plotly", None)
+    prev_term = _on_sigterm()
     try:
         with cap:
             from .commands import check_output_file
@@ -239,6 +272,9 @@ def _execute(args, argv: list[str], sub: argparse.ArgumentParser | None) -> int:
         if debug:
             traceback.print_exc()
         print(f"{prog}: error: {_translate(reason, sub)}", file=sys.stderr)
+    except _Terminated:
+        code, status, reason = EXIT_TERMINATED, "interrupted", "terminated (SIGTERM)"
+        print(f"{prog}: terminated", file=sys.stderr)
     except KeyboardInterrupt:
         code, status, reason = EXIT_INTERRUPTED, "interrupted", "interrupted"
         if debug:
@@ -259,6 +295,7 @@ def _execute(args, argv: list[str], sub: argparse.ArgumentParser | None) -> int:
               + ("" if debug else "; run again with --debug or HEATFIELDS_DEBUG=1 for the traceback"),
               file=sys.stderr)
     finally:
+        _restore_sigterm(prev_term)
         _progress.set_enabled(None)
         if html_mode is not None:
             from .viz.html import set_plotly_default
