@@ -10,12 +10,15 @@ cheap; the few that compute use clouds of a few hundred points. A few run as rea
 from __future__ import annotations
 
 import argparse
+import atexit
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -26,12 +29,18 @@ from heatfields.cli import build_parser, main
 from heatfields.commands import _args
 from heatfields.commands._runtime import STAGING_PREFIX, RunFolder, safe_name
 
-# the required arguments that let each command's parser reach the flag under test (values are
-# never read: the cases fail while parsing or at the --out check, before any file is opened)
+# the required arguments that let each command's parser reach the flag under test: input files
+# must exist (they are checked when parsed) but are never read, since the cases fail while
+# parsing or at the --out check, before any file is opened
+_FILES = Path(tempfile.mkdtemp(prefix="heatfields-corpus-"))
+atexit.register(shutil.rmtree, _FILES, True)
+C, T = _FILES / "c.ply", _FILES / "t.csv"
+C.write_text("not read\n")
+T.write_text("not read\n")
 REQUIRED = {
-    "field": ["--cloud", "c.ply"], "peel": ["--cloud", "c.ply"], "slice": ["--cloud", "c.ply"],
-    "surface-cover": ["--cloud", "c.ply"], "teleop": ["--cloud", "c.ply", "--input", "t.csv"],
-    "cover": ["--cloud", "c.ply"], "explore": [], "explore-arm": [], "imitate": ["maze"],
+    "field": ["--cloud", C], "peel": ["--cloud", C], "slice": ["--cloud", C],
+    "surface-cover": ["--cloud", C], "teleop": ["--cloud", C, "--input", T],
+    "cover": ["--cloud", C], "explore": [], "explore-arm": [], "imitate": ["maze"],
     "reproduce": ["fig3.3"], "sweep": ["fig3.3"], "bench": ["core"], "demo": [], "info": [],
 }
 PARSER = build_parser()
@@ -110,7 +119,7 @@ def test_bad_out_is_refused_before_any_computation(cmd, kind, tmp_path, capsys):
     f.write_text("x")
     out = {"existing file": f, "under a file": f / "sub", "run folder is a file": tmp_path}[kind]
     if kind == "run folder is a file":  # a file where the run folder would go
-        name = SUBS[cmd].get_default("run_folder")(build_parser().parse_args([cmd, *REQUIRED[cmd]]))
+        name = SUBS[cmd].get_default("run_folder")(build_parser().parse_args([cmd, *map(str, REQUIRED[cmd])]))
         (tmp_path / name).write_text("x")
     t0 = time.perf_counter()
     code, _, err = run([cmd, *REQUIRED[cmd], "--out", out], capsys)
@@ -140,13 +149,25 @@ CASES = [
     # (argv, exit status, fragment of stderr)
     (["nosuch"], 2, "invalid choice"),
     (["field"], 2, "--cloud"),
-    (["field", "--cloud", "c.ply", "--nosuch"], 2, "unrecognized arguments: --nosuch"),
-    (["peel", "--cloud", "c.ply", "--step", "0"], 2, "--step: expected a finite number > 0, got 0"),
-    (["peel", "--cloud", "c.ply", "--start", "0.2"], 2, "--start was renamed to --start-progress"),
-    (["slice", "--cloud", "c.ply", "--start", "0.2"], 2, "--start was renamed to --start-progress"),
-    (["surface-cover", "--cloud", "c.ply", "--start", "0.2"], 2, "--start was renamed to --start-progress"),
-    (["teleop", "--cloud", "c.ply", "--input", "t.csv", "--start", "0,0,0"], 2, "renamed to --start-position"),
-    (["peel", "--cloud", "c.ply", "--start-progress", "2"], 2, "--start-progress: expected"),
+    (["field", "--cloud", "missing.ply"], 2, "--cloud: missing.ply: no such file"),
+    (["field", "--cloud", _FILES], 2, "is a folder, not a file"),
+    (["field", "--cloud", "/dev/null"], 2, "not a regular file"),
+    (["cover", "--cloud", C, "--target", "missing.npy"], 2, "--target: missing.npy: no such file"),
+    (["teleop", "--cloud", C, "--input", "missing.csv"], 2, "--input: missing.csv: no such file"),
+    (["explore", "--cloud", "missing.ply"], 2, "--cloud: missing.ply: no such file"),
+    (["explore-arm", "missing.npy", "--dx", "0.1"], 2, "target: missing.npy: no such file"),
+    (["explore-arm", "--urdf", "missing.urdf", "--cloud", C], 2, "--urdf: missing.urdf: no such file"),
+    (["explore-arm", "--urdf", C, "--robot", "panda", "--cloud", C], 2, "either --urdf FILE or --robot NAME"),
+    (["bench", "nosuch"], 2, "unknown bench suite 'nosuch'"),
+    (["bench", "core", "--json", _FILES], 2, "--json"),
+    (["sweep", "missing.toml"], 2, "missing.toml"),
+    (["field", "--cloud", C, "--nosuch"], 2, "unrecognized arguments: --nosuch"),
+    (["peel", "--cloud", C, "--step", "0"], 2, "--step: expected a finite number > 0, got 0"),
+    (["peel", "--cloud", C, "--start", "0.2"], 2, "--start was renamed to --start-progress"),
+    (["slice", "--cloud", C, "--start", "0.2"], 2, "--start was renamed to --start-progress"),
+    (["surface-cover", "--cloud", C, "--start", "0.2"], 2, "--start was renamed to --start-progress"),
+    (["teleop", "--cloud", C, "--input", T, "--start", "0,0,0"], 2, "renamed to --start-position"),
+    (["peel", "--cloud", C, "--start-progress", "2"], 2, "--start-progress: expected"),
     (["explore-arm", "--steps", "0"], 2, "--steps: expected an integer >= 1, got 0"),
     (["explore-arm", "--speed", "1.5"], 2, "--speed"),
     (["explore-arm", "--place", "0", "0"], 2, "--place"),
@@ -155,18 +176,18 @@ CASES = [
     (["imitate", "maze", "--shift", "5", "5"], 2, "--shift 5 moves a gap centre"),
     (["imitate", "maze", "--demos", "10000"], 2, "--demos: expected an integer in [1, 200]"),
     (["imitate", "nosuch"], 2, "invalid choice"),
-    (["cover", "--cloud", "c.ply", "--eigs", "1"], 2, "--eigs: expected an integer >= 2"),
+    (["cover", "--cloud", C, "--eigs", "1"], 2, "--eigs: expected an integer >= 2"),
     (["sweep", "fig3.3", "--workers", "0"], 2, "--workers: expected an integer >= 1"),
     (["reproduce", "fig3.3", "--retries", "-1"], 2, "--retries: expected an integer >= 0"),
     (["reproduce", "no-such-experiment"], 2, "unknown experiment 'no-such-experiment'"),
     (["demo", "--seed", "-1"], 2, "--seed: expected an integer >= 0"),
     (["demo", "--seed", "99999999999999999999999"], 2, "--seed: expected an integer >= 0 (at most"),
-    (["field", "--cloud", "c.ply", "--beta", "1e-400"], 2, "--beta: expected a finite number > 0"),
-    (["field", "--cloud", "c.ply", "--plotly", "web"], 2, "--plotly: invalid choice"),
+    (["field", "--cloud", C, "--beta", "1e-400"], 2, "--beta: expected a finite number > 0"),
+    (["field", "--cloud", C, "--plotly", "web"], 2, "--plotly: invalid choice"),
 ]
 
 
-@pytest.mark.parametrize("argv, status, frag", CASES, ids=[" ".join(c[0]) for c in CASES])
+@pytest.mark.parametrize("argv, status, frag", CASES, ids=[" ".join(map(str, c[0])) for c in CASES])
 def test_listed_command_lines(argv, status, frag, tmp_path, capsys):
     code, _, err = run([*argv, "--out", tmp_path / "o"] if argv[0] in WRITERS and len(argv) > 1 else argv, capsys)
     assert code == status and frag in err, err
@@ -182,8 +203,8 @@ def test_no_command_prints_help_and_version_works(capsys):
 
 
 def test_cover_keeps_start_as_the_point_index_it_was():
-    a = build_parser().parse_args(["cover", "--cloud", "c.ply", "--start", "5"])
-    b = build_parser().parse_args(["cover", "--cloud", "c.ply", "--start-point", "5"])
+    a = build_parser().parse_args(["cover", "--cloud", str(C), "--start", "5"])
+    b = build_parser().parse_args(["cover", "--cloud", str(C), "--start-point", "5"])
     assert a.start == b.start == 5
 
 
@@ -226,9 +247,10 @@ def test_python_argument_names_become_flags(files, tmp_path, capsys):
     assert code == 0, err
 
 
-def test_missing_cloud_is_one_line(tmp_path, capsys):
-    code, _, err = run(["field", "--cloud", tmp_path / "missing.ply", "--out", tmp_path / "o", "-q"], capsys)
-    assert code == 2 and "no such file" in err and len(_error_lines(err)) == 1
+def test_unreadable_cloud_is_one_line(tmp_path, capsys):
+    (tmp_path / "bad.ply").write_text("not a ply file\n")
+    code, _, err = run(["field", "--cloud", tmp_path / "bad.ply", "--out", tmp_path / "o", "-q"], capsys)
+    assert code == 2 and "bad.ply" in err and len(_error_lines(err)) == 1, err
     assert not (tmp_path / "o").exists()  # the --out folders made for the run are removed again
 
 
@@ -314,8 +336,9 @@ def test_leftovers_of_a_killed_run_are_removed(tmp_path, capsys):
     (stale / "half").mkdir(parents=True)
     alive = tmp_path / f"{STAGING_PREFIX}banana-{os.getpid()}-0000beef"  # a live process's: kept
     alive.mkdir()
+    (tmp_path / "banana.ply").write_text("not a ply file\n")  # fails after the run folder is prepared
     code, _, err = run(["field", "--cloud", tmp_path / "banana.ply", "--out", tmp_path, "-q"], capsys)
-    assert code == 2 and "no such file" in err
+    assert code == 2 and "banana.ply" in err
     assert "removed" in err and stale.name in err and not stale.exists()
     assert alive.exists()
 
@@ -435,8 +458,9 @@ def test_library_names_are_translated_to_flags():
 
 def test_debug_environment_variable_shows_the_traceback(monkeypatch, tmp_path, capsys):
     monkeypatch.setenv("HEATFIELDS_DEBUG", "1")
-    code, _, err = run(["field", "--cloud", tmp_path / "missing.ply", "--out", tmp_path / "o"], capsys)
-    assert code == 2 and "Traceback" in err and "no such file" in err
+    (tmp_path / "bad.ply").write_text("not a ply file\n")
+    code, _, err = run(["field", "--cloud", tmp_path / "bad.ply", "--out", tmp_path / "o"], capsys)
+    assert code == 2 and "Traceback" in err and "FileFormatError" in err
 
 
 def test_strip_rst_and_help_of_the_top_level(capsys):

@@ -32,6 +32,7 @@ import re
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from ._version import __version__
 from .errors import HeatfieldsError
@@ -170,6 +171,12 @@ def _translate(msg: str, p: argparse.ArgumentParser | None) -> str:
     else:
         msg = re.sub(r"[Pp]ass on_duplicates='merge' to merge them", "merge or remove them in the file", msg)
 
+    def pass_kw(m):
+        flag = "--" + m.group(1).replace("_", "-")
+        return f" (or pass {flag} ...)" if flag in flags.values() else ""
+
+    msg = re.sub(r"\s*\(or pass (\w+)=\.\.\.\)", pass_kw, msg)
+
     def repl(m):
         name = m.group(1)
         return flags.get(name, name)
@@ -191,30 +198,65 @@ def main(argv: list[str] | None = None) -> int:
     return _execute(args, argv, _subparsers(parser).get(args.command))
 
 
-def _on_sigterm():
-    import signal
-    import threading
+class _Signals:
+    """SIGINT and SIGTERM during a command: the first raises ``KeyboardInterrupt`` /
+    ``_Terminated`` so the command unwinds and its staging folder is removed. Python can swallow
+    such an exception (raised inside a ``__del__`` or a callback, it is only printed), so a
+    watchdog then removes the staging folder itself and exits after ``GRACE_S`` seconds; a
+    second signal does the same at once."""
 
-    if threading.current_thread() is not threading.main_thread():
-        return None
+    GRACE_S = 10.0
 
-    def handler(signum, frame):
-        raise _Terminated()
+    def __init__(self, prog: str):
+        self.prog = prog
+        self.folder: Any = None
+        self.prev: dict = {}
+        self.timer = None
+        self.hits = 0
 
-    try:
-        return signal.signal(signal.SIGTERM, handler)
-    except (ValueError, OSError):  # pragma: no cover (no signals here)
-        return None
+    def __enter__(self):
+        import signal
+        import threading
 
+        if threading.current_thread() is not threading.main_thread():
+            return self
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self.prev[sig] = signal.signal(sig, self._handler)
+            except (ValueError, OSError):  # pragma: no cover (no signals here)
+                pass
+        return self
 
-def _restore_sigterm(prev) -> None:
-    import signal
+    def _hard_exit(self, code: int) -> None:
+        if self.folder is not None:
+            self.folder.discard()
+        print(f"{self.prog}: {'interrupted' if code == EXIT_INTERRUPTED else 'terminated'}", file=sys.stderr,
+              flush=True)
+        os._exit(code)
 
-    if prev is not None:
-        try:
-            signal.signal(signal.SIGTERM, prev)
-        except (ValueError, OSError):  # pragma: no cover
-            pass
+    def _handler(self, signum, frame):
+        import signal
+        import threading
+
+        code = EXIT_INTERRUPTED if signum == signal.SIGINT else EXIT_TERMINATED
+        self.hits += 1
+        if self.hits > 1:
+            self._hard_exit(code)
+        self.timer = threading.Timer(self.GRACE_S, self._hard_exit, args=(code,))
+        self.timer.daemon = True
+        self.timer.start()
+        raise KeyboardInterrupt if signum == signal.SIGINT else _Terminated()
+
+    def __exit__(self, *exc) -> None:
+        import signal
+
+        if self.timer is not None:
+            self.timer.cancel()
+        for sig, prev in self.prev.items():
+            try:
+                signal.signal(sig, prev)
+            except (ValueError, OSError):  # pragma: no cover
+                pass
 
 
 def _one_line(exc: BaseException) -> str:
@@ -222,6 +264,11 @@ def _one_line(exc: BaseException) -> str:
 
 
 def _execute(args, argv: list[str], sub: argparse.ArgumentParser | None) -> int:
+    with _Signals(f"heatfields {args.command}") as signals:
+        return _execute_in(args, argv, sub, signals)
+
+
+def _execute_in(args, argv: list[str], sub: argparse.ArgumentParser | None, signals: _Signals) -> int:
     import traceback
 
     from . import _progress
@@ -238,7 +285,6 @@ def _execute(args, argv: list[str], sub: argparse.ArgumentParser | None) -> int:
     code, status, reason = EXIT_OK, "ok", None
     cap = Captured()
     html_mode = getattr(args, "plotly", None)
-    prev_term = _on_sigterm()
     try:
         with cap:
             from .commands import check_output_file
@@ -253,6 +299,7 @@ def _execute(args, argv: list[str], sub: argparse.ArgumentParser | None) -> int:
                     args.out = Path("heatfields-out") / cmd
                 folder = RunFolder(args.out, run_name, overwrite=bool(getattr(args, "overwrite", False)),
                                    mode=getattr(args, "run_folder_mode", "atomic"))
+                signals.folder = folder
                 path = folder.prepare()
                 args.out = folder.root if getattr(args, "run_folder_parent", False) else path
             if html_mode is not None:
@@ -295,7 +342,6 @@ def _execute(args, argv: list[str], sub: argparse.ArgumentParser | None) -> int:
               + ("" if debug else "; run again with --debug or HEATFIELDS_DEBUG=1 for the traceback"),
               file=sys.stderr)
     finally:
-        _restore_sigterm(prev_term)
         _progress.set_enabled(None)
         if html_mode is not None:
             from .viz.html import set_plotly_default

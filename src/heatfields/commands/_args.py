@@ -19,7 +19,7 @@ import argparse
 import math
 from collections.abc import Callable
 
-__all__ = ["Renamed", "INT64_MAX", "int_range", "nonneg_int", "pos_int", "float_range", "pos_float", "nonneg_float",
+__all__ = ["Renamed", "input_file", "INT64_MAX", "int_range", "nonneg_int", "pos_int", "float_range", "pos_float", "nonneg_float",
            "finite_float", "probability", "triplet", "parse_int", "parse_float"]
 
 INT64_MAX = 2**63 - 1
@@ -141,3 +141,30 @@ class Renamed(argparse.Action):
     def __call__(self, parser, namespace, values, option_string=None):
         why = f" ({self.why})" if self.why else ""
         parser.error(f"{option_string} was renamed to {self.new}{why}; use {self.new}")
+
+
+def input_file(text: str):
+    """An existing regular file (a ``Path``): a missing path, a folder, a FIFO or a device is
+    refused when the command line is parsed, before any computation."""
+    import os
+    import stat
+    from pathlib import Path
+
+    p = Path(text)
+    try:
+        st = os.stat(p)
+    except FileNotFoundError:
+        raise argparse.ArgumentTypeError(f"{text}: no such file") from None
+    except OSError as exc:
+        raise argparse.ArgumentTypeError(f"{text}: cannot be read ({exc.strerror or exc})") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise argparse.ArgumentTypeError(f"{text}: is a folder, not a file")
+    if not stat.S_ISREG(st.st_mode):
+        kind = "a FIFO (named pipe)" if stat.S_ISFIFO(st.st_mode) else "a device or socket"
+        raise argparse.ArgumentTypeError(f"{text}: is {kind}, not a regular file")
+    if not os.access(p, os.R_OK):
+        raise argparse.ArgumentTypeError(f"{text}: is not readable")
+    return p
+
+
+input_file.__name__ = "file"

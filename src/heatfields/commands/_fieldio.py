@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ._args import nonneg_int, pos_float
+from ._args import input_file, nonneg_int, pos_float
 from ._runtime import stem_of
 
 
 def add_field_arguments(p: argparse.ArgumentParser, *, default_keypoints: str = "auto",
                         default_beta: float = 1000.0) -> None:
-    p.add_argument("--cloud", type=Path, required=True,
+    p.add_argument("--cloud", type=input_file, required=True,
                    help="point cloud or mesh file (.ply .obj .pcd .xyz .npy .npz), metres")
     p.add_argument("--keypoints", default=default_keypoints,
                    help=f"'i,j' (start and goal point indices), 'auto' (two ends, App. B.1.1) or 'boundary' "

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._args import int_range, nonneg_int, pos_float, pos_int
+from ._args import input_file, int_range, nonneg_int, pos_float, pos_int
 from ._runtime import stem_of
 
 __all__ = ["register", "run_cover", "target_reached", "reach_radius"]
@@ -37,8 +37,8 @@ __all__ = ["register", "run_cover", "target_reached", "reach_radius"]
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("cover", help="tactile ergodic coverage (PC-HEDAC) of a point-cloud file -> HTML, PNG, JSON",
                        description=__doc__.split("\n\n")[0])
-    p.add_argument("--cloud", type=Path, required=True, help="point-cloud file (red channel = target)")
-    p.add_argument("--target", type=Path, default=None, help="optional .npy target, one value >= 0 per point")
+    p.add_argument("--cloud", type=input_file, required=True, help="point-cloud file (red channel = target)")
+    p.add_argument("--target", type=input_file, default=None, help="optional .npy target, one value >= 0 per point")
     p.add_argument("--steps", type=pos_int, default=2000, help="control steps (default 2000)")
     p.add_argument("--out", type=Path, default=Path("heatfields-out/cover"),
                    help="parent folder of the run folder, which is named by the --cloud file stem")

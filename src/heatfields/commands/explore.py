@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._args import int_range, nonneg_float, nonneg_int, pos_float, pos_int, probability
+from ._args import input_file, int_range, nonneg_float, nonneg_int, pos_float, pos_int, probability
 from ._runtime import safe_name
 
 __all__ = ["register", "run_explore"]
@@ -38,7 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("explore", help="simulated tactile exploration of a stiffness phantom (GP + ergodic control)",
                        description=__doc__.split("\n\n")[0])
     p.add_argument("--phantom", choices=["hemisphere", "dimple"], default="dimple", help="phantom (default dimple)")
-    p.add_argument("--cloud", type=Path, default=None, help="explore this point-cloud file instead of a phantom")
+    p.add_argument("--cloud", type=input_file, default=None, help="explore this point-cloud file instead of a phantom")
     p.add_argument("--stiffness", default=None,
                    help="with --cloud: a .npy of N stiffness values [kPa], or a colour channel red|green|blue")
     p.add_argument("--stiffness-range", default=None,

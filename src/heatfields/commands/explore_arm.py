@@ -24,18 +24,18 @@ import argparse
 import time
 from pathlib import Path
 
-from ._args import finite_float, float_range, nonneg_float, nonneg_int, pos_float, pos_int
+from ._args import finite_float, float_range, input_file, nonneg_float, nonneg_int, pos_float, pos_int
 from ._runtime import stem_of
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("explore-arm",
                        help="whole-body ergodic exploration of a target grid (.npy) with a planar arm or a Franka")
-    p.add_argument("target", type=Path, nargs="?", default=None,
+    p.add_argument("target", type=input_file, nargs="?", default=None,
                    help=".npy file with a non-negative 2D (planar arm) or 3D (Franka) target (or give --cloud)")
-    p.add_argument("--cloud", type=Path, default=None,
+    p.add_argument("--cloud", type=input_file, default=None,
                    help="point cloud / mesh file (.ply, .obj, .xyz, .pcd, .npy) as the 3D target")
-    p.add_argument("--urdf", type=Path, default=None, help="robot URDF file (serial chain, primitive collision shapes)")
+    p.add_argument("--urdf", type=input_file, default=None, help="robot URDF file (serial chain, primitive collision shapes)")
     p.add_argument("--robot", choices=("panda", "ur5"), default=None,
                    help="a shipped URDF robot (default with --cloud: panda)")
     p.add_argument("--place", type=finite_float, nargs=3, default=(0.5, 0.0, 0.3),

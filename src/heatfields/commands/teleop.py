@@ -7,9 +7,8 @@ tool path and a summary. Needs no input device."""
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-from ._args import Renamed, pos_float
+from ._args import Renamed, input_file, pos_float
 from ._fieldio import add_field_arguments, build_field, load_cloud, out_dir, parse_vector
 
 
@@ -17,7 +16,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("teleop", description=__doc__,
                        help="replay a recorded twist file through the local frames -> teleop.npz, summary.json")
     add_field_arguments(p)
-    p.add_argument("--input", type=Path, required=True, help="recorded twists (.csv or .json)")
+    p.add_argument("--input", type=input_file, required=True, help="recorded twists (.csv or .json)")
     p.add_argument("--start-position", default=None,
                    help="tool start 'x,y,z' [m] (default 3 cm above progress 0.3)")
     p.add_argument("--start", action=Renamed, new="--start-position",
