@@ -265,6 +265,9 @@ def test_run_folder_manifest_refusal_overwrite_and_shared_plotly(files, tmp_path
     m = json.loads((run_dir / "run.json").read_text())
     assert m["status"] == "ok" and m["exit_code"] == 0 and m["seed"] == 3 and m["command"] == "field"
     assert m["argv"][:2] == ["heatfields", "field"] and m["versions"]["numpy"] == np.__version__
+    stages = [st["stage"] for st in m["timings"]["stages"]]
+    assert stages[:3] == ["loading", "orientation field", "writing outputs"]
+    assert all(st["seconds"] >= 0 for st in m["timings"]["stages"]) and m["timings"]["wall_s"] > 0
     import hashlib
 
     (inp,) = [i for i in m["inputs"] if i["flag"] == "cloud"]
@@ -431,7 +434,7 @@ def test_sigint_in_demo_exits_130_without_traceback(tmp_path):
     assert p.returncode == 130 and "interrupted" in err and "Traceback" not in err, err
 
 
-def test_sigkill_leftover_is_cleaned_by_the_next_run(tmp_path):
+def test_sigkill_leftover_is_cleaned_by_the_next_run(tmp_path, capsys):
     out = tmp_path / "o"
     p = _cli("explore", "--points", "300", "--eigs", "30", "--max-time", "100000", "--rmse", "0", "--out", out)
     assert _wait_for(lambda: any(out.glob(f"{STAGING_PREFIX}*")))
@@ -439,10 +442,12 @@ def test_sigkill_leftover_is_cleaned_by_the_next_run(tmp_path):
     p.wait()
     (left,) = list(out.glob(f"{STAGING_PREFIX}*"))
     assert not (out / "dimple").exists()  # a killed run is never mistaken for a finished one
-    q = _cli("explore", "--points", "300", "--eigs", "30", "--max-time", "1", "--out", out, "-q")
-    _, err = q.communicate(timeout=300)
-    assert q.returncode == 0 and "removed" in err and left.name in err, err
-    assert not left.exists() and (out / "dimple" / "run.json").is_file()
+    # the next run into the same place (here one that then fails on its input, which is quick)
+    (tmp_path / "dimple.ply").write_text("not a ply file\n")
+    code = main(["explore", "--cloud", str(tmp_path / "dimple.ply"), "--stiffness", "red", "--out", str(out), "-q"])
+    err = capsys.readouterr().err
+    assert code == 2 and "removed" in err and left.name in err, err
+    assert not left.exists() and not (out / "dimple").exists()
 
 
 def test_library_names_are_translated_to_flags():
@@ -481,3 +486,11 @@ def test_sigterm_exits_143_and_leaves_no_partial_folder(tmp_path):
     _, err = p.communicate(timeout=120)
     assert p.returncode == 143 and "terminated" in err and "Traceback" not in err, err
     assert not out.exists() or list(out.iterdir()) == []
+
+
+def test_unwritable_out_is_refused(monkeypatch, tmp_path, capsys):
+    import heatfields.commands._runtime as rt
+
+    monkeypatch.setattr(rt.os, "access", lambda path, mode: False)  # as a user without write permission sees it
+    code, _, err = run(["imitate", "maze", "--out", tmp_path / "o"], capsys)
+    assert code == 2 and "--out" in err and "is not writable" in err

@@ -20,6 +20,9 @@ batch run still shows where the time went. ``note(msg)`` prints one timestamped 
 (when reporting is on) a timestamped ``desc i/total`` line at most every ``LINE_EVERY_S``
 seconds (5 s), so a piped run is never silent for minutes; unchanged when reporting is off.
 
+``stage_log()`` lists the stages finished since ``reset_clock()`` with their durations (the
+CLI records them in ``run.json``).
+
 Switches: ``set_enabled(True | False | None)`` (the CLI calls it; ``None`` restores the
 default), ``is_enabled()`` reads it. ``CI`` or ``HEATFIELDS_NO_PROGRESS`` turn bars (not lines)
 off; ``HEATFIELDS_QUIET=1`` turns everything off.
@@ -36,13 +39,14 @@ from typing import Any, TypeVar
 
 T = TypeVar("T")
 
-__all__ = ["progress", "progress_enabled", "stage", "note", "set_enabled", "is_enabled", "reset_clock", "elapsed",
+__all__ = ["progress", "progress_enabled", "stage", "stage_log", "note", "set_enabled", "is_enabled", "reset_clock",
+           "elapsed",
            "SLOW_S", "LINE_EVERY_S"]
 
 SLOW_S = 1.0  # a stage at least this long also prints its 'done in' line
 LINE_EVERY_S = 5.0  # the non-terminal progress line interval
 
-_state: dict[str, Any] = {"enabled": None, "t0": time.perf_counter(), "depth": 0}
+_state: dict[str, Any] = {"enabled": None, "t0": time.perf_counter(), "depth": 0, "log": []}
 
 
 def set_enabled(flag: bool | None) -> None:
@@ -61,8 +65,16 @@ def is_enabled() -> bool:
 
 
 def reset_clock() -> None:
-    """Start the clock of the ``[  t s]`` stamps now (the CLI calls it when a command starts)."""
+    """Start the clock of the ``[  t s]`` stamps now and clear the stage log (the CLI calls it
+    when a command starts)."""
     _state["t0"] = time.perf_counter()
+    _state["log"] = []
+
+
+def stage_log() -> list[dict[str, Any]]:
+    """The stages finished since ``reset_clock()``, in order: ``{"stage", "seconds", "depth",
+    **info}`` (recorded whether or not lines are printed; the CLI puts them in run.json)."""
+    return list(_state["log"])
 
 
 def elapsed() -> float:
@@ -100,6 +112,10 @@ def stage(name: str, **info: Any) -> Iterator[None]:
     finally:
         _state["depth"] -= 1
     dt = time.perf_counter() - t
+    if len(_state["log"]) < 10_000:
+        _state["log"].append({"stage": name, "seconds": round(dt, 6), "depth": _state["depth"],
+                              **{k: (v if isinstance(v, (int, float, str, bool)) or v is None else str(v))
+                                 for k, v in info.items()}})
     if on and dt >= SLOW_S:
         _line(f"{name} done in {dt:.1f} s")
 

@@ -256,7 +256,7 @@ def manifest(*, command: str, argv: list[str], args, status: str, exit_code: int
         scipy_v = scipy.__version__
     except ImportError:  # pragma: no cover
         scipy_v = None
-    from .._progress import elapsed
+    from .._progress import elapsed, stage_log
 
     opts = {k: (str(v) if isinstance(v, Path) else v) for k, v in sorted(vars(args).items())
             if k not in ("func", "run_folder", "run_folder_parent", "out") and not k.startswith("_")
@@ -272,7 +272,7 @@ def manifest(*, command: str, argv: list[str], args, status: str, exit_code: int
         "out": None if out is None else str(out),
         "inputs": input_files(args),
         "warnings": warnings_,
-        "timings": {"wall_s": time.time() - started, "since_clock_s": elapsed()},
+        "timings": {"wall_s": time.time() - started, "since_clock_s": elapsed(), "stages": stage_log()},
         "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(started)),
         "versions": {"heatfields": __version__, "python": platform.python_version(), "numpy": np.__version__,
                      "scipy": scipy_v, "platform": platform.platform()},
