@@ -328,8 +328,7 @@ def _execute_in(args, argv: list[str], sub: argparse.ArgumentParser | None, sign
             traceback.print_exc()
         print(f"{prog}: interrupted (no output folder was left)" if folder is not None and folder.mode == "atomic"
               else f"{prog}: interrupted", file=sys.stderr)
-    except BrokenPipeError:  # stdout closed early (e.g. piped into head): not an error of ours
-        code, status, reason = EXIT_OK if status == "ok" else code, status, reason
+    except BrokenPipeError:  # stdout closed early (piped into head); commands print their summary last
         try:
             sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (the interpreter closes it at exit)
         except OSError:
@@ -364,7 +363,10 @@ def _execute_in(args, argv: list[str], sub: argparse.ArgumentParser | None, sign
             files = sorted(p.name for p in final.iterdir()) if final.is_dir() else []
             if folder.mode == "atomic":
                 shown = ", ".join(files[:12]) + (f", ... ({len(files)} files)" if len(files) > 12 else "")
-                print(f"wrote {final}/ ({shown})")
+                try:
+                    print(f"wrote {final}/ ({shown})", flush=True)
+                except BrokenPipeError:  # stdout closed early (piped into head): the run is complete
+                    sys.stdout = open(os.devnull, "w")  # noqa: SIM115
             if code == EXIT_FAILED:
                 print(f"{prog}: the failed run is recorded in {final}/run.json", file=sys.stderr)
         else:
