@@ -494,3 +494,20 @@ def test_unwritable_out_is_refused(monkeypatch, tmp_path, capsys):
     monkeypatch.setattr(rt.os, "access", lambda path, mode: False)  # as a user without write permission sees it
     code, _, err = run(["imitate", "maze", "--out", tmp_path / "o"], capsys)
     assert code == 2 and "--out" in err and "is not writable" in err
+
+
+def test_clamped_eigenpairs_are_a_warning_in_stderr_and_run_json(files, tmp_path, capsys):
+    """'cover --eigs 100000' used to be clamped without a word."""
+    from heatfields.geometry import shapes
+
+    P = shapes.bowl(80, rng=0).points
+    np.save(tmp_path / "bowl.npy", P)
+    np.save(tmp_path / "q.npy", (P[:, 0] > 0).astype(float))
+    code, _, err = run(["cover", "--cloud", tmp_path / "bowl.npy", "--target", tmp_path / "q.npy", "--steps", "3",
+                        "--eigs", "100000", "--plotly", "cdn", "--out", tmp_path / "o", "-q"], capsys)
+    assert code == 0, err
+    (line,) = [ln for ln in err.splitlines() if "--eigs 100000" in ln]
+    assert line.startswith("warning: ") and line.endswith("[ClampedParameterWarning]") and "used 78" in line
+    m = json.loads((tmp_path / "o" / "bowl" / "run.json").read_text())
+    assert any(w["category"] == "ClampedParameterWarning" for w in m["warnings"])
+    assert json.loads((tmp_path / "o" / "bowl" / "summary.json").read_text())["n_eigs"] == 78
