@@ -205,7 +205,7 @@ class _Signals:
     watchdog then removes the staging folder itself and exits after ``GRACE_S`` seconds; a
     second signal does the same at once."""
 
-    GRACE_S = 10.0
+    GRACE_S = 30.0
 
     def __init__(self, prog: str):
         self.prog = prog
