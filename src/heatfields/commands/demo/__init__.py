@@ -49,13 +49,16 @@ def register(sub: argparse._SubParsersAction) -> None:
              "built-in objects -> heatfields-out/demo/",
         description=__doc__.split("\n\n")[0],
     )
-    p.add_argument("--out", type=Path, default=Path("heatfields-out/demo"), help="output folder")
+    p.add_argument("--out", type=Path, default=Path("heatfields-out"),
+                   help="parent folder; the run folder is OUT/demo/ (replaced by each demo run, built-in data only)")
     p.add_argument("--seed", type=int, default=0, help="random seed (noise, walks, start configurations)")
     p.add_argument("--points", type=int, default=3000, help="points per object of the fields section (default 3000)")
     p.add_argument("--quick", action="store_true", help="small clouds, grids and runs (a few seconds; for tests)")
     p.add_argument("--only", action="append", default=None, metavar="SECTION",
                    help=f"run only these sections: {', '.join(SECTIONS)} (comma list or repeated; default all)")
-    p.set_defaults(func=_run)
+    # the run-folder contract of docs/cli.md: OUT/demo/ written in a staging sibling and renamed
+    # when complete; the demo always replaces its own folder (its inputs are built in)
+    p.set_defaults(func=_run, run_folder=lambda a: "demo", overwrite=True)
 
 
 def parse_sections(only) -> list[str]:
@@ -82,7 +85,7 @@ def _run(args) -> int:
                            if c["required"] and not c["passed"])
         print(f"{key}: {s['status']} in {s['wall_time_s']:.1f} s (CPU {s['cpu_time_s']:.1f} s)"
               + (f" -- FAILED: {failed}" if failed else ""))
-    print(f"wrote {args.out}/index.html, summary.json and {len(summary['figures'])} figures "
+    print(f"index.html, summary.json and {len(summary['figures'])} figures "
           f"in {summary['wall_time_s']:.1f} s; exit status {summary['exit_status']}")
     return int(summary["exit_status"])
 

@@ -62,10 +62,10 @@ class SectionResult:
 
 
 class Progress:
-    """Timestamped progress lines on stderr (silent with ``quiet``).
+    """Timestamped progress lines on stderr (silent with ``quiet``; the CLI's ``--quiet``).
 
-    A stand-in for the ``heatfields._progress.stage`` helper of the CLI work: plain
-    ``print(..., file=sys.stderr)``.
+    Library calls (``run_demo(..., quiet=False)``) print directly; the CLI's stage lines of
+    :mod:`heatfields._progress` are printed by the stages the sections run.
     """
 
     def __init__(self, quiet: bool = False):
