@@ -9,7 +9,7 @@ from typing import TypeVar
 
 T = TypeVar("T")
 
-__all__ = ["progress", "progress_enabled"]
+__all__ = ["progress", "progress_enabled", "stage"]
 
 
 def progress_enabled() -> bool:
@@ -28,3 +28,39 @@ def progress(iterable: Iterable[T], desc: str = "", total: int | None = None, en
     from tqdm.auto import tqdm
 
     return tqdm(iterable, desc=desc, total=total, leave=False, file=sys.stderr)
+
+
+class stage:
+    """Timestamped start / end lines on stderr for one step of a command (loading, normals,
+    Laplacian, eigenpairs, ...): ``with stage("laplacian", n=N): ...`` prints
+    ``[hh:mm:ss] laplacian (n=N) ...`` and ``[hh:mm:ss] laplacian done in 1.2 s``.
+
+    Minimal on purpose (the command line's progress helper may replace it): silent when
+    ``HEATFIELDS_QUIET`` or ``HEATFIELDS_NO_PROGRESS`` is set. Lines go to stderr, so piped
+    stdout stays clean.
+    """
+
+    def __init__(self, name: str, **info):
+        self.name = name
+        self.info = info
+
+    @staticmethod
+    def enabled() -> bool:
+        return not (os.environ.get("HEATFIELDS_QUIET") or os.environ.get("HEATFIELDS_NO_PROGRESS"))
+
+    def __enter__(self) -> stage:
+        import time
+
+        self.t0 = time.perf_counter()
+        if self.enabled():
+            extra = ", ".join(f"{k}={v}" for k, v in self.info.items())
+            print(f"[{time.strftime('%H:%M:%S')}] {self.name}{f' ({extra})' if extra else ''} ...", file=sys.stderr,
+                  flush=True)
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        import time
+
+        self.elapsed = time.perf_counter() - self.t0
+        if self.enabled() and exc_type is None:
+            print(f"[{time.strftime('%H:%M:%S')}] {self.name} done in {self.elapsed:.1f} s", file=sys.stderr, flush=True)

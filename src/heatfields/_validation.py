@@ -106,7 +106,7 @@ def check_int(value: Any, name: str, *, minimum: int | None = None, maximum: int
         raise InputError(f"{name} must be an integer, got {value!r}")
     try:
         v = int(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InputError(f"{name} must be an integer, got {value!r}") from None
     if v != value:
         raise InputError(f"{name} must be an integer, got {value!r}")

@@ -272,6 +272,9 @@ class PointCloud:
                 "use a 1-D method or add points off the line"
             )
         self.kept_index = np.arange(pts.shape[0])
+        #: rows of the file each point came from (set by :func:`heatfields.geometry.load`), or None
+        self.file_rows: np.ndarray | None = None
+        self.voxel_size: float | None = None
         tree = KDTree(pts)
         d2, i2 = tree.query(pts, k=2)
         tol = 1e-12 * extent
@@ -447,6 +450,38 @@ class PointCloud:
     def check_indices(self, idx, name: str = "indices") -> np.ndarray:
         return as_index_array(idx, self.n_points, name)
 
+    def rows_to_indices(self, rows, name: str = "rows") -> np.ndarray:
+        """Point indices of file rows ``rows`` (int or int array): through :attr:`file_rows`
+        for a loaded cloud (non-finite rows dropped, duplicates merged, voxel cells), the
+        identity otherwise. A row that is not a point of this cloud (out of range, dropped,
+        merged into another row) raises :class:`InputError` naming it."""
+        r = np.atleast_1d(np.asarray(rows))
+        if r.dtype.kind == "f" and np.all(np.isfinite(r)) and np.all(r == np.round(r)) and np.all(np.abs(r) < 2**62):
+            r = r.astype(np.int64)
+        if r.dtype.kind not in "iu" or r.size == 0:
+            raise InputError(f"{name} must be integer file rows (0-based), got {rows!r:.80}")
+        r = r.astype(np.int64)
+        if self.file_rows is None:
+            return as_index_array(r, self.n_points, name)
+        fr = np.asarray(self.file_rows)
+        order = np.argsort(fr, kind="stable")
+        srt = fr[order]
+        j = np.searchsorted(srt, r.ravel())
+        jj = np.minimum(j, srt.size - 1)
+        ok = (j < srt.size) & (srt[jj] == r.ravel())
+        if not ok.all():
+            bad = int(r.ravel()[np.flatnonzero(~ok)[0]])
+            label = f"{self.name or 'the file'}"
+            if bad < 0:
+                raise InputError(f"{name}: row {bad} is negative; file rows count from 0")
+            if bad > int(srt[-1]) and self.voxel_size is None:
+                raise InputError(f"{name}: row {bad} is not a row of {label} (its points are rows 0..{int(srt[-1])})")
+            why = ("it was merged into a voxel cell represented by another row" if self.voxel_size is not None
+                   else "non-finite coordinates or a duplicate merged into an earlier row")
+            raise InputError(f"{name}: file row {bad} of {label} was dropped when loading ({why}); pick another "
+                             "point, or give it by position")
+        return order[jj].reshape(r.shape).astype(np.int64)
+
     @cached_property
     def components(self) -> tuple[int, np.ndarray]:
         """``(n_components, labels (N,))`` of the symmetric k-NN graph."""
@@ -471,6 +506,8 @@ class PointCloud:
             warn_ambiguous=self.warn_ambiguous,
         )
         out._given_report = self.normals_report if self.has_normals else None
+        if self.file_rows is not None:
+            out.file_rows = np.asarray(self.file_rows)[i]
         return out
 
     def transformed(self, R, t=None) -> PointCloud:

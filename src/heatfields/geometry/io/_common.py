@@ -9,7 +9,7 @@ import numpy as np
 
 from ...errors import FileFormatError, InputError
 
-__all__ = ["GeometryData"]
+__all__ = ["GeometryData", "as_path", "check_regular_file"]
 
 
 @dataclass
@@ -80,7 +80,59 @@ def _colors_to_uint8(c) -> np.ndarray:
 
 
 
+def as_path(path, what: str = "path") -> Path:
+    """``path`` as a :class:`~pathlib.Path`, refusing what is not a file name: ``None``, numbers,
+    ``bytes`` contents and open file objects raise :class:`InputError` (pass the file's name;
+    readers need the name for the format and for error messages)."""
+    if isinstance(path, Path):
+        return path
+    if isinstance(path, str):
+        if not path.strip():
+            raise InputError(f"{what} is an empty string; give a file name")
+        if "\x00" in path:
+            raise InputError(f"{what} contains a NUL character: {path!r}")
+        return Path(path)
+    if isinstance(path, (bytes, bytearray, memoryview)):
+        raise InputError(f"{what} must be a file name (str or pathlib.Path), got {type(path).__name__} "
+                         "(file contents are not accepted: write them to a file, or decode a bytes name with "
+                         ".decode())")
+    if hasattr(path, "read") or hasattr(path, "fileno"):
+        name = getattr(path, "name", None)
+        hint = f"; pass its name, e.g. load({name!r})" if isinstance(name, str) else ""
+        raise InputError(f"{what} must be a file name (str or pathlib.Path), got an open file object "
+                         f"({type(path).__name__}){hint}")
+    if hasattr(path, "__fspath__"):
+        p = path.__fspath__()
+        if isinstance(p, str):
+            return Path(p)
+    raise InputError(f"{what} must be a file name (str or pathlib.Path), got {type(path).__name__} ({path!r:.60})")
+
+
+def check_regular_file(path: Path) -> int:
+    """Stat ``path`` (never opening it: a FIFO would block) and refuse what is not a regular
+    file -- missing, a directory, a FIFO, a socket, a device -- with :class:`FileFormatError`.
+    Returns the size in bytes."""
+    import stat as _stat
+
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        raise FileFormatError(f"{path}: no such file") from None
+    except NotADirectoryError:
+        raise FileFormatError(f"{path}: no such file (a component of the path is not a folder)") from None
+    except OSError as exc:
+        raise FileFormatError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    mode = st.st_mode
+    if _stat.S_ISREG(mode):
+        return int(st.st_size)
+    kind = ("a directory" if _stat.S_ISDIR(mode) else "a FIFO (named pipe)" if _stat.S_ISFIFO(mode)
+            else "a socket" if _stat.S_ISSOCK(mode) else "a character device" if _stat.S_ISCHR(mode)
+            else "a block device" if _stat.S_ISBLK(mode) else "not a regular file")
+    raise FileFormatError(f"{path}: is {kind}, not a regular file; give a point-cloud or mesh file")
+
+
 def _read_bytes(path: Path) -> bytes:
+    check_regular_file(path)
     try:
         return path.read_bytes()
     except FileNotFoundError:

@@ -3,16 +3,15 @@ from :mod:`heatfields.geometry.io.registry`)."""
 
 from __future__ import annotations
 
-import os
 import warnings
-from pathlib import Path
 
 import numpy as np
 
-from ...errors import FileFormatError, HeatfieldsWarning, InputError
+from ...errors import FileFormatError, HeatfieldsWarning, InputError, UnitsWarning
 from ..mesh import Mesh
 from ..pointcloud import PointCloud
-from ._common import GeometryData, _fail
+from ..voxel import looks_like_millimetres, voxel_downsample
+from ._common import GeometryData, _fail, as_path, check_regular_file
 from .registry import format_of
 
 __all__ = ["load", "load_data", "save"]
@@ -29,10 +28,17 @@ def load_data(path, *, format: str | None = None, columns: str | None = None) ->
             (default: inferred; 6 columns are normals when the rows have unit length).
 
     Raises:
-        FileFormatError: unknown extension, missing/unreadable, truncated or malformed file.
+        InputError: ``path`` is not a file name (None, a number, bytes, an open file object:
+            pass the file's name instead).
+        FileFormatError: unknown extension, missing/unreadable, not a regular file (a folder,
+            FIFO or device is refused by its type, without opening it), truncated or malformed
+            file, header counts that disagree with the data.
     """
-    p = Path(os.fspath(path))
+    p = as_path(path)
+    if p.exists() or p.is_symlink():
+        check_regular_file(p)  # by type, before opening: a FIFO would block
     fmt = format_of(p, format)
+    check_regular_file(p)
     if fmt.read is None:
         raise _fail(p, f"{fmt.name.upper()} is a write-only format here")
     options = {"columns": columns}
@@ -47,56 +53,109 @@ def load_data(path, *, format: str | None = None, columns: str | None = None) ->
     return d
 
 
-def load(path, *, as_cloud: bool = False, format: str | None = None, columns: str | None = None, **kwargs):
+def load(path, *, as_cloud: bool = False, format: str | None = None, columns: str | None = None,
+         units: str = "auto", voxel: float | None = None, **kwargs):
     """Load a point cloud or mesh file.
 
     Args:
-        path: a ``.ply``, ``.obj``, ``.pcd``, ``.xyz``/``.txt``, ``.npy`` or ``.npz`` file.
+        path: a ``.ply``, ``.obj``, ``.pcd``, ``.xyz``/``.txt``, ``.npy``, ``.npz``, ``.stl``,
+            ``.off`` or ``.glb`` file name (str or Path; open file objects and bytes are refused
+            with :class:`~heatfields.errors.InputError`: pass the name).
         as_cloud: for files with faces, return the vertices as a ``PointCloud`` (with the file's
             normals, else the mesh's area-weighted vertex normals) instead of a ``Mesh``.
         format, columns: see :func:`load_data`.
+        units: "m" (the file is in metres), "mm" (millimetres: coordinates are scaled by 1e-3)
+            or "auto" (default: metres, with a :class:`~heatfields.errors.UnitsWarning` when the
+            bounding-box diagonal exceeds 20 m, which looks like a millimetre scan).
+        voxel: optional voxel size [m, after ``units``]: down-sample to one point per occupied
+            cube (its centroid; :func:`~heatfields.geometry.voxel.voxel_downsample`) before
+            building the cloud. Point clouds only.
         **kwargs: forwarded to the constructor of the result: ``PointCloud`` (``k``,
             ``viewpoint``, ``on_duplicates``, ``name``) or ``Mesh`` (``orient``,
             ``remove_unreferenced``, ``name``).
 
     Returns:
         :class:`~heatfields.PointCloud` (colours as float 0-1, normals from the file if it has
-        them) or :class:`~heatfields.geometry.Mesh`. For the red "target" channel of the real
+        them) or :class:`~heatfields.geometry.Mesh`. A cloud's ``file_rows`` (also
+        ``kept_index``) gives, for each of its points, the row of the file it came from: rows
+        with non-finite coordinates are dropped (with a warning), merged duplicates and voxel
+        cells keep one representative row. For the red "target" channel of the real
         scans use :func:`target_weights` / :func:`target_mask`.
     """
+    if units not in ("m", "mm", "auto"):
+        raise InputError(f"units must be 'm', 'mm' or 'auto', got {units!r}")
     d = load_data(path, format=format, columns=columns)
-    kwargs.setdefault("name", Path(os.fspath(path)).stem)
+    path = as_path(path)
+    kwargs.setdefault("name", path.stem)
     _viewpoint_kwargs(d, kwargs, mesh=d.faces is not None and not as_cloud)
     colors = d.colors_float()
     finite = np.all(np.isfinite(d.points), axis=1)
+    scale = 1e-3 if units == "mm" else 1.0
+    if scale != 1.0 and kwargs.get("viewpoint") is not None and kwargs.get("viewpoint_source") == "file":
+        kwargs["viewpoint"] = np.asarray(kwargs["viewpoint"], dtype=np.float64) * scale
+    if units == "auto":
+        suspect, diag = looks_like_millimetres(d.points[finite])
+        if suspect:
+            warnings.warn(
+                f"{path}: the points span a {diag:.4g} m bounding-box diagonal, which looks like a millimetre scan read "
+                "as metres; pass units='mm' (--units mm) to scale by 1e-3, or units='m' (--units m) if it really is "
+                "that large",
+                UnitsWarning,
+                stacklevel=2,
+            )
+    if voxel is not None and d.faces is not None and not as_cloud:
+        raise InputError(f"{path}: voxel down-sampling makes a point cloud; pass as_cloud=True (a mesh keeps its "
+                         "vertices)")
     if d.faces is not None:
         if not finite.all():
             raise _fail(path, f"{int((~finite).sum())} mesh vertices have non-finite coordinates")
+        V = d.points * scale
         if not as_cloud:
-            return Mesh(d.points, d.faces, colors=colors, **kwargs)
+            return Mesh(V, d.faces, colors=colors, **kwargs)
         normals = d.normals
         if normals is None:
-            m = Mesh(d.points, d.faces, remove_unreferenced=True)
+            m = Mesh(V, d.faces, remove_unreferenced=True)
             if m.n_vertices == d.n_points:
                 normals = np.asarray(m.vertex_normals)
-        return PointCloud(d.points, normals=normals, colors=colors, **kwargs)
+        return _make_cloud(V, normals, colors, np.arange(d.n_points), voxel, kwargs)
     pts, normals = d.points, d.normals
+    rows = np.arange(d.n_points)
     if not finite.all():
+        n_bad = int((~finite).sum())
+        bad = np.flatnonzero(~finite)
         warnings.warn(
-            f"{path}: dropped {int((~finite).sum())} of {finite.size} points with non-finite coordinates",
+            f"{path}: dropped {n_bad} of {finite.size} points with non-finite coordinates (file rows "
+            f"{bad[:5].tolist()}{' ...' if n_bad > 5 else ''}); cloud.file_rows maps the kept points to file rows",
             HeatfieldsWarning,
             stacklevel=2,
         )
         pts = pts[finite]
+        rows = rows[finite]
         normals = None if normals is None else normals[finite]
         colors = None if colors is None else colors[finite]
+        if pts.shape[0] == 0:
+            raise _fail(path, "every point has non-finite coordinates")
     if normals is not None and not np.all(np.isfinite(normals)):
         normals = None
     if normals is not None and np.any(np.linalg.norm(normals, axis=1) < 1e-12):
         normals = None  # zero normals mean "unknown" in many writers; estimate instead
+    return _make_cloud(pts * scale if scale != 1.0 else pts, normals, colors, rows, voxel, kwargs)
+
+
+def _make_cloud(pts, normals, colors, rows, voxel, kwargs) -> PointCloud:
+    """The PointCloud of the kept rows (after an optional voxel down-sampling), with its
+    ``file_rows`` / ``kept_index`` map to the file."""
+    if voxel is not None:
+        vr = voxel_downsample(pts, voxel)
+        pts = vr.points
+        normals = None if normals is None else normals[vr.rows]  # the representative's normal
+        colors = None if colors is None else colors[vr.rows]  # and colour (keeps target channels exact)
+        rows = rows[vr.rows]
     cloud = PointCloud(pts, normals=normals, colors=colors, **kwargs)
-    if not finite.all():  # kept_index maps to the file's rows
-        cloud.kept_index = np.flatnonzero(finite)[cloud.kept_index]
+    cloud.kept_index = np.asarray(rows)[cloud.kept_index]
+    cloud.file_rows = cloud.kept_index
+    if voxel is not None:
+        cloud.voxel_size = float(voxel)
     return cloud
 
 
@@ -161,7 +220,7 @@ def save(path, geom, *, format: str | None = None, binary: bool = True, big_endi
     Faces are written by PLY, OBJ and NPZ; PCD, XYZ and NPY hold points only (a mesh is saved
     as its vertices there).
     """
-    p = Path(os.fspath(path))
+    p = as_path(path)
     fmt = format_of(p, format)
     if fmt.write is None:
         raise FileFormatError(f"{p}: {fmt.name.upper()} files can be read but not written; save as .ply or .obj")

@@ -55,8 +55,15 @@ def read_pcd(path: Path) -> GeometryData:
         raise _fail(path, f"PCD header lacks the {exc.args[0]} line") from None
     except (ValueError, IndexError) as exc:
         raise _fail(path, f"malformed PCD header value ({exc})") from None
+    if npts < 0 or width < 0 or height < 0:
+        raise _fail(path, f"negative PCD header count (POINTS {npts}, WIDTH {width}, HEIGHT {height})")
+    if "POINTS" in hdr and "WIDTH" in hdr and width * height != npts:
+        raise _fail(path, f"the PCD header disagrees with itself: POINTS {npts} but WIDTH x HEIGHT = {width} x {height} "
+                    f"= {width * height}")
     if not (len(names) == len(sizes) == len(types) == len(counts)):
         raise _fail(path, f"PCD FIELDS/SIZE/TYPE/COUNT lengths differ ({len(names)}/{len(sizes)}/{len(types)}/{len(counts)})")
+    if any(c < 1 for c in counts) or any(s < 1 for s in sizes):
+        raise _fail(path, f"PCD COUNT and SIZE values must be >= 1, got COUNT {counts} SIZE {sizes}")
     for t, s in zip(types, sizes):
         if (t, s) not in _PCD_TYPES:
             raise _fail(path, f"unsupported PCD field type {t}{s}")
@@ -72,9 +79,15 @@ def read_pcd(path: Path) -> GeometryData:
                     "(e.g. pcl_convert_pcd_ascii_binary in.pcd out.pcd 1)")
     if data_kind == "binary":
         need = npts * dt.itemsize
-        if len(raw) - pos < need:
-            raise _fail(path, f"truncated: {npts} points of {dt.itemsize} bytes need {need} bytes of data, "
-                        f"found {len(raw) - pos}")
+        have = len(raw) - pos
+        if have < need:
+            raise _fail(path, f"the header says POINTS {npts} of {dt.itemsize} bytes ({need} bytes) but the data holds "
+                        f"{have} bytes, {have // max(dt.itemsize, 1)} whole points (truncated file, or a wrong count)")
+        if have > need and raw[pos + need:].strip(b" \t\r\n\x00"):
+            extra = have - need
+            true = f"{npts + extra // dt.itemsize} points" if extra % dt.itemsize == 0 else f"{extra} more bytes"
+            raise _fail(path, f"the header says POINTS {npts} but the data holds {true}; fix the POINTS / WIDTH "
+                        "count in the header")
         arr = np.frombuffer(raw, dtype=dt, count=npts, offset=pos)
         cols = {nme: arr[nme] for nme in uniq}
     elif data_kind == "ascii":
@@ -83,9 +96,13 @@ def read_pcd(path: Path) -> GeometryData:
         except UnicodeDecodeError:
             raise _fail(path, "ascii PCD data contains non-ASCII bytes") from None
         width_tot = sum(counts)
-        if len(toks) < npts * width_tot:
-            raise _fail(path, f"truncated: {npts} points of {width_tot} values need {npts * width_tot} numbers, "
-                        f"found {len(toks)}")
+        if len(toks) != npts * width_tot:
+            true = len(toks) / max(width_tot, 1)
+            what = f"{len(toks) // width_tot} points" if len(toks) % width_tot == 0 else f"{true:.1f} rows"
+            raise _fail(path, f"the header says POINTS {npts} of {width_tot} values but the data holds {what} "
+                        f"({len(toks)} numbers); "
+                        + ("truncated file, or a wrong count in the header" if len(toks) < npts * width_tot
+                           else "fix the POINTS / WIDTH count in the header"))
         try:
             table = np.array(toks[: npts * width_tot], dtype=np.float64).reshape(npts, width_tot)
         except ValueError as exc:

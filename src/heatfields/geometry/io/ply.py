@@ -80,10 +80,11 @@ def _ply_binary_element(buf: memoryview, off: int, name, count, props, endian, p
         dt = np.dtype([(p, endian + t) for p, _, t, _ in props])
         need = count * dt.itemsize
         if off + need > len(buf):
+            have = max(len(buf) - off, 0)
             raise _fail(
                 path,
-                f"truncated: element '{name}' needs {need} bytes ({count} x {dt.itemsize}) but only "
-                f"{max(len(buf) - off, 0)} remain",
+                f"the header says {count} '{name}' records of {dt.itemsize} bytes ({need} bytes) but only {have} bytes "
+                f"remain, {have // dt.itemsize} whole records (truncated file, or a wrong count in the header)",
             )
         arr = np.frombuffer(buf, dtype=dt, count=count, offset=off)
         return {p: arr[p] for p, _, _, _ in props}, off + need
@@ -142,7 +143,9 @@ def _ply_ascii_elements(body: str, elements, path):
         if all(k == "scalar" for _, k, _, _ in props):
             n = count * len(props)
             if pos + n > len(toks):
-                raise _fail(path, f"truncated: element '{name}' needs {count} rows of {len(props)} values")
+                have = (len(toks) - pos) // len(props)
+                raise _fail(path, f"the header says {count} '{name}' rows of {len(props)} values but the data holds "
+                            f"only {have} (truncated file, or a wrong count in the header)")
             try:
                 vals = np.array(toks[pos : pos + n], dtype=np.float64).reshape(count, len(props))
             except ValueError as exc:
@@ -181,6 +184,15 @@ def _ply_ascii_elements(body: str, elements, path):
         except ValueError as exc:
             raise _fail(path, f"malformed value in element '{name}' ({exc})") from None
         out[name] = rec
+    extra = len(toks) - pos
+    if extra:
+        last, lcount, lprops = elements[-1] if elements else ("vertex", 0, [])
+        if all(k == "scalar" for _, k, _, _ in lprops) and lprops and extra % len(lprops) == 0:
+            raise _fail(path, f"the header says {lcount} '{last}' rows but the data holds {lcount + extra // len(lprops)} "
+                        f"({extra // len(lprops)} more rows of {len(lprops)} values after the declared ones); fix the "
+                        f"'element {last}' count in the header")
+        raise _fail(path, f"{extra} values after the {', '.join(f'{c} {n!r}' for n, c, _ in elements)} rows the header "
+                    "declares: the header counts disagree with the data")
     return out
 
 
@@ -204,6 +216,17 @@ def read_ply(path: Path) -> GeometryData:
         data = {}
         for name, count, props in elements:
             data[name], off = _ply_binary_element(buf, off, name, count, props, endian, path)
+        extra = len(buf) - off
+        if extra > 0 and raw[off:].strip(b" \t\r\n\x00"):  # trailing padding / newline is harmless
+            last, lcount, lprops = elements[-1]
+            size = np.dtype([(p, endian + t) for p, _, t, _ in lprops]).itemsize if all(
+                k == "scalar" for _, k, _, _ in lprops) and lprops else 0
+            if size and extra % size == 0:
+                raise _fail(path, f"the header says {lcount} '{last}' records but the data holds "
+                            f"{lcount + extra // size} ({extra} bytes after the declared ones); fix the "
+                            f"'element {last}' count in the header")
+            raise _fail(path, f"{extra} bytes after the records the header declares "
+                        f"({', '.join(f'{c} {n!r}' for n, c, _ in elements)}): the header counts disagree with the data")
     if "vertex" not in data:
         raise _fail(path, "PLY file has no 'vertex' element")
     v = data["vertex"]
