@@ -16,7 +16,8 @@ def add_field_arguments(p: argparse.ArgumentParser, *, default_keypoints: str = 
     p.add_argument("--cloud", type=Path, required=True,
                    help="point cloud or mesh file (.ply .obj .pcd .xyz .npy .npz), metres")
     p.add_argument("--keypoints", default=default_keypoints,
-                   help=f"'i,j' (start and goal point indices), 'auto' (two ends, App. B.1.1) or 'boundary' "
+                   help=f"'i,j' (start and goal rows of the file, counted from 0), 'x,y,z;x,y,z' (start and goal "
+                        f"positions [m], snapped to the nearest point), 'auto' (two ends, App. B.1.1) or 'boundary' "
                         f"(open boundary, coverage); default {default_keypoints}")
     p.add_argument("--beta", type=float, default=default_beta,
                    help=f"diffusion time in units of h^2 (tau = beta h^2, Eq. 6.3); default {default_beta:g}")
@@ -34,6 +35,9 @@ def add_field_arguments(p: argparse.ArgumentParser, *, default_keypoints: str = 
     p.add_argument("--out", type=Path, default=None,
                    help="output folder (default heatfields-out/<command>/<file stem>)")
     p.add_argument("--seed", type=int, default=0, help="random seed for the walks")
+    from ._inputs import add_input_arguments
+
+    add_input_arguments(p)
 
 
 def parse_vector(text: str | None, name: str):
@@ -49,24 +53,23 @@ def parse_vector(text: str | None, name: str):
 
 
 def parse_keypoints(text: str):
-    t = text.strip().lower()
-    if t in ("auto", "boundary"):
-        return t
-    parts = [p for p in t.split(",") if p.strip()]
-    if len(parts) != 2:
-        raise InputError(f"--keypoints must be 'i,j' (two point indices), 'auto' or 'boundary', got {text!r}")
+    """``--keypoints`` text: see :func:`heatfields.commands._inputs.parse_keypoints_spec`."""
+    from ._inputs import parse_keypoints_spec
+
+    return parse_keypoints_spec(text)
+
+
+def load_cloud(args, command: str = "field"):
+    """``--cloud`` with ``--viewpoint``, ``--merge-duplicates``, ``--units``, ``--voxel``: the
+    cost estimate first, then the cloud and its normals (stages timestamped on stderr)."""
+    from .._progress import stage
+    from ..geometry.io._common import as_path, check_regular_file
+    from ._inputs import load_input
+
     try:
-        i, j = (int(p) for p in parts)
-    except ValueError:
-        raise InputError(f"--keypoints indices must be integers, got {text!r}") from None
-    return (np.int64(i), np.int64(j))
-
-
-def load_cloud(args):
-    from ..geometry.io import load
-
-    if not Path(args.cloud).exists():
-        raise InputError(f"--cloud {args.cloud}: no such file")
+        check_regular_file(as_path(args.cloud, "--cloud"))
+    except Exception as exc:
+        raise InputError(f"--cloud {args.cloud}: {str(exc).split(': ', 1)[-1]}") from None
     kw = {}
     vp = parse_vector(args.viewpoint, "--viewpoint")
     if vp is not None:
@@ -74,8 +77,9 @@ def load_cloud(args):
     if args.merge_duplicates:
         kw["on_duplicates"] = "merge"
     with _printed_warnings():
-        cloud = load(args.cloud, as_cloud=True, **kw)
-    report_normals(cloud)
+        cloud = load_input(args.cloud, args, command, **kw)
+    with stage("normals", points=cloud.n_points):
+        report_normals(cloud)
     return cloud
 
 
@@ -120,35 +124,27 @@ def report_normals(cloud) -> dict:
 
 
 def file_rows_to_cloud(cloud, rows, flag: str = "--keypoints"):
-    """Map row indices of the input file to rows of ``cloud`` (after dropped non-finite rows and
-    merged duplicates, ``cloud.kept_index``)."""
-    kept = np.asarray(cloud.kept_index)
-    out = []
-    for r in rows:
-        r = int(r)
-        j = int(np.searchsorted(kept, r))
-        if j < kept.size and kept[j] == r:
-            out.append(j)
-        elif r < 0 or r > kept[-1]:
-            raise InputError(f"{flag}: row {r} is not a point of {cloud.name or 'the file'} (rows 0..{kept[-1]})")
-        else:
-            raise InputError(f"{flag}: row {r} of the file was dropped when loading (non-finite coordinates or a "
-                             "duplicate merged into an earlier row); pick another point")
-    return tuple(np.int64(i) for i in out)
+    """Map row indices of the input file to rows of ``cloud`` (through ``cloud.file_rows``:
+    dropped non-finite rows, merged duplicates, voxel cells); a dropped row is an error."""
+    return tuple(np.int64(i) for i in cloud.rows_to_indices(np.asarray([int(r) for r in rows]), flag))
 
 
 def build_field(args, cloud):
     import sys
 
+    from .._progress import stage
     from ..errors import GeometryError
     from ..fields import OrientationField
+    from ._inputs import resolve_cli_keypoints
 
-    kp = parse_keypoints(args.keypoints)
-    if isinstance(kp, tuple):
-        kp = file_rows_to_cloud(cloud, kp)
+    with _printed_warnings():
+        kp = resolve_cli_keypoints(parse_keypoints(args.keypoints), cloud)
     try:
-        field = OrientationField(cloud, keypoints=kp, beta=args.beta,
-                                 disconnected="keypoint_piece" if args.fragments == "keep" else "raise")
+        with stage("field (Laplacian, factorisation, keypoints, diffusion, frames)", points=cloud.n_points), \
+                _printed_warnings():
+            # integer keypoints are file rows: the field translates them through cloud.file_rows
+            field = OrientationField(cloud, keypoints=kp, beta=args.beta,
+                                     disconnected="keypoint_piece" if args.fragments == "keep" else "raise")
     except GeometryError as exc:
         if args.fragments == "refuse" and "disconnected pieces" in str(exc):
             raise InputError(f"--fragments refuse: {exc}") from None
@@ -187,6 +183,8 @@ def field_summary(field) -> dict:
         "keypoints": {"kind": kp.kind, "start": kp.start.tolist()[:50], "goal": kp.goal.tolist()[:50],
                       "n_start": int(kp.start.size), "n_goal": int(kp.goal.size)},
         "singular_points": int(field.singular.sum()),
+        "singular_fraction": float(np.mean(field.singular)) if field.singular.size else 0.0,
+        "voxel_m": getattr(field.cloud, "voxel_size", None),
         "frames_orthonormality_error": err,
         "frames_min_det": det,
         "preprocessing_s": dict(field.timings),
@@ -234,4 +232,20 @@ def write_field_outputs(out: Path, field, title: str, trajectories=(), extra: di
     summary = {"field": field_summary(field), **(extra or {}),
                "files": ["field.npz", "field.png", "index.html", "summary.json"]}
     write_json(out / "summary.json", summary)
+    check_field_usable(field)
     return summary
+
+
+def check_field_usable(field) -> None:
+    """Raise :class:`~heatfields.errors.TaskFailedError` (exit 1) when the field is singular on
+    more than :data:`~heatfields.fields.surface.SINGULAR_FAIL_FRACTION` of its points (its
+    frames are then mostly copied, not computed); the outputs are written first."""
+    from ..errors import TaskFailedError
+    from ..fields.surface import SINGULAR_FAIL_FRACTION
+
+    frac = float(np.mean(field.singular)) if field.singular.size else 0.0
+    if frac > SINGULAR_FAIL_FRACTION:
+        raise TaskFailedError(
+            f"the field is singular at {int(field.singular.sum())} of {field.singular.size} points ({100 * frac:.1f}% > "
+            f"{100 * SINGULAR_FAIL_FRACTION:.0f}%): --beta {field.beta:g} gives tau = {field.tau:.3g} m^2, far from "
+            "what this cloud needs; try --beta 10 to 1000 (outputs were written for inspection)")

@@ -61,9 +61,14 @@ def _common(p):
 def _run(args) -> int:
     from ..tasks import Cover, LocalPrimitive, Peel, Slice, rollout, start_position, trajectory_stats
 
+    from ._inputs import check_length
+
     cloud = load_cloud(args)
-    field = build_field(args, cloud)
     D = cloud.bbox_diagonal
+    check_length(getattr(args, "spacing", None), "--spacing", minimum=cloud.h, maximum=D,
+                 what=f"loops closer than the point spacing h = {cloud.h:.3g} m cannot be told apart; at most the "
+                      f"object's size {D:.3g} m")
+    field = build_field(args, cloud)
     step = args.step or D / 150.0
     rng = np.random.default_rng(args.seed)
     pol: LocalPrimitive

@@ -30,6 +30,7 @@ __all__ = [
     "boundary_keypoints",
     "elongation",
     "snap_to_surface",
+    "BOUNDARY_NEIGHBORS",
 ]
 
 
@@ -108,15 +109,20 @@ class Keypoints:
         return f"Keypoints(kind={self.kind!r}, start={self.start.size} point(s), goal={self.goal.size} point(s))"
 
 
-def snap_to_surface(points: np.ndarray, tree, spec, n: int, *, tolerance: float, name: str) -> np.ndarray:
+def snap_to_surface(points: np.ndarray, tree, spec, n: int, *, tolerance: float, name: str,
+                    rows=None) -> np.ndarray:
     """Indices of the surface points given by ``spec``: an int, an int array, a ``(3,)``
     position or an ``(m, 3)`` array of positions [m] (snapped to the nearest point).
 
     Positions farther than ``tolerance`` [m] from every surface point raise :class:`InputError`.
+    ``rows``: for a cloud loaded from a file, its ``rows_to_indices`` (integers are then file
+    rows, translated through the map of dropped / merged rows).
     """
     arr = np.asarray(spec)
     if arr.dtype == object:
-        raise InputError(f"{name} must be an index, an index array or positions (m, 3), got {spec!r}")
+        raise InputError(f"{name} must be an index, an index array or positions (m, 3), got {spec!r:.80}")
+    if rows is not None and arr.dtype.kind in "iu":
+        return np.asarray(rows(arr, name), dtype=np.int64).ravel()
     if arr.dtype.kind in "iu" or (arr.dtype.kind == "b"):
         from .._validation import as_index_array
 
@@ -149,8 +155,10 @@ def snap_to_surface(points: np.ndarray, tree, spec, n: int, *, tolerance: float,
     return np.asarray(i, dtype=np.int64)
 
 
-def resolve_keypoints(spec, points: np.ndarray, tree, *, tolerance: float) -> Keypoints:
+def resolve_keypoints(spec, points: np.ndarray, tree, *, tolerance: float, rows=None) -> Keypoints:
     """Turn a user keypoint specification into :class:`Keypoints` (see :class:`OrientationField`).
+
+    ``rows``: see :func:`snap_to_surface` (integer keypoints of a loaded cloud are file rows).
 
     ``spec`` is a :class:`Keypoints`, a ``(start, goal)`` pair (each an index, index array,
     position or positions) or a dict with keys ``"start"`` / ``"goal"`` or
@@ -163,7 +171,8 @@ def resolve_keypoints(spec, points: np.ndarray, tree, *, tolerance: float) -> Ke
         return spec
     if isinstance(spec, dict):
         if "indices" in spec:
-            idx = snap_to_surface(points, tree, spec["indices"], n, tolerance=tolerance, name="keypoints['indices']")
+            idx = snap_to_surface(points, tree, spec["indices"], n, tolerance=tolerance, name="keypoints['indices']",
+                                  rows=rows)
             w = as_finite_array(spec.get("weights", np.ones(idx.size)), "keypoints['weights']")
             if w.shape != idx.shape:
                 raise InputError(f"keypoint weights must have shape {idx.shape}, got {w.shape}")
@@ -175,15 +184,16 @@ def resolve_keypoints(spec, points: np.ndarray, tree, *, tolerance: float) -> Ke
         vals = []
         for key, sign in (("start", -1.0), ("goal", 1.0)):
             if key in spec and spec[key] is not None:
-                ii = snap_to_surface(points, tree, spec[key], n, tolerance=tolerance, name=f"keypoints['{key}']")
+                ii = snap_to_surface(points, tree, spec[key], n, tolerance=tolerance, name=f"keypoints['{key}']",
+                                     rows=rows)
                 parts.append(ii)
                 vals.append(np.full(ii.size, sign))
         if len(parts) == 2:
             return Keypoints.pair(parts[0], parts[1])
         return Keypoints(np.concatenate(parts), np.concatenate(vals), kind="weighted")
     if isinstance(spec, (tuple, list)) and len(spec) == 2:
-        s = snap_to_surface(points, tree, spec[0], n, tolerance=tolerance, name="start keypoint")
-        g = snap_to_surface(points, tree, spec[1], n, tolerance=tolerance, name="goal keypoint")
+        s = snap_to_surface(points, tree, spec[0], n, tolerance=tolerance, name="start keypoint", rows=rows)
+        g = snap_to_surface(points, tree, spec[1], n, tolerance=tolerance, name="goal keypoint", rows=rows)
         return Keypoints.pair(s, g)
     raise InputError(
         "keypoints must be (start, goal), 'auto', 'boundary', a dict {'start': ..., 'goal': ...} or "
@@ -305,22 +315,35 @@ def auto_keypoints(
     return AutoKeypoints(start=start, goal=goal, center=c, elongation=el)
 
 
+#: neighbours of the boundary test of :func:`boundary_keypoints`. With the cloud's k = 16 an
+#: interior point of a randomly sampled surface shows an angular gap > pi/2 about a quarter of
+#: the time (15 uniform angles: P ~ 15 (3/4)^14 = 0.27; measured 27% of a random sphere), so a
+#: closed sphere looked open; with 48 neighbours P ~ 48 (3/4)^47 ~ 1e-4 (measured: 0 of 4000
+#: sphere points, 129 of 1986 on a hemisphere whose rim holds about 112)
+BOUNDARY_NEIGHBORS = 48
+
+
 def boundary_keypoints(cloud, *, min_group: int = 5) -> np.ndarray:
     """Indices of open-boundary points to use as keypoints for coverage (App. B.1.1).
 
-    Uses the cloud's boundary mask (largest tangent-plane angular gap > pi/2, Sec. 2.3.1)
-    and drops isolated detections: boundary points are grouped by the k-NN graph and groups
-    smaller than ``min_group`` points (noise inside the surface) are removed.
+    A point is on the boundary when the largest angular gap between its
+    :data:`BOUNDARY_NEIGHBORS` nearest neighbours, projected to its tangent plane, exceeds
+    pi/2 (Sec. 2.3.1's test, with a neighbourhood large enough that random sampling does not
+    open gaps inside the surface); isolated detections are dropped: boundary points are grouped
+    by the k-NN graph and groups smaller than ``min_group`` points are removed.
 
     Raises:
         GeometryError: when no boundary is found (a closed surface): coverage fields need
             an open boundary; use a (start, goal) pair instead.
     """
-    b = np.asarray(cloud.boundary, dtype=bool)
+    from ..geometry.pointcloud import boundary_mask
+
+    k = int(min(BOUNDARY_NEIGHBORS, cloud.n_points - 1))
+    _, nbr = cloud.query(cloud.points, k)
+    b = np.asarray(boundary_mask(cloud.points, cloud.frames, nbr), dtype=bool)
     idx = np.flatnonzero(b)
     if idx.size:
-        nbr = cloud.knn[1]
-        sub = nbr[idx]
+        sub = nbr[idx][:, : int(getattr(cloud, "k", 16))]
         pos = -np.ones(b.size, dtype=np.int64)
         pos[idx] = np.arange(idx.size)
         rows = np.repeat(np.arange(idx.size), sub.shape[1])
@@ -332,7 +355,8 @@ def boundary_keypoints(cloud, *, min_group: int = 5) -> np.ndarray:
         idx = idx[sizes[lab] >= min_group]
     if idx.size == 0:
         raise GeometryError(
-            "no open boundary found on this cloud (it looks closed): boundary keypoints need an open scan; "
-            "use keypoints=(start, goal) instead"
+            f"no open boundary found on this cloud of {cloud.n_points} points: it looks like a closed surface "
+            f"(no point has a tangent-plane gap > 90 degrees among its {k} nearest neighbours). Boundary keypoints "
+            "need an open scan; give a (start, goal) pair instead (--keypoints i,j or x,y,z;x,y,z)"
         )
     return idx

@@ -28,14 +28,22 @@ import numpy as np
 import scipy.sparse as sp
 
 from .._validation import as_points, check_int, check_positive
-from ..errors import GeometryError, HeatfieldsWarning, InputError
+from ..errors import DegenerateResultWarning, GeometryError, HeatfieldsWarning, InputError
 from ..operators import laplacian, surface_gradient_operator
 from .keypoints import AutoKeypoints, Keypoints, auto_keypoints, boundary_keypoints, check_pieces, resolve_keypoints
 
 if TYPE_CHECKING:  # scene imports this module; imported lazily at run time
     from .scene import FieldScene
 
-__all__ = ["OrientationField", "frames_from_directions", "orthonormal_check"]
+__all__ = ["OrientationField", "frames_from_directions", "orthonormal_check", "SINGULAR_WARN_FRACTION",
+           "SINGULAR_FAIL_FRACTION"]
+
+#: a field whose singular-point share exceeds this warns (:class:`DegenerateResultWarning`):
+#: a smooth field has isolated critical points only (a handful in thousands)
+SINGULAR_WARN_FRACTION = 0.05
+#: above this share the field is unusable (the command line exits 1: the directions are
+#: copied from the few regular points, i.e. mostly made up)
+SINGULAR_FAIL_FRACTION = 0.5
 
 # |grad u| below this fraction of its maximum counts as vanishing (a singular point).
 _GRAD_TOL = 1e-9
@@ -132,7 +140,10 @@ class OrientationField:
         keypoints: one of
 
             * ``(start, goal)``: each an index, an index array, a position ``(3,)`` [m] or
-              positions ``(m, 3)`` (snapped to the nearest surface point);
+              positions ``(m, 3)`` (snapped to the nearest surface point). On a cloud read
+              from a file (``cloud.file_rows`` set by :func:`~heatfields.geometry.load`) integer
+              indices are **file rows**, translated through the rows dropped (non-finite) or
+              merged when loading; a dropped row is an error naming it;
             * ``"auto"``: the two ends of an elongated object by two-stage diffusion
               (App. B.1.1, :func:`~heatfields.fields.auto_keypoints`), reusing this field's
               factorisation;
@@ -206,7 +217,8 @@ class OrientationField:
                 raise InputError(f"keypoints string must be 'auto' or 'boundary', got {keypoints!r}")
             kp_spec = keypoints
         else:
-            kp_spec = resolve_keypoints(keypoints, cloud.points, cloud.tree, tolerance=tol)
+            rows = cloud.rows_to_indices if getattr(cloud, "file_rows", None) is not None else None
+            kp_spec = resolve_keypoints(keypoints, cloud.points, cloud.tree, tolerance=tol, rows=rows)
 
         if n_comp > 1:
             sizes = np.bincount(labels)
@@ -288,6 +300,16 @@ class OrientationField:
         self.singular = sing
         self._scene: FieldScene | None = None
         self.kind = "diffused"
+        frac = self.singular_fraction
+        if frac > SINGULAR_WARN_FRACTION:
+            warnings.warn(
+                f"{int(sing.sum())} of {sing.size} points ({100 * frac:.1f}%) are singular (grad u vanishes; their "
+                f"frames are copied from the nearest regular point): the diffusion time tau = {self.tau:.3g} m^2 "
+                f"(beta {self.beta:g}) is {'too short for' if self.beta < 1 else 'wrong for'} this cloud "
+                "(beta ~ 10-1000 is typical) or the keypoints do not excite it",
+                DegenerateResultWarning,
+                stacklevel=2,
+            )
 
     # ------------------------------------------------------------------ surface
     @property
@@ -302,6 +324,11 @@ class OrientationField:
     @property
     def n_points(self) -> int:
         return self.cloud.n_points
+
+    @property
+    def singular_fraction(self) -> float:
+        """Share of the points that are singular (0..1); see :data:`SINGULAR_WARN_FRACTION`."""
+        return float(np.mean(self.singular)) if self.singular.size else 0.0
 
     @property
     def singular_indices(self) -> np.ndarray:

@@ -475,10 +475,10 @@ class PointCloud:
             if bad < 0:
                 raise InputError(f"{name}: row {bad} is negative; file rows count from 0")
             if bad > int(srt[-1]) and self.voxel_size is None:
-                raise InputError(f"{name}: row {bad} is not a row of {label} (its points are rows 0..{int(srt[-1])})")
+                raise InputError(f"{name}: row {bad} is not a point of {label} (its points are rows 0..{int(srt[-1])})")
             why = ("it was merged into a voxel cell represented by another row" if self.voxel_size is not None
                    else "non-finite coordinates or a duplicate merged into an earlier row")
-            raise InputError(f"{name}: file row {bad} of {label} was dropped when loading ({why}); pick another "
+            raise InputError(f"{name}: row {bad} of the file was dropped when loading {label} ({why}); pick another "
                              "point, or give it by position")
         return order[jj].reshape(r.shape).astype(np.int64)
 

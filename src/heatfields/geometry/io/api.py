@@ -14,7 +14,7 @@ from ..voxel import looks_like_millimetres, voxel_downsample
 from ._common import GeometryData, _fail, as_path, check_regular_file
 from .registry import format_of
 
-__all__ = ["load", "load_data", "save"]
+__all__ = ["load", "load_data", "save", "from_data"]
 
 
 def load_data(path, *, format: str | None = None, columns: str | None = None) -> GeometryData:
@@ -85,6 +85,15 @@ def load(path, *, as_cloud: bool = False, format: str | None = None, columns: st
     if units not in ("m", "mm", "auto"):
         raise InputError(f"units must be 'm', 'mm' or 'auto', got {units!r}")
     d = load_data(path, format=format, columns=columns)
+    return from_data(d, path, as_cloud=as_cloud, units=units, voxel=voxel, **kwargs)
+
+
+def from_data(d: GeometryData, path, *, as_cloud: bool = False, units: str = "auto", voxel: float | None = None,
+              **kwargs):
+    """The second half of :func:`load`: the cloud or mesh of arrays already read by
+    :func:`load_data` (so a caller can look at the raw size first, e.g. to estimate the cost)."""
+    if units not in ("m", "mm", "auto"):
+        raise InputError(f"units must be 'm', 'mm' or 'auto', got {units!r}")
     path = as_path(path)
     kwargs.setdefault("name", path.stem)
     _viewpoint_kwargs(d, kwargs, mesh=d.faces is not None and not as_cloud)
