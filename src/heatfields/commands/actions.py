@@ -60,7 +60,6 @@ def _common(p):
 
 def _run(args) -> int:
     from ..tasks import Cover, LocalPrimitive, Peel, Slice, rollout, start_position, trajectory_stats
-
     from ._inputs import check_length
 
     cloud = load_cloud(args)

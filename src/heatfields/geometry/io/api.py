@@ -4,6 +4,7 @@ from :mod:`heatfields.geometry.io.registry`)."""
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 
 import numpy as np
 

@@ -97,8 +97,8 @@ def read_pcd(path: Path) -> GeometryData:
             raise _fail(path, "ascii PCD data contains non-ASCII bytes") from None
         width_tot = sum(counts)
         if len(toks) != npts * width_tot:
-            true = len(toks) / max(width_tot, 1)
-            what = f"{len(toks) // width_tot} points" if len(toks) % width_tot == 0 else f"{true:.1f} rows"
+            ratio = len(toks) / max(width_tot, 1)
+            what = f"{len(toks) // width_tot} points" if len(toks) % width_tot == 0 else f"{ratio:.1f} rows"
             raise _fail(path, f"the header says POINTS {npts} of {width_tot} values but the data holds {what} "
                         f"({len(toks)} numbers); "
                         + ("truncated file, or a wrong count in the header" if len(toks) < npts * width_tot
