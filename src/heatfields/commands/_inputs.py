@@ -26,7 +26,7 @@ import numpy as np
 from ..errors import ClampedParameterWarning, InputError
 
 __all__ = ["add_input_arguments", "estimate_cost", "preflight", "load_input", "parse_keypoints_spec",
-           "resolve_cli_keypoints", "clamp_int", "check_length", "ESTIMATE_MIN_POINTS", "SUGGEST_MIN_POINTS",
+           "resolve_cli_keypoints", "clamp_int", "raw_points", "check_length", "ESTIMATE_MIN_POINTS", "SUGGEST_MIN_POINTS",
            "TARGET_POINTS"]
 
 #: print a cost estimate for clouds above this many points
@@ -61,7 +61,7 @@ def estimate_cost(command: str, n: int, *, n_eigs: int | None = None) -> dict:
     (see the module docstring for the measured constants)."""
     n = int(n)
     if command in ("cover", "explore") and n_eigs:
-        k = int(n_eigs)
+        k = max(1, min(int(n_eigs), n - 2))
         sec = k * (_EIG_S + _EIG_S_PER_POINT * n) + _FIELD_S_PER_POINT * n
         mem = n * (_BASE_BYTES_PER_POINT + _EIG_BYTES_PER_POINT * k)
         model = f"{k} eigenpairs: k (0.04 s + 4 us N) + 90 us N; N (10 kB + 16 B k)"
@@ -155,6 +155,61 @@ def load_input(path, args, command: str, *, n_eigs: int | None = None, **cloud_k
     if voxel is not None:
         print(f"{p.name}: --voxel {voxel:g} m: {d.n_points} -> {cloud.n_points} points", file=sys.stderr)
     return cloud
+
+
+def raw_points(data, args, label: str = "cloud") -> tuple[np.ndarray, np.ndarray]:
+    """``(points (M, 3) [m], rows (M,))`` of raw file arrays (``GeometryData``) for commands
+    that use the points only (``explore-arm --cloud``): non-finite rows dropped, ``--units``
+    applied (with the millimetre warning of ``auto``), ``--voxel`` cells; ``rows`` are file rows."""
+    import warnings
+
+    from .._validation import check_positive
+    from ..errors import UnitsWarning
+    from ..geometry.voxel import looks_like_millimetres, voxel_downsample
+
+    P = np.asarray(data.points, dtype=np.float64)
+    rows = np.flatnonzero(np.all(np.isfinite(P), axis=1))
+    if rows.size == 0:
+        raise InputError(f"{label}: no point has finite coordinates")
+    P = P[rows]
+    units = getattr(args, "units", "auto") or "auto"
+    if units == "mm":
+        P = P * 1e-3
+    elif units == "auto":
+        suspect, diag = looks_like_millimetres(P)
+        if suspect:
+            warnings.warn(f"{label}: the points span a {diag:.4g} m bounding-box diagonal, which looks like a millimetre "
+                          "scan read as metres; pass --units mm to scale by 1e-3, or --units m if it really is that "
+                          "large", UnitsWarning, stacklevel=2)
+    voxel = getattr(args, "voxel", None)
+    if voxel is not None:
+        vr = voxel_downsample(P, check_positive(voxel, "--voxel"))
+        P, rows = vr.points, rows[vr.rows]
+    return P, rows
+
+
+#: ``imitate --demos`` above this is refused (the thesis uses 5; 10000 ran for hours)
+MAX_DEMOS = 200
+
+
+def check_maze_shift(layout, shift) -> np.ndarray:
+    """``imitate --shift DY1 DY2`` [m] checked against the maze: each gap centre must stay inside
+    the wall (``[gap_width / 2, height - gap_width / 2]``); outside is an :class:`InputError`
+    giving the valid range of each offset (the layout would otherwise clip it silently)."""
+    from .._validation import as_finite_array
+
+    off = as_finite_array(shift, "--shift").reshape(-1)
+    g = np.asarray(layout.gap_centers, dtype=np.float64)
+    if off.size != g.size:
+        raise InputError(f"--shift needs {g.size} offsets (one per gap), got {off.size}")
+    lo, hi = 0.5 * layout.gap_width - g, layout.height - 0.5 * layout.gap_width - g
+    bad = (off < lo - 1e-12) | (off > hi + 1e-12)
+    if np.any(bad):
+        i = int(np.flatnonzero(bad)[0])
+        ranges = ", ".join(f"DY{j + 1} in [{lo[j]:.3g}, {hi[j]:.3g}]" for j in range(g.size))
+        raise InputError(f"--shift DY{i + 1} = {off[i]:g} m moves gap {i + 1} (centre {g[i]:.3g} m) out of the "
+                         f"{layout.height:.3g} m wall; valid offsets: {ranges} m")
+    return off
 
 
 def parse_keypoints_spec(text: str, flag: str = "--keypoints"):

@@ -50,6 +50,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "'exp' (q exp(-p), thesis Eq. 2.27)")
     p.add_argument("--stall-window", type=int, default=200,
                    help="steps without progress that mark the run as stalled (default 200)")
+    from ._inputs import add_input_arguments
+
+    add_input_arguments(p)
     p.set_defaults(func=_run)
 
 
@@ -58,7 +61,8 @@ def _run(args) -> int:
 
     s = run_cover(args.cloud, steps=args.steps, out_dir=args.out, target=args.target, n_eigs=args.eigs,
                   beta=args.beta, start=args.start, metric_every=args.metric_every, source=args.source,
-                  stall_window=args.stall_window, viewpoint=parse_vector(args.viewpoint, "--viewpoint"))
+                  stall_window=args.stall_window, viewpoint=parse_vector(args.viewpoint, "--viewpoint"),
+                  units=args.units, voxel=args.voxel)
     print(f"covered {s['n_points']} points for {s['steps']} steps ({s['steps_per_s']:.0f} steps/s): "
           f"metric {s['metric_initial']:.4g} -> {s['metric_final']:.4g} (min {s['metric_min']:.4g}); "
           f"target reached {100 * s['target_reached']:.1f}%, guard on {100 * s['guard_fraction']:.1f}% of steps; "
@@ -72,8 +76,12 @@ def _run(args) -> int:
 
 def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", target=None, n_eigs: int = 200,
               beta: float | None = None, start=None, metric_every: int = 10, source: str = "residual",
-              stall_window: int = 200, viewpoint=None) -> dict:
-    """Run the ``cover`` command's work and return its summary (see the module docstring)."""
+              stall_window: int = 200, viewpoint=None, units: str = "auto", voxel: float | None = None) -> dict:
+    """Run the ``cover`` command's work and return its summary (see the module docstring).
+
+    ``units`` / ``voxel``: see :func:`heatfields.geometry.load` (``--units``, ``--voxel``); a
+    ``--target`` map is per file row, so with ``voxel`` each cell takes its representative's
+    value."""
     import warnings
 
     from .._io import save_figure, save_npz, write_json
@@ -81,7 +89,7 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
     from ..diffusion.spectral import SpectralBasis
     from ..ergodic.surface import SurfaceErgodicController, validate_target
     from ..errors import FileFormatError, HeatfieldsWarning, InputError
-    from ..geometry import load, target_weights
+    from ..geometry import target_weights
     from ..operators import laplacian
     from ..viz.figures import pyplot
     from ..viz.html import SceneView, write_viewer
@@ -91,33 +99,52 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
     metric_every = check_int(metric_every, "metric_every", minimum=1)
     stall_window = check_int(stall_window, "stall_window", minimum=1)
     t0 = time.perf_counter()
-    from ._fieldio import report_normals
+    from types import SimpleNamespace
 
-    cloud = load(cloud_path, as_cloud=True, **({} if viewpoint is None else {"viewpoint": viewpoint}))
-    normals = report_normals(cloud)
+    from .._progress import stage
+    from ._fieldio import _printed_warnings, report_normals
+    from ._inputs import clamp_int, load_input
+
+    n_eigs = check_int(n_eigs, "eigs", minimum=2)
+    with _printed_warnings():
+        cloud = load_input(cloud_path, SimpleNamespace(units=units, voxel=voxel), "cover", n_eigs=n_eigs,
+                           **({} if viewpoint is None else {"viewpoint": viewpoint}))
+    with stage("normals", points=cloud.n_points):
+        normals = report_normals(cloud)
     N = cloud.n_points
     if target is not None:
         try:
             q = np.load(Path(target))
         except (OSError, ValueError) as exc:
             raise FileFormatError(f"cannot read the target {target}: {exc}") from None
-        q = validate_target(np.asarray(q, dtype=np.float64).ravel(), N, name=f"target {Path(target).name}")
+        q = np.asarray(q, dtype=np.float64).ravel()
+        rows = cloud.file_rows
+        if rows is not None and q.size > int(np.max(rows)) and q.size != N:
+            q = q[rows]  # one value per file row -> one per kept point
+        q = validate_target(q, N, name=f"target {Path(target).name}")
         target_source = str(target)
     else:
         if cloud.colors is None:
             raise InputError(f"{cloud_path} has no colours, so no red target channel; pass --target FILE.npy")
         q = validate_target(target_weights(cloud), N, name="red-channel target")
         target_source = "red channel"
-    k = min(check_int(n_eigs, "eigs", minimum=2), N - 2)
-    with warnings.catch_warnings(record=True) as caught:
+    with _printed_warnings():
+        k = clamp_int(n_eigs, "--eigs", maximum=N - 2,
+                      why=f"the cloud has {N} points and a spectral basis at most N - 2 eigenpairs")
+    with warnings.catch_warnings(record=True) as caught, stage("Laplacian and eigenpairs", points=N, eigs=k):
         warnings.simplefilter("always", HeatfieldsWarning)
         t1 = time.perf_counter()
         basis = SpectralBasis(laplacian(cloud), k)
         t_basis = time.perf_counter() - t1
     notes = [str(w.message) for w in caught]
+    if k < n_eigs:
+        notes.insert(0, f"--eigs {n_eigs} clamped to {k} (the cloud has {N} points)")
+    if start is not None:  # --start is a file row, like every point index on the command line
+        start = int(cloud.rows_to_indices(np.asarray([check_int(start, "--start", minimum=0)]), "--start")[0])
     ctrl = SurfaceErgodicController(cloud, q, basis=basis, beta=beta, start=start, source=source)
     m0 = ctrl.metric()
-    run = ctrl.run(steps, metric_every=metric_every, stall_window=stall_window)
+    with stage("coverage run", steps=steps):
+        run = ctrl.run(steps, metric_every=metric_every, stall_window=stall_window)
     t_run = run.wall_time
     out.mkdir(parents=True, exist_ok=True)
     times = np.r_[0.0, run.metric_steps * ctrl.dt]
@@ -150,7 +177,8 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
     save_npz(out / "trajectory.npz", positions=run.positions, normals=run.normals, coverage=cov, target=q,
              metric_time=times, metric=metric)
     summary = {
-        "cloud": str(cloud_path), "n_points": N, "h": cloud.h, "target_source": target_source,
+        "cloud": str(cloud_path), "n_points": N, "h": cloud.h, "voxel_m": voxel, "units": units,
+        "n_eigs_asked": n_eigs, "target_source": target_source,
         "target_points": int(np.count_nonzero(q > 0)), "steps": steps, "dt": ctrl.dt,
         "n_eigs": basis.k, "beta": ctrl.beta, "tau": ctrl.tau, "footprint_sigma": ctrl.footprint_sigma,
         "footprint_neighbors": ctrl.footprint_neighbors, "n_neighbors": ctrl.agent.K,

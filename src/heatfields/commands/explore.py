@@ -55,6 +55,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--stop", default="rmse,time", help="stopping rules, comma-separated from rmse,time,plateau")
     p.add_argument("--seed", type=int, default=0, help="random seed (start point, noise)")
     p.add_argument("--out", type=Path, default=Path("heatfields-out/explore"), help="output folder")
+    from ._inputs import add_input_arguments
+
+    add_input_arguments(p)
     p.set_defaults(func=_run)
 
 
@@ -66,7 +69,8 @@ def _run(args) -> int:
                   stop_rules=tuple(x.strip() for x in args.stop.split(",") if x.strip()), seed=args.seed,
                   out_dir=args.out, gp_kernel=args.gp_kernel)
     if args.cloud is not None:
-        s = run_explore_cloud(args.cloud, args.stiffness, stiffness_range=args.stiffness_range, **common)
+        s = run_explore_cloud(args.cloud, args.stiffness, stiffness_range=args.stiffness_range, units=args.units,
+                              voxel=args.voxel, **common)
         print(f"{s['cloud']} / {s['method']}: stopped by {s['stop_reason']} at {s['t_stop']:.0f} s, "
               f"RMSE {s['final_rmse']:.2f} (vs the map {s['final_rmse_truth']:.2f}), {s['n_samples']} samples; "
               f"wrote {args.out}")
@@ -140,6 +144,9 @@ def stiffness_from_cloud(cloud, stiffness, stiffness_range=None) -> np.ndarray:
             raise InputError(f"stiffness map {path} does not exist")
         stiffness = np.load(path)
     q = as_finite_array(stiffness, "stiffness").ravel()
+    rows = getattr(cloud, "file_rows", None)
+    if rows is not None and q.size != N and q.size > int(np.max(rows)):
+        q = q[rows]  # one value per file row -> one per kept point (dropped rows, voxel cells)
     if q.size != N:
         raise InputError(f"the stiffness map has {q.size} values but the cloud {N} points (one per point, same order)")
     return q
@@ -149,25 +156,28 @@ def run_explore_cloud(cloud_path, stiffness, *, stiffness_range=None, method: st
                       n_eigs: int = 300, lengthscale: float | None = None, noise_std: float = 1.0,
                       max_time: float = 400.0, rmse_threshold: float = 2.0, update_interval: int = 50,
                       stop_rules=("rmse", "time"), seed: int = 0, out_dir="heatfields-out/explore", dt: float = 0.1,
-                      gp_kernel: str = "auto") -> dict:
-    """``explore --cloud FILE --stiffness MAP``: the same simulated palpation on a user's scan."""
+                      gp_kernel: str = "auto", units: str = "auto", voxel: float | None = None) -> dict:
+    """``explore --cloud FILE --stiffness MAP``: the same simulated palpation on a user's scan
+    (``units`` / ``voxel``: see :func:`heatfields.geometry.load`; a ``.npy`` map is per file row)."""
     import warnings
+    from types import SimpleNamespace
 
     from .._validation import check_int
     from ..diffusion.spectral import SpectralBasis
-    from ..geometry import load
     from ..operators import laplacian
+    from ._fieldio import _printed_warnings, report_normals
+    from ._inputs import clamp_int, load_input
 
     path = Path(cloud_path)
     _say(f"reading {path}")
-    cloud = load(path)
-    if cloud.__class__.__name__ == "Mesh":
-        cloud = load(path, as_cloud=True)
-    from ._fieldio import report_normals
-
+    n_eigs = check_int(n_eigs, "eigs", minimum=2)
+    with _printed_warnings():
+        cloud = load_input(path, SimpleNamespace(units=units, voxel=voxel), "explore", n_eigs=n_eigs)
     report_normals(cloud)  # prints which rule oriented the normals (and the warning if it guessed)
     truth = stiffness_from_cloud(cloud, stiffness, stiffness_range)
-    k = min(check_int(n_eigs, "eigs", minimum=2), cloud.n_points - 2)
+    with _printed_warnings():
+        k = clamp_int(n_eigs, "--eigs", maximum=cloud.n_points - 2,
+                      why=f"the cloud has {cloud.n_points} points and a spectral basis at most N - 2 eigenpairs")
     _say(f"building the Laplacian basis ({cloud.n_points} points, {k} eigenpairs)")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -64,6 +64,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dt", type=float, default=None, help="control period [s] (default 0.05 planar, 0.02 Franka)")
     p.add_argument("--seed", type=int, default=0, help="seed for the initial configuration and agent sampling")
     p.add_argument("--out", type=Path, default=Path("heatfields-out/explore-arm"), help="output folder")
+    from ._inputs import add_input_arguments
+
+    add_input_arguments(p)  # --voxel, --units (with --cloud)
     p.set_defaults(func=_run)
 
 
@@ -169,15 +172,17 @@ def _run_model(args) -> int:
     if args.urdf is not None and args.robot is not None:
         raise InputError("give either --urdf FILE or --robot NAME, not both")
     robot = load_urdf(args.urdf if args.urdf is not None else bundled_urdf(args.robot or "panda"))
+    from ._fieldio import _printed_warnings
+    from ._inputs import raw_points
+
     data = load_data(args.cloud)
-    P = np.asarray(data.points, dtype=np.float64)
-    if P.ndim != 2 or P.shape[1] != 3 or len(P) < 1:
-        raise InputError(f"{args.cloud} has no 3D points")
+    with _printed_warnings():
+        P, rows = raw_points(data, args, str(args.cloud))  # --units, --voxel; finite rows
     w = np.ones(len(P))
     if data.colors is not None:
         from ..geometry.io.targets import target_weights
 
-        red = target_weights(data)
+        red = np.asarray(target_weights(data))[rows]
         if red.sum() > 0:
             w = red
     P = P - 0.5 * (P.min(0) + P.max(0)) + np.asarray(args.place, dtype=np.float64)

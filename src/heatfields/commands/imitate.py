@@ -24,6 +24,7 @@ def _run(args) -> int:
 
     from .._io import save_figure, write_json
     from .._validation import check_int
+    from ..errors import InputError
     from ..imitation import (
         AdaptiveErgodicImitation,
         Maze,
@@ -39,9 +40,15 @@ def _run(args) -> int:
 
     steps = check_int(args.steps, "--steps", minimum=1)
     pol: AdaptiveErgodicImitation | ReplayPolicy | SMCPolicy
+    from ._inputs import MAX_DEMOS, check_maze_shift
+
     nominal = MazeLayout()
-    layout = nominal.shifted(args.shift)
-    ds = maze_demonstrations(nominal, check_int(args.demos, "--demos", minimum=1), rng=args.seed)
+    layout = nominal.shifted(check_maze_shift(nominal, args.shift))
+    demos = check_int(args.demos, "--demos", minimum=1)
+    if demos > MAX_DEMOS:
+        raise InputError(f"--demos {demos} is more than {MAX_DEMOS}: every demonstration is generated and searched "
+                         f"by the policy, and 10000 did not finish; the thesis uses 5 (give 1..{MAX_DEMOS})")
+    ds = maze_demonstrations(nominal, demos, rng=args.seed)
     if args.method == "ours":
         pol = maze_policy(ds)
     elif args.method == "replay":

@@ -99,9 +99,15 @@ class GeodesicSolver:
         # C is singular (constants); a tiny mass shift makes it SPD without visibly biasing phi
         eps = 1e-10 * float(np.mean(L.C.diagonal() / self._m))
         self._poisson = SPDFactor((L.C + eps * L.M).tocsr())
+        # pieces the diffusion cannot cross: connected components of the Laplacian's graph
+        self.n_components, self.labels = _components(L.C)
 
     def distance(self, sources) -> np.ndarray:
-        """``(N,)`` geodesic distance [m] from the nearest of the ``sources`` (point indices)."""
+        """``(N,)`` geodesic distance [m] from the nearest of the ``sources`` (point indices).
+
+        Points on a piece of the cloud that holds no source (the Laplacian's graph has
+        several connected components) are unreachable: their distance is ``inf``, with a
+        :class:`~heatfields.errors.DegenerateResultWarning` giving the unreachable share."""
         src = as_index_array(sources, self.cloud.n_points, "sources")
         n = self.cloud.n_points
         delta = np.zeros(n)
@@ -121,8 +127,7 @@ class GeodesicSolver:
             rhs = self._G.weak_divergence(X, self._m)
         rhs -= self._m * (rhs.sum() / self._m.sum())  # exact compatibility with the Neumann problem
         phi = self._poisson.solve(rhs)
-        phi -= phi[src].mean()
-        return phi
+        return _shift_and_mark(phi, src, self.labels, self.n_components)
 
 
 def geodesic_distance(geom, sources, **kwargs) -> np.ndarray:
@@ -141,9 +146,58 @@ def geodesic_distance(geom, sources, **kwargs) -> np.ndarray:
 
         V = np.asarray(geom.vertices, dtype=np.float64)
         src = as_index_array(sources, V.shape[0], "sources")
-        solver = pp3d.MeshHeatMethodDistanceSolver(V, np.asarray(geom.faces, dtype=np.int64))
-        return np.asarray(solver.compute_distance_multisource(src.tolist()))
+        F = np.asarray(geom.faces, dtype=np.int64)
+        solver = pp3d.MeshHeatMethodDistanceSolver(V, F)
+        d = np.asarray(solver.compute_distance_multisource(src.tolist()), dtype=np.float64)
+        import scipy.sparse as sp
+
+        e = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+        A = sp.coo_matrix((np.ones(e.shape[0]), (e[:, 0], e[:, 1])), shape=(V.shape[0],) * 2)
+        n_comp, labels = _components(A)
+        return _mark_unreachable(d, src, labels, n_comp)
     raise InputError(f"geodesic_distance takes a PointCloud or a Mesh, got {type(geom).__name__}")
+
+
+def _components(A) -> tuple[int, np.ndarray]:
+    import scipy.sparse as sp
+
+    n, labels = sp.csgraph.connected_components(sp.csr_matrix(A), directed=False)
+    return int(n), labels
+
+
+def _shift_and_mark(phi: np.ndarray, src: np.ndarray, labels: np.ndarray, n_comp: int) -> np.ndarray:
+    """Shift ``phi`` so it is 0 on the sources of each piece (pieces are independent blocks
+    of the Poisson problem), then mark pieces without a source unreachable."""
+    if n_comp <= 1:
+        return phi - phi[src].mean()
+    out = phi.copy()
+    for c in np.unique(labels[src]):
+        m = labels == c
+        out[m] -= phi[src[labels[src] == c]].mean()
+    return _mark_unreachable(out, src, labels, n_comp)
+
+
+def _mark_unreachable(d: np.ndarray, src: np.ndarray, labels: np.ndarray, n_comp: int) -> np.ndarray:
+    if n_comp <= 1:
+        return d
+    reach = np.isin(labels, labels[src])
+    if reach.all():
+        return d
+    import warnings
+
+    from ..errors import DegenerateResultWarning
+
+    d = np.array(d, dtype=np.float64, copy=True)
+    d[~reach] = np.inf
+    sizes = np.bincount(labels, minlength=n_comp)
+    warnings.warn(
+        f"{int((~reach).sum())} of {d.size} points ({100 * float(np.mean(~reach)):.1f}%) are unreachable from the "
+        f"sources: the geometry has {n_comp} disconnected pieces (sizes {sorted(sizes.tolist(), reverse=True)[:8]}) and "
+        "only the sources' piece(s) are connected to them; their distance is inf",
+        DegenerateResultWarning,
+        stacklevel=3,
+    )
+    return d
 
 
 def transport_tangent_vectors(geom, sources, vectors) -> np.ndarray:
