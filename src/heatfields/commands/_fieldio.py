@@ -175,12 +175,16 @@ def field_summary(field) -> dict:
 
     err, det = orthonormal_check(field.surface_frames)
     kp = field.keypoints
+    src = getattr(field, "source_index", None)
+    rows = np.asarray(field.kept_index if src is None else np.asarray(src)[field.kept_index])
     return {
         "n_points": field.n_points,
         "h_m": field.cloud.h,
         "beta": field.beta,
         "tau_m2": field.tau,
-        "keypoints": {"kind": kp.kind, "start": kp.start.tolist()[:50], "goal": kp.goal.tolist()[:50],
+        # start / goal: rows of the input file (what --keypoints i,j takes); *_point: indices into field.npz
+        "keypoints": {"kind": kp.kind, "start": rows[kp.start].tolist()[:50], "goal": rows[kp.goal].tolist()[:50],
+                      "start_point": kp.start.tolist()[:50], "goal_point": kp.goal.tolist()[:50],
                       "n_start": int(kp.start.size), "n_goal": int(kp.goal.size)},
         "singular_points": int(field.singular.sum()),
         "singular_fraction": float(np.mean(field.singular)) if field.singular.size else 0.0,

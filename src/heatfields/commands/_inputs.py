@@ -85,6 +85,15 @@ def _spacing(points: np.ndarray, rng_seed: int = 0) -> float:
     return h * math.sqrt(m / N)
 
 
+def _occupied(P: np.ndarray, size: float) -> int:
+    """Number of occupied cubes of side ``size`` [m] (the point count after ``--voxel size``)."""
+    cells = np.floor((P - P.min(axis=0)) / size)
+    if not np.all(np.isfinite(cells)) or float(cells.max()) >= 2.0**20:
+        return int(P.shape[0])  # finer than any useful voxel: as many cells as points
+    c = cells.astype(np.int64)
+    return int(np.unique((c[:, 0] << 42) | (c[:, 1] << 21) | c[:, 2]).size)
+
+
 def _fmt_bytes(b: float) -> str:
     return f"{b / 1e9:.1f} GB" if b >= 1e9 else f"{b / 1e6:.0f} MB"
 
@@ -108,8 +117,8 @@ def preflight(points: np.ndarray, command: str, *, voxel: float | None = None, n
     h = _spacing(P)
     info["spacing_m"] = h
     n_eff = N
-    if voxel is not None and voxel > h:
-        n_eff = max(1, int(N * (h / voxel) ** 2))  # a surface: points scale with 1 / spacing^2
+    if voxel is not None:
+        n_eff = _occupied(P, voxel)  # exact: one sort of the cell keys (~0.3 s at 1M points)
         info["voxel_m"] = voxel
     info["n_points_estimated"] = n_eff
     est = estimate_cost(command, n_eff, n_eigs=n_eigs)
@@ -120,13 +129,18 @@ def preflight(points: np.ndarray, command: str, *, voxel: float | None = None, n
               f"{_fmt_bytes(est['bytes'])} and {_fmt_s(est['seconds'])} here ({est['model']})", file=out, flush=True)
         info["printed"] = True
     if voxel is None and N >= SUGGEST_MIN_POINTS:
-        size = h * math.sqrt(N / TARGET_POINTS)
+        # the occupied cells of a surface scale as 1 / size^2: a first guess from the spacing
+        # (random sampling: h ~ 0.5 / sqrt(density)), one correction from the exact count
+        size = 2.0 * h * math.sqrt(N / TARGET_POINTS)
+        size *= math.sqrt(_occupied(P, size) / TARGET_POINTS)
         size = float(f"{size:.2g}")
-        est2 = estimate_cost(command, TARGET_POINTS, n_eigs=n_eigs)
+        n_after = _occupied(P, size)
+        est2 = estimate_cost(command, n_after, n_eigs=n_eigs)
         print(f"hint: {label} is far denser than the diffusion needs ({N} points, spacing {h:.3g} m); "
-              f"--voxel {size:g} gives about {TARGET_POINTS} points (about {_fmt_bytes(est2['bytes'])}, "
+              f"--voxel {size:g} gives {n_after} points (about {_fmt_bytes(est2['bytes'])}, "
               f"{_fmt_s(est2['seconds'])})", file=out, flush=True)
         info["suggested_voxel_m"] = size
+        info["suggested_points"] = n_after
     return info
 
 
