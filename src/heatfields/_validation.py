@@ -26,9 +26,11 @@ def as_finite_array(x: Any, name: str, *, shape: tuple | None = None, dtype=np.f
     ``shape`` entries may be ``None`` for "any size"; a leading ``...`` is not supported,
     check batch shapes at the call site.
     """
+    if x is None:
+        raise InputError(f"{name} must be numeric, got {type(x).__name__} ({x!r:.40})")
     try:
         arr = np.asarray(x, dtype=dtype)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise InputError(f"{name} must be numeric, got {type(x).__name__}: {exc}") from None
     if shape is not None:
         if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
