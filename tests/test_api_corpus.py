@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 import heatfields as hf
+from _shapes import fibonacci_sphere
 from heatfields.errors import (
     ClampedParameterWarning,
     DegenerateResultWarning,
@@ -27,8 +28,6 @@ from heatfields.errors import (
     UnitsWarning,
 )
 from heatfields.geometry import PointCloud, load, save
-
-from _shapes import fibonacci_sphere
 
 
 def _ellipsoid(n=1200, seed=0):

@@ -45,9 +45,9 @@ def load_data(path, *, format: str | None = None, columns: str | None = None) ->
     options = {"columns": columns}
     try:
         d = fmt.read(p, **{k: v for k, v in options.items() if k in fmt.read_options})
-    except FileFormatError:
+    except (FileFormatError, InputError):
         raise
-    except (ValueError, IndexError, TypeError, OverflowError, MemoryError) as exc:
+    except Exception as exc:  # a reader failing on bad bytes, whatever the parser raised: the file is malformed
         raise _fail(p, f"malformed {fmt.name.upper()} file ({type(exc).__name__}: {exc})") from None
     if d.points.shape[0] == 0:
         raise _fail(p, "the file contains no points")
