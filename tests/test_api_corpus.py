@@ -16,6 +16,11 @@ import numpy as np
 import pytest
 
 import heatfields as hf
+import heatfields._validation  # noqa: F401  (the submodules named as hf.<module> below)
+import heatfields.fields  # noqa: F401
+import heatfields.geometry.io  # noqa: F401
+import heatfields.geometry.voxel  # noqa: F401
+import heatfields.imitation  # noqa: F401
 from _shapes import fibonacci_sphere
 from heatfields.errors import (
     ClampedParameterWarning,

@@ -326,11 +326,12 @@ BOUNDARY_NEIGHBORS = 48
 def boundary_keypoints(cloud, *, min_group: int = 5) -> np.ndarray:
     """Indices of open-boundary points to use as keypoints for coverage (App. B.1.1).
 
-    A point is on the boundary when the largest angular gap between its
-    :data:`BOUNDARY_NEIGHBORS` nearest neighbours, projected to its tangent plane, exceeds
-    pi/2 (Sec. 2.3.1's test, with a neighbourhood large enough that random sampling does not
-    open gaps inside the surface); isolated detections are dropped: boundary points are grouped
-    by the k-NN graph and groups smaller than ``min_group`` points are removed.
+    A point is on the boundary when the largest angular gap between its nearest neighbours,
+    projected to its tangent plane, exceeds pi/2 (Sec. 2.3.1) both among the cloud's ``k`` and
+    among :data:`BOUNDARY_NEIGHBORS` neighbours: the wide neighbourhood is large enough that
+    random sampling does not open gaps inside the surface (a closed surface has none), the
+    narrow one keeps the points nearest the edge. Isolated detections are dropped: boundary
+    points are grouped by the k-NN graph and groups smaller than ``min_group`` points are removed.
 
     Raises:
         GeometryError: when no boundary is found (a closed surface): coverage fields need
@@ -340,7 +341,10 @@ def boundary_keypoints(cloud, *, min_group: int = 5) -> np.ndarray:
 
     k = int(min(BOUNDARY_NEIGHBORS, cloud.n_points - 1))
     _, nbr = cloud.query(cloud.points, k)
-    b = np.asarray(boundary_mask(cloud.points, cloud.frames, nbr), dtype=bool)
+    # the wide test finds the boundary band (and nothing on a closed surface); the cloud's own
+    # k-neighbour test, inside that band, keeps the points nearest the edge
+    wide = np.asarray(boundary_mask(cloud.points, cloud.frames, nbr), dtype=bool)
+    b = wide & np.asarray(cloud.boundary, dtype=bool)
     idx = np.flatnonzero(b)
     if idx.size:
         sub = nbr[idx][:, : int(getattr(cloud, "k", 16))]

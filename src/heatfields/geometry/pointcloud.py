@@ -275,6 +275,7 @@ class PointCloud:
         #: rows of the file each point came from (set by :func:`heatfields.geometry.load`), or None
         self.file_rows: np.ndarray | None = None
         self.voxel_size: float | None = None
+        self.file_n_rows: int | None = None  # rows in the file (set by load)
         tree = KDTree(pts)
         d2, i2 = tree.query(pts, k=2)
         tol = 1e-12 * extent
@@ -474,8 +475,10 @@ class PointCloud:
             label = f"{self.name or 'the file'}"
             if bad < 0:
                 raise InputError(f"{name}: row {bad} is negative; file rows count from 0")
-            if bad > int(srt[-1]) and self.voxel_size is None:
-                raise InputError(f"{name}: row {bad} is not a point of {label} (its points are rows 0..{int(srt[-1])})")
+            n_rows = getattr(self, "file_n_rows", None)
+            last = int(n_rows) - 1 if n_rows is not None else int(srt[-1])
+            if bad > last:
+                raise InputError(f"{name}: row {bad} is not a point of {label} (its rows are 0..{last})")
             why = ("it was merged into a voxel cell represented by another row" if self.voxel_size is not None
                    else "non-finite coordinates or a duplicate merged into an earlier row")
             raise InputError(f"{name}: row {bad} of the file was dropped when loading {label} ({why}); pick another "
@@ -508,6 +511,8 @@ class PointCloud:
         out._given_report = self.normals_report if self.has_normals else None
         if self.file_rows is not None:
             out.file_rows = np.asarray(self.file_rows)[i]
+            out.file_n_rows = self.file_n_rows
+            out.voxel_size = self.voxel_size
         return out
 
     def transformed(self, R, t=None) -> PointCloud:

@@ -127,7 +127,7 @@ def from_data(d: GeometryData, path, *, as_cloud: bool = False, units: str = "au
             m = Mesh(V, d.faces, remove_unreferenced=True)
             if m.n_vertices == d.n_points:
                 normals = np.asarray(m.vertex_normals)
-        return _make_cloud(V, normals, colors, np.arange(d.n_points), voxel, kwargs)
+        return _make_cloud(V, normals, colors, np.arange(d.n_points), voxel, kwargs, d.n_points)
     pts, normals = d.points, d.normals
     rows = np.arange(d.n_points)
     if not finite.all():
@@ -149,10 +149,10 @@ def from_data(d: GeometryData, path, *, as_cloud: bool = False, units: str = "au
         normals = None
     if normals is not None and np.any(np.linalg.norm(normals, axis=1) < 1e-12):
         normals = None  # zero normals mean "unknown" in many writers; estimate instead
-    return _make_cloud(pts * scale if scale != 1.0 else pts, normals, colors, rows, voxel, kwargs)
+    return _make_cloud(pts * scale if scale != 1.0 else pts, normals, colors, rows, voxel, kwargs, d.n_points)
 
 
-def _make_cloud(pts, normals, colors, rows, voxel, kwargs) -> PointCloud:
+def _make_cloud(pts, normals, colors, rows, voxel, kwargs, n_rows: int) -> PointCloud:
     """The PointCloud of the kept rows (after an optional voxel down-sampling), with its
     ``file_rows`` / ``kept_index`` map to the file."""
     if voxel is not None:
@@ -164,6 +164,7 @@ def _make_cloud(pts, normals, colors, rows, voxel, kwargs) -> PointCloud:
     cloud = PointCloud(pts, normals=normals, colors=colors, **kwargs)
     cloud.kept_index = np.asarray(rows)[cloud.kept_index]
     cloud.file_rows = cloud.kept_index
+    cloud.file_n_rows = n_rows
     if voxel is not None:
         cloud.voxel_size = float(voxel)
     return cloud
