@@ -48,7 +48,8 @@ def test_lazy_table_and_type_checking_block_agree():
                 tc[a.name] = node.module
     assert tc == hf._EXPORTS
     eager = {"__version__", "HeatfieldsError", "InputError", "GeometryError", "SolverError", "StabilityError",
-             "FileFormatError", "MissingDependencyError", "HeatfieldsWarning"}
+             "FileFormatError", "MissingDependencyError", "HeatfieldsWarning", "TaskFailedError",
+             "DegenerateResultWarning", "ClampedParameterWarning", "UnitsWarning"}
     assert set(hf.__all__) == set(hf._EXPORTS) | eager
     assert len(hf.__all__) == len(set(hf.__all__))
     for name, path in hf._EXPORTS.items():

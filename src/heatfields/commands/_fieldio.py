@@ -63,7 +63,7 @@ def load_cloud(args, command: str = "field"):
     """``--cloud`` with ``--viewpoint``, ``--merge-duplicates``, ``--units``, ``--voxel``: the
     cost estimate first, then the cloud and its normals (stages timestamped on stderr)."""
     from .._progress import stage
-    from ..geometry.io._common import as_path, check_regular_file
+    from ..geometry.io import as_path, check_regular_file
     from ._inputs import load_input
 
     try:

@@ -151,8 +151,7 @@ def load_input(path, args, command: str, *, n_eigs: int | None = None, **cloud_k
     even for a mesh file). Stages are timestamped on stderr."""
     from .._progress import stage
     from .._validation import check_positive
-    from ..geometry.io import load_data
-    from ..geometry.io.api import from_data
+    from ..geometry.io import from_data, load_data
 
     p = Path(path)
     voxel = getattr(args, "voxel", None)

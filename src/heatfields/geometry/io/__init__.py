@@ -36,14 +36,22 @@ A loaded :class:`~heatfields.PointCloud` carries the file's sensor position as `
 (``viewpoint_source = "file"``), so its normals face the camera; ``save`` writes a cloud's
 viewpoint back (PLY ``camera`` element, PCD ``VIEWPOINT``).
 
-Every failure to read (missing, unreadable, unknown extension, truncated, malformed) raises
-:class:`~heatfields.errors.FileFormatError` naming the file and what is wrong. Rows whose
-coordinates are not finite (PCD "organised" clouds mark missing depth with NaN) are dropped
-from point clouds with a :class:`~heatfields.errors.HeatfieldsWarning`.
+Every failure to read (missing, unreadable, not a regular file, unknown extension, truncated,
+malformed, header counts that disagree with the data) raises
+:class:`~heatfields.errors.FileFormatError` naming the file and what is wrong; folders, FIFOs
+and devices are refused by their type (``stat``, never opened). A path must be a file name
+(``str`` or ``pathlib.Path``): ``None``, numbers, ``bytes`` and open file objects raise
+:class:`~heatfields.errors.InputError` (pass the file's name). Rows whose coordinates are not
+finite (PCD "organised" clouds mark missing depth with NaN) are dropped from point clouds with a
+:class:`~heatfields.errors.HeatfieldsWarning`; ``cloud.file_rows`` maps every point to its file
+row (through dropped rows, merged duplicates and ``voxel=`` cells), and integer keypoints of an
+orientation field on a loaded cloud are file rows. ``load(units="mm")`` scales millimetres to
+metres; the default ``"auto"`` warns (:class:`~heatfields.errors.UnitsWarning`) when an object
+is over 20 m across.
 """
 
-from ._common import GeometryData
-from .api import load, load_data, save
+from ._common import GeometryData, as_path, check_regular_file
+from .api import from_data, load, load_data, save
 from .meshes import read_glb, read_off, read_stl
 from .npy import read_npy, read_npz, write_npy, write_npz
 from .obj import read_obj, write_obj
@@ -55,6 +63,9 @@ from .xyz import read_xyz, write_xyz
 
 __all__ = [
     "GeometryData",
+    "as_path",
+    "check_regular_file",
+    "from_data",
     "load",
     "load_data",
     "save",
