@@ -70,13 +70,21 @@ def test_trajectory_rmse_falls_with_diffusion_time(setup, noise):
 def test_geometric_noise_frames_closer_with_longer_diffusion(setup):
     base, e, _, _ = setup
     ang = {}
+    import warnings
+
+    from heatfields.errors import DegenerateResultWarning
+
     for beta in (1, 1000):
-        ref = OrientationField(base, keypoints=(e[0], e[1]), beta=beta).surface_frames[:, :, 0]  # same beta
-        vals = []
-        for trial in range(2):
-            c = gaussian_noise(base, 0.003, np.random.default_rng(trial))
-            x = OrientationField(c, keypoints=(e[0], e[1]), beta=beta).surface_frames[:, :, 0]
-            vals.append(np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", x, ref), -1, 1))).mean())
+        with warnings.catch_warnings():
+            # beta = 1 is the deliberately short diffusion: most of this cloud is out of its reach
+            # (singular), which the field says with a DegenerateResultWarning
+            warnings.simplefilter("ignore" if beta == 1 else "error", DegenerateResultWarning)
+            ref = OrientationField(base, keypoints=(e[0], e[1]), beta=beta).surface_frames[:, :, 0]  # same beta
+            vals = []
+            for trial in range(2):
+                c = gaussian_noise(base, 0.003, np.random.default_rng(trial))
+                x = OrientationField(c, keypoints=(e[0], e[1]), beta=beta).surface_frames[:, :, 0]
+                vals.append(np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", x, ref), -1, 1))).mean())
         ang[beta] = np.mean(vals)
     assert ang[1000] < ang[1] - 2.0, ang
 

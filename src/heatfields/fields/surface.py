@@ -305,8 +305,8 @@ class OrientationField:
             warnings.warn(
                 f"{int(sing.sum())} of {sing.size} points ({100 * frac:.1f}%) are singular (grad u vanishes; their "
                 f"frames are copied from the nearest regular point): the diffusion time tau = {self.tau:.3g} m^2 "
-                f"(beta {self.beta:g}) is {'too short for' if self.beta < 1 else 'wrong for'} this cloud "
-                "(beta ~ 10-1000 is typical) or the keypoints do not excite it",
+                f"(beta {self.beta:g}) is probably too short for the heat to reach most of the cloud from the "
+                "keypoints (beta ~ 10-1000 is typical)",
                 DegenerateResultWarning,
                 stacklevel=2,
             )
