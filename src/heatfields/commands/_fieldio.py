@@ -83,8 +83,14 @@ def load_cloud(args, command: str = "field"):
     return cloud
 
 
+#: (category name, message) of every warning :class:`_printed_warnings` printed in this process,
+#: for a run manifest to record (the command line may clear it per run)
+PRINTED_WARNINGS: list[tuple[str, str]] = []
+
+
 class _printed_warnings:
-    """Catch HeatfieldsWarnings of a block and print each as one 'warning:' line on stderr."""
+    """Catch HeatfieldsWarnings of a block and print each as one 'warning:' line on stderr
+    (also appended to :data:`PRINTED_WARNINGS`)."""
 
     def __enter__(self):
         import warnings
@@ -106,6 +112,7 @@ class _printed_warnings:
         for w in self.caught:
             if issubclass(w.category, HeatfieldsWarning):
                 print(f"warning: {w.message}", file=sys.stderr)
+                PRINTED_WARNINGS.append((w.category.__name__, str(w.message)))
             else:
                 warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
         return False
