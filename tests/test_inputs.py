@@ -267,6 +267,14 @@ def test_surface_cover_spacing_is_checked_against_the_cloud(tmp_path, capsys):
     assert not (tmp_path / "o").exists()  # refused before any computation
 
 
+def test_voxel_larger_than_the_object_is_a_usage_error(tmp_path, capsys):
+    np.save(tmp_path / "e.npy", _ellipsoid(800))
+    assert main(["field", "--cloud", str(tmp_path / "e.npy"), "--voxel", "10", "--out", str(tmp_path / "o")]) == 2
+    assert "--voxel 10 m leaves 1 point(s) of e.npy" in capsys.readouterr().err
+    assert main(["field", "--cloud", str(tmp_path / "e.npy"), "--voxel", "-1", "--out", str(tmp_path / "o")]) == 2
+    assert "--voxel must be finite and > 0" in capsys.readouterr().err
+
+
 def test_imitate_refuses_out_of_wall_shifts_and_absurd_demos(tmp_path, capsys):
     assert main(["imitate", "maze", "--shift", "5", "5", "--out", str(tmp_path / "o")]) == 2
     assert "valid offsets: DY1 in [-0.37, 0.57], DY2 in [-0.57, 0.37] m" in capsys.readouterr().err

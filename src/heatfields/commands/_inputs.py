@@ -161,8 +161,15 @@ def load_input(path, args, command: str, *, n_eigs: int | None = None, **cloud_k
     with stage("loading", file=p.name):
         d = load_data(p)
     scale = 1e-3 if units == "mm" else 1.0
-    preflight(d.points * scale if scale != 1.0 else d.points, command, voxel=voxel, n_eigs=n_eigs,
-              label=p.name)
+    info = preflight(d.points * scale if scale != 1.0 else d.points, command, voxel=voxel, n_eigs=n_eigs,
+                     label=p.name)
+    k = int(cloud_kwargs.get("k", 16))
+    if voxel is not None and info.get("n_points_estimated", k + 1) <= k:
+        P = d.points[np.all(np.isfinite(d.points), axis=1)] * scale
+        D = float(np.linalg.norm(P.max(axis=0) - P.min(axis=0))) if P.size else 0.0
+        raise InputError(f"--voxel {voxel:g} m leaves {info['n_points_estimated']} point(s) of {p.name}, which is "
+                         f"{D:.3g} m across; a cloud needs more than {k}: give a size well below {D / 10:.3g} m "
+                         f"(the point spacing is {info.get('spacing_m', float('nan')):.3g} m)")
     with stage("building the cloud", points=d.n_points):
         cloud = from_data(d, p, as_cloud=True, units=units, voxel=voxel, **cloud_kwargs)
     if voxel is not None:
