@@ -297,3 +297,15 @@ def test_cover_clamps_eigs_out_loud(tmp_path, capsys):
     s = json.loads((out / "summary.json").read_text())
     assert s["n_eigs"] == 118 and s["n_eigs_asked"] == 100000
     assert any("clamped to 118" in w for w in s["warnings"])
+
+
+@pytest.mark.parametrize("command", ["field", "surface-cover", "cover"])
+def test_fifo_and_folder_clouds_are_refused_without_opening(tmp_path, capsys, command):
+    import os
+
+    fifo = tmp_path / "pipe.ply"
+    os.mkfifo(fifo)  # opening it for reading would block forever
+    (tmp_path / "dir.ply").mkdir()
+    for path, what in ((fifo, "is a FIFO (named pipe)"), (tmp_path / "dir.ply", "is a directory")):
+        assert main([command, "--cloud", str(path), "--out", str(tmp_path / "o")]) == 2
+        assert what in capsys.readouterr().err
