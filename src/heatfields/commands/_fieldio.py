@@ -66,9 +66,11 @@ def load_cloud(args, command: str = "field"):
     from ..geometry.io import as_path, check_regular_file
     from ._inputs import load_input
 
+    from ..errors import HeatfieldsError
+
     try:
         check_regular_file(as_path(args.cloud, "--cloud"))
-    except Exception as exc:
+    except HeatfieldsError as exc:
         raise InputError(f"--cloud {args.cloud}: {str(exc).split(': ', 1)[-1]}") from None
     kw = {}
     vp = parse_vector(args.viewpoint, "--viewpoint")
