@@ -63,10 +63,9 @@ def load_cloud(args, command: str = "field"):
     """``--cloud`` with ``--viewpoint``, ``--merge-duplicates``, ``--units``, ``--voxel``: the
     cost estimate first, then the cloud and its normals (stages timestamped on stderr)."""
     from .._progress import stage
+    from ..errors import HeatfieldsError
     from ..geometry.io import as_path, check_regular_file
     from ._inputs import load_input
-
-    from ..errors import HeatfieldsError
 
     try:
         check_regular_file(as_path(args.cloud, "--cloud"))
