@@ -173,7 +173,7 @@ CASES = [
     (["explore-arm", "--place", "0", "0"], 2, "--place"),
     (["explore", "--stop", "rmse,never"], 2, "--stop: expected comma-separated rules"),
     (["explore", "--stiffness", "red"], 2, "--stiffness and --stiffness-range need --cloud"),
-    (["imitate", "maze", "--shift", "5", "5"], 2, "--shift 5 moves a gap centre"),
+    (["imitate", "maze", "--shift", "5", "5"], 2, "--shift DY1 = 5 m moves gap 1"),
     (["imitate", "maze", "--demos", "10000"], 2, "--demos: expected an integer in [1, 200]"),
     (["imitate", "nosuch"], 2, "invalid choice"),
     (["cover", "--cloud", C, "--eigs", "1"], 2, "--eigs: expected an integer >= 2"),
@@ -233,7 +233,7 @@ def files(tmp_path_factory):
 
 def test_keypoints_out_of_range_and_overflow(files, tmp_path, capsys):
     for kp, frag in [("0,99999999999999999999999", "--keypoints"), ("0,-1", "--keypoints"),
-                     ("0,5000", "--keypoints: row 5000 is not a point"), ("a,b", "--keypoints indices must be integers")]:
+                     ("0,5000", "--keypoints: row 5000 is not a point"), ("a,b", "--keypoints: 'a' is not an integer row")]:
         code, _, err = run(["field", "--cloud", files / "banana.ply", "--keypoints", kp, "--out", tmp_path, "-q"],
                            capsys)
         assert code == 2 and frag in err and "Traceback" not in err, (kp, err)
@@ -265,7 +265,7 @@ def test_run_folder_manifest_refusal_overwrite_and_shared_plotly(files, tmp_path
     m = json.loads((run_dir / "run.json").read_text())
     assert m["status"] == "ok" and m["exit_code"] == 0 and m["seed"] == 3 and m["command"] == "field"
     assert m["argv"][:2] == ["heatfields", "field"] and m["versions"]["numpy"] == np.__version__
-    stages = [st["stage"] for st in m["timings"]["stages"]]
+    stages = [st["stage"] for st in m["timings"]["stages"] if st["depth"] == 0]  # nested stages are indented
     assert stages[:3] == ["loading", "orientation field", "writing outputs"]
     assert all(st["seconds"] >= 0 for st in m["timings"]["stages"]) and m["timings"]["wall_s"] > 0
     import hashlib
@@ -507,7 +507,7 @@ def test_clamped_eigenpairs_are_a_warning_in_stderr_and_run_json(files, tmp_path
                         "--eigs", "100000", "--plotly", "cdn", "--out", tmp_path / "o", "-q"], capsys)
     assert code == 0, err
     (line,) = [ln for ln in err.splitlines() if "--eigs 100000" in ln]
-    assert line.startswith("warning: ") and line.endswith("[ClampedParameterWarning]") and "used 78" in line
+    assert line.startswith("warning: ") and line.endswith("[ClampedParameterWarning]") and "clamped to 78" in line
     m = json.loads((tmp_path / "o" / "bowl" / "run.json").read_text())
     assert any(w["category"] == "ClampedParameterWarning" for w in m["warnings"])
     assert json.loads((tmp_path / "o" / "bowl" / "summary.json").read_text())["n_eigs"] == 78

@@ -68,12 +68,16 @@ def _common(p):
 def _run(args) -> int:
     from ..errors import InputError, TaskFailedError
     from ..tasks import Cover, LocalPrimitive, Peel, Slice, rollout, start_position, trajectory_stats
+    from ._inputs import check_length
 
     with stage("loading", file=args.cloud):
         cloud = load_cloud(args)
+    D = cloud.bbox_diagonal
+    check_length(getattr(args, "spacing", None), "--spacing", minimum=cloud.h, maximum=D,
+                 what=f"loops closer than the point spacing h = {cloud.h:.3g} m cannot be told apart; at most the "
+                      f"object's size {D:.3g} m")
     with stage("orientation field", n=cloud.n_points):
         field = build_field(args, cloud)
-    D = cloud.bbox_diagonal
     step = args.step if args.step is not None else D / 150.0
     start = args.start_progress
     if start is not None and args.end is not None and not start < args.end:

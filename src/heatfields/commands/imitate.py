@@ -47,16 +47,11 @@ def _run(args) -> int:
 
     steps = check_int(args.steps, "--steps", minimum=1)
     pol: AdaptiveErgodicImitation | ReplayPolicy | SMCPolicy
-    from ..errors import InputError, TaskFailedError
+    from ..errors import TaskFailedError
+    from ._inputs import check_maze_shift
 
     nominal = MazeLayout()
-    layout = nominal.shifted(args.shift)
-    lo, hi = 0.5 * nominal.gap_width, nominal.height - 0.5 * nominal.gap_width
-    for g, dy, got in zip(nominal.gap_centers, args.shift, layout.gap_centers):
-        if abs(g + dy - got) > 1e-12:  # shifted() clips a gap back inside the wall
-            raise InputError(f"--shift {dy:g} moves a gap centre from {g:g} m to {g + dy:g} m, outside the wall; "
-                             f"each offset must keep the centre in [{lo:g}, {hi:g}] m "
-                             f"(offsets {lo - g:+.3g} .. {hi - g:+.3g} for this gap)")
+    layout = nominal.shifted(check_maze_shift(nominal, args.shift))  # refused, never clipped, outside the wall
     ds = maze_demonstrations(nominal, check_int(args.demos, "--demos", minimum=1), rng=args.seed)
     if args.method == "ours":
         pol = maze_policy(ds)
