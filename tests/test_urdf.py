@@ -67,7 +67,7 @@ def test_prismatic_and_fixed_joints_and_bad_files(tmp_path):
     bad = tmp_path / "mesh.urdf"
     bad.write_text('<robot name="m"><link name="a"/><link name="b"><collision><geometry><mesh filename="x.stl"/></geometry>'
                    '</collision></link><joint name="j" type="revolute"><parent link="a"/><child link="b"/></joint></robot>')
-    with pytest.raises(FileFormatError, match="mesh collision geometry"):
+    with pytest.raises(FileFormatError, match="mesh 'x.stl' not found"):
         load_urdf(bad)
     (tmp_path / "x.urdf").write_text("<robot><link")
     with pytest.raises(FileFormatError, match="not valid XML"):

@@ -2,6 +2,7 @@
 ergodic controllers that drive them are :mod:`heatfields.ergodic.wholebody`."""
 
 from .chain import SerialChain, damped_pinv, manipulability
+from .meshes import bounding_capsule, mesh_capsules, mesh_poisson_disk_sample
 from .robot import (
     FRANKA_ACCELERATION,
     FRANKA_JERK,
@@ -17,7 +18,7 @@ from .robot import (
     sample_franka_configurations,
 )
 from .shapes import Capsule, LinkGeometry, poisson_disk_sample
-from .urdf import BUNDLED_URDFS, JointChain, bundled_urdf, load_urdf
+from .urdf import BUNDLED_TIPS, BUNDLED_URDFS, JointChain, bundled_urdf, load_bundled, load_urdf
 
 __all__ = [
     "SerialChain",
@@ -36,6 +37,11 @@ __all__ = [
     "load_urdf",
     "bundled_urdf",
     "BUNDLED_URDFS",
+    "BUNDLED_TIPS",
+    "load_bundled",
+    "bounding_capsule",
+    "mesh_capsules",
+    "mesh_poisson_disk_sample",
     "Capsule",
     "LinkGeometry",
     "poisson_disk_sample",

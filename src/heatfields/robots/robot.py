@@ -70,10 +70,11 @@ class Robot:
             raise InputError(f"link {name!r} has no shape; links with a shape are {list(self.links)}")
         return self.links[name]
 
-    def sample_agents(self, links, spacing: float, rng=None) -> dict[str, np.ndarray]:
-        """Virtual agents per link: ``{name: (P, 3) link-frame points}`` (Eq. 3.4)."""
+    def sample_agents(self, links, spacing: float, rng=None, surface: str = "capsules") -> dict[str, np.ndarray]:
+        """Virtual agents per link: ``{name: (P, 3) link-frame points}`` (Eq. 3.4), on the link
+        capsules (``surface="capsules"``) or on the link meshes (``"mesh"``, links loaded with one)."""
         rng = as_rng(rng)
-        return {self.link_name(l): self.geometry(l).sample_agents(spacing, rng) for l in links}
+        return {self.link_name(l): self.geometry(l).sample_agents(spacing, rng, surface) for l in links}
 
     def reach(self) -> float:
         """Radius [m] of a ball around the base origin containing every link shape at any q.

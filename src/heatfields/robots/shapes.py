@@ -10,6 +10,7 @@ overlaps counted twice; the capsules of the bundled robots barely overlap), a ce
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -70,14 +71,17 @@ class LinkGeometry:
     """Shape of one link: a union of :class:`Capsule` in the link frame.
 
     Attributes:
-        capsules: the capsules.
+        capsules: the capsules (collision barriers, volume and centre of mass).
         com: ``(3,)`` centre of mass in the link frame [m]; default the volume-weighted
             capsule centroid (the length-weighted midpoint for bare segments).
+        mesh: optional link-frame triangle mesh (a ``trimesh.Trimesh``, e.g. the URDF's collision
+            mesh); agents can be sampled on it (``sample_agents(..., surface="mesh")``).
     """
 
     capsules: list
     com: np.ndarray | None = None
     _volume: float | None = field(default=None, repr=False)
+    mesh: Any = field(default=None, repr=False)
 
     def __post_init__(self):
         self.capsules = list(self.capsules)
@@ -102,13 +106,24 @@ class LinkGeometry:
     def area(self) -> float:
         return float(sum(c.area for c in self.capsules))
 
-    def sample_agents(self, spacing: float, rng=None) -> np.ndarray:
+    def sample_agents(self, spacing: float, rng=None, surface: str = "capsules") -> np.ndarray:
         """Virtual agents ``(P, 3)`` on the link surface, at least ``spacing`` [m] apart.
 
-        Bare segments get evenly spaced points (both ends included); capsules get Poisson-disk
-        samples (:func:`poisson_disk_sample`).
+        ``surface="capsules"``: bare segments get evenly spaced points (both ends included);
+        capsules get Poisson-disk samples (:func:`poisson_disk_sample`). ``surface="mesh"``:
+        area-uniform Poisson-disk samples on :attr:`mesh`
+        (:func:`~heatfields.robots.meshes.mesh_poisson_disk_sample`).
         """
         spacing = check_positive(spacing, "spacing")
+        if surface not in ("capsules", "mesh"):
+            raise InputError(f"surface must be 'capsules' or 'mesh', got {surface!r}")
+        if surface == "mesh":
+            if self.mesh is None:
+                raise InputError("this link has no mesh (load a URDF with mesh collision shapes, or sample on the "
+                                 "capsules with surface='capsules')")
+            from .meshes import mesh_poisson_disk_sample
+
+            return mesh_poisson_disk_sample(self.mesh, spacing, rng)
         if all(c.radius == 0 for c in self.capsules):
             pts = []
             for c in self.capsules:

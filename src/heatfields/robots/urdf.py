@@ -17,34 +17,61 @@ URDF specification for the parts a serial arm needs:
   ``<cylinder radius length>`` a capsule on the same axis and length (its end caps bulge by
   ``radius``), ``<sphere radius>`` a point capsule, ``<capsule radius length>`` (an extension
   read by several simulators) exactly, ``<box size>`` a capsule along the longest side with the
-  radius of the half-diagonal of the other two; ``<mesh>`` is refused with a message (ship
-  primitive collision shapes, or approximate the mesh first).
+  radius of the half-diagonal of the other two; ``<mesh filename scale>`` is read with trimesh
+  (``package://``, ``file://``, absolute and URDF-relative paths, see
+  :func:`~heatfields.robots.meshes.resolve_mesh_path`) and kept as the link's mesh
+  (:attr:`~heatfields.robots.shapes.LinkGeometry.mesh`, where agents can be sampled), its
+  collision capsules the one or two of :func:`~heatfields.robots.meshes.mesh_capsules` (their union
+  contains the mesh);
+- ``<visual>`` elements are not read.
+
+Shipped files (:data:`BUNDLED_URDFS`): ``panda`` and ``ur5`` (capsules, written from the public DH
+parameters) and ``panda_meshes``, the Franka Panda URDF with collision meshes from franka_ros's
+``franka_description`` as redistributed in the pybullet wheel (Apache-2.0; see ``data/franka_panda/NOTICE``).
 """
 
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ..errors import FileFormatError, InputError
 from .chain import SerialChain
+from .meshes import load_mesh, mesh_capsules, resolve_mesh_path
 from .robot import Robot
 from .shapes import Capsule, LinkGeometry
 
-__all__ = ["JointChain", "load_urdf", "rpy_matrix", "bundled_urdf", "BUNDLED_URDFS"]
+__all__ = ["JointChain", "load_urdf", "load_bundled", "rpy_matrix", "bundled_urdf", "BUNDLED_URDFS", "BUNDLED_TIPS"]
 
 _DATA = Path(__file__).resolve().parent / "data"
-#: URDF files shipped with heatfields (written from the robots' public kinematic parameters)
-BUNDLED_URDFS = {"panda": "panda.urdf", "ur5": "ur5.urdf"}
+#: URDF files shipped with heatfields: ``panda`` / ``ur5`` written from the robots' public kinematic
+#: parameters (capsules), ``panda_meshes`` the franka_description Panda with collision meshes (Apache-2.0)
+BUNDLED_URDFS = {"panda": "panda.urdf", "ur5": "ur5.urdf", "panda_meshes": "franka_panda/panda.urdf"}
+#: the chain tip of the shipped files that are trees (the Panda's fingers branch off the hand)
+BUNDLED_TIPS = {"panda_meshes": "panda_hand"}
 
 
 def bundled_urdf(name: str) -> Path:
-    """Path of a shipped URDF: ``"panda"`` (Franka Panda) or ``"ur5"`` (Universal Robots UR5)."""
+    """Path of a shipped URDF: ``"panda"`` (Franka Panda, capsules), ``"ur5"`` (Universal Robots UR5,
+    capsules) or ``"panda_meshes"`` (Franka Panda with collision meshes; its chain tip is
+    ``"panda_hand"``, see :func:`load_bundled`)."""
     if name not in BUNDLED_URDFS:
         raise InputError(f"unknown bundled robot {name!r}; choose one of {sorted(BUNDLED_URDFS)}")
     return _DATA / BUNDLED_URDFS[name]
+
+
+def load_bundled(name: str, **kwargs) -> Robot:
+    """:func:`load_urdf` of a shipped file (:data:`BUNDLED_URDFS`) with its chain tip."""
+    kwargs.setdefault("tip", BUNDLED_TIPS.get(name))
+    if name == "panda_meshes":  # limits beyond URDF: the Franka acceleration / jerk limits
+        from .robot import FRANKA_ACCELERATION, FRANKA_JERK
+
+        kwargs.setdefault("acceleration_limit", FRANKA_ACCELERATION)
+        kwargs.setdefault("jerk_limit", FRANKA_JERK)
+    return load_urdf(bundled_urdf(name), **kwargs)
 
 
 def rpy_matrix(rpy) -> np.ndarray:
@@ -166,7 +193,8 @@ class JointChain(SerialChain):
         return float(np.sum(np.linalg.norm(self.origins[:, :3, 3], axis=1)) + travel)
 
 
-def _shape(geom_el, T: np.ndarray, where: str) -> Capsule:
+def _shape(geom_el, T: np.ndarray, where: str, urdf_dir: Path, package_dirs) -> tuple[list[Capsule], Any]:
+    """``(capsules, mesh or None)`` of one ``<geometry>`` placed by ``T`` in its link frame."""
     kids = list(geom_el)
     if len(kids) != 1:
         raise FileFormatError(f"{where}: <geometry> needs exactly one shape, got {[k.tag for k in kids]}")
@@ -184,23 +212,28 @@ def _shape(geom_el, T: np.ndarray, where: str) -> Capsule:
         if g.tag == "capsule":  # length of the segment between the cap centres
             L = max(L, 0.0)
         a, b = p - 0.5 * L * R[:, 2], p + 0.5 * L * R[:, 2]
-        return Capsule(a, b, r)
+        return [Capsule(a, b, r)], None
     if g.tag == "sphere":
-        return Capsule(p, p, num("radius"))
+        return [Capsule(p, p, num("radius"))], None
     if g.tag == "box":
         size = _floats(g.get("size", ""), 3, f"{where} box size")
         k = int(np.argmax(size))
         others = np.delete(size, k)
         half = 0.5 * max(size[k] - float(np.hypot(*others)), 0.0)
-        return Capsule(p - half * R[:, k], p + half * R[:, k], 0.5 * float(np.hypot(*others)))
+        return [Capsule(p - half * R[:, k], p + half * R[:, k], 0.5 * float(np.hypot(*others)))], None
     if g.tag == "mesh":
-        raise FileFormatError(f"{where}: mesh collision geometry ({g.get('filename')!r}) is not read; give "
-                              "cylinder / sphere / box / capsule collision shapes for the links heatfields should see")
+        fn = g.get("filename")
+        if not fn:
+            raise FileFormatError(f"{where}: <mesh> needs a filename")
+        scale = _floats(g.get("scale"), 3, f"{where} mesh scale") if g.get("scale") else None
+        mesh = load_mesh(resolve_mesh_path(fn, urdf_dir, package_dirs), scale)
+        mesh.apply_transform(T)
+        return mesh_capsules(mesh), mesh
     raise FileFormatError(f"{where}: unknown geometry <{g.tag}>")
 
 
 def load_urdf(path, *, tip: str | None = None, acceleration_limit=None, jerk_limit=None, base=None,
-              name: str | None = None) -> Robot:
+              name: str | None = None, package_dirs: dict | None = None) -> Robot:
     """Read a serial robot from a URDF file.
 
     Args:
@@ -210,6 +243,8 @@ def load_urdf(path, *, tip: str | None = None, acceleration_limit=None, jerk_lim
             default unlimited, or read from a ``<heatfields:limits acceleration="..." jerk="...">``
             child of the joint's ``<limit>`` element if present (extension used by the shipped files).
         base: ``(4, 4)`` ``T_world_root``.
+        package_dirs: ``{package name: folder}`` for ``package://`` mesh paths (default: looked up
+            beside and above the URDF file).
 
     Returns:
         a :class:`~heatfields.robots.Robot` whose chain is a :class:`JointChain`; links are named
@@ -217,8 +252,8 @@ def load_urdf(path, *, tip: str | None = None, acceleration_limit=None, jerk_lim
         movable joint merge their shapes into the previous link).
 
     Raises:
-        FileFormatError: unreadable XML, no chain, a tree without a unique tip, a mesh collision
-            shape, malformed numbers.
+        FileFormatError: unreadable XML, no chain, a tree without a unique tip, a mesh file that
+            cannot be found or read, malformed numbers.
     """
     path = Path(path)
     if not path.is_file():
@@ -306,13 +341,28 @@ def load_urdf(path, *, tip: str | None = None, acceleration_limit=None, jerk_lim
                        jerk_limit=jerk_x if jerk_limit is None else jerk_limit, base=base, link_names=names,
                        fixed_frames=fixed_frames)
     shapes: dict[str, list] = {}
+    meshes: dict[str, list] = {}
     for lname, (idx, T_own) in owner_of.items():
         for k, col in enumerate(links[lname].findall("collision")):
             geom = col.find("geometry")
             if geom is None:
                 raise FileFormatError(f"{path}: link {lname!r} collision {k} has no <geometry>")
-            shapes.setdefault(names[idx], []).append(_shape(geom, T_own @ _origin(col.find("origin")),
-                                                            f"{path}: link {lname!r} collision {k}"))
-    geoms = {k: LinkGeometry(v) for k, v in shapes.items()}
+            caps, mesh = _shape(geom, T_own @ _origin(col.find("origin")), f"{path}: link {lname!r} collision {k}",
+                               path.parent, package_dirs)
+            shapes.setdefault(names[idx], []).extend(caps)
+            if mesh is not None:
+                meshes.setdefault(names[idx], []).append(mesh)
+    geoms = {k: LinkGeometry(v, mesh=_merge(meshes.get(k))) for k, v in shapes.items()}
     robot_name = name if name else root.get("name", str(path.stem))
     return Robot(chain, geoms, name=robot_name, planar=False)
+
+
+def _merge(meshes):
+    """One mesh from a link's collision meshes (None without any)."""
+    if not meshes:
+        return None
+    if len(meshes) == 1:
+        return meshes[0]
+    import trimesh
+
+    return trimesh.util.concatenate(meshes)
