@@ -139,3 +139,31 @@ def test_meshed_panda_agents_lie_on_the_link_meshes():
         assert np.all(np.min([c.signed_distance(mesh.vertices) for c in caps], axis=0) <= 0)
     with pytest.raises(InputError, match="no mesh"):
         load_bundled("panda").sample_agents(["panda_link7"], 0.02, surface="mesh")
+
+
+def test_wholebody_explorer_with_mesh_agents_explores_within_the_limits():
+    from heatfields.ergodic import HEDAC
+    from heatfields.ergodic.arm_command import motion_statistics
+    from heatfields.ergodic.wholebody import WholeBodyExplorer
+    from heatfields.geometry.grid import Grid
+    from heatfields.robots.robot import sample_configurations
+
+    robot = load_bundled("panda_meshes")
+    grid = Grid((25, 25, 25), 0.02, origin=(0.25, -0.25, 0.05))
+    h = HEDAC(grid, np.ones(grid.shape), alpha=4 * grid.dx**2, n_k=3, coverage_gain=0.2)
+    links = ["panda_link7", "panda_link6", "panda_link5"]
+    q0 = sample_configurations(robot, grid, 1, np.random.default_rng(4), link=7, floor=0.0)[0]
+    ex = WholeBodyExplorer(robot, h, q0, active_links=links, agent_spacing=0.03, dt=0.05, speed=1.0, reach="allow",
+                           agent_surface="mesh", rng=0)
+    for name in links:  # the agents are the mesh samples, not capsule samples
+        assert _distance_to_mesh(ex.agents[name], robot.geometry(name).mesh).max() < 1e-9
+    e0 = ex.ergodicity()
+    qs = [ex.q.copy()]
+    for _ in range(60):
+        ex.step()
+        qs.append(ex.q.copy())
+    m = motion_statistics(np.asarray(qs), 0.05, robot)
+    assert m["acceleration_exceed_fraction"] == 0.0 and m["min_floor_clearance"] > 0
+    assert ex.ergodicity() < e0
+    with pytest.raises(InputError, match="agent_surface"):
+        WholeBodyExplorer(robot, h, q0, active_links=links, agent_surface="points", reach="allow")

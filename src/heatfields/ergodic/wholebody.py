@@ -82,7 +82,8 @@ class _ArmBase:
     """Shared state: robot, configuration, coverage agents, speed scaling, joint limits."""
 
     def __init__(self, robot: Robot, grid, q0, *, coverage_links, agents, agent_spacing, dt, speed, damping, reach,
-                 field_length, rng, command="constant_speed", gain=None, floor=0.0, self_collision=True):
+                 field_length, rng, command="constant_speed", gain=None, floor=0.0, self_collision=True,
+                 agent_surface="capsules"):
         if not isinstance(robot, Robot):
             raise InputError(f"robot must be a heatfields Robot, got {type(robot).__name__}")
         self.robot = robot
@@ -118,9 +119,12 @@ class _ArmBase:
                 if P.ndim != 2 or P.shape[1] != 3 or P.shape[0] < 1:
                     raise InputError(f"agents[{key!r}] must be (P, 3) link-frame points, got {P.shape}")
                 self.agents[name] = P
+        if agent_surface not in ("capsules", "mesh"):
+            raise InputError(f"agent_surface must be 'capsules' or 'mesh', got {agent_surface!r}")
+        self.agent_surface = agent_surface
         for name in names:
             if name not in self.agents:
-                self.agents.update(robot.sample_agents([name], spacing, rng))
+                self.agents.update(robot.sample_agents([name], spacing, rng, surface=agent_surface))
         self.coverage_links = names
         self._link_idx = {name: self.chain.link_index(name) for name in self.agents}
         self.n_steps = 0
@@ -202,7 +206,9 @@ class WholeBodyExplorer(_ArmBase):
         coverage_links: links whose agents add coverage; default ``active_links``.
         agents: optional ``{link: (P, 3)}`` link-frame agent positions; missing coverage links
             are sampled with ``agent_spacing`` (default ``grid.dx``): evenly on segments,
-            Poisson-disk on capsules.
+            Poisson-disk on capsules, or (``agent_surface="mesh"``) area-uniform Poisson-disk on
+            the link meshes of a robot loaded from a URDF with mesh collision shapes (the capsules
+            still give the collision barriers, the link volumes and centres of mass).
         dt: control period [s]. speed: fraction of the joint velocity limits (0, 1] (the constant
             speed, or the saturation of the smooth command).
         command: ``"smooth"`` or ``"constant_speed"`` (module docstring); gain, floor,
@@ -226,7 +232,7 @@ class WholeBodyExplorer(_ArmBase):
                  link_weighting: str = "volume_manipulability", manipulability: str = "task",
                  damping=(1e-2, 1e-1), reach: str = "require", length_scale: float | None = None, twist: str = "identity",
                  command: str = "smooth", gain: float | None = None, floor: float | None = 0.0,
-                 self_collision: bool = True,
+                 self_collision: bool = True, agent_surface: str = "capsules",
                  rng=None):
         if not isinstance(hedac, HEDAC):
             raise InputError(f"hedac must be a HEDAC field, got {type(hedac).__name__}")
@@ -237,7 +243,8 @@ class WholeBodyExplorer(_ArmBase):
         cov = list(dict.fromkeys(cov + [a for a in act if a not in cov]))
         super().__init__(robot, hedac.grid, q0, coverage_links=cov, agents=agents, agent_spacing=agent_spacing,
                          dt=dt, speed=speed, damping=damping, reach=reach, field_length=np.sqrt(hedac.alpha), rng=rng,
-                         command=command, gain=gain, floor=floor, self_collision=self_collision)
+                         command=command, gain=gain, floor=floor, self_collision=self_collision,
+                         agent_surface=agent_surface)
         self.hedac = hedac
         self.active_links = act
         self.local_weighting = bool(local_weighting)
