@@ -133,3 +133,39 @@ def test_explore_arm_on_a_real_scan(tmp_path, shared_data):
     assert rc == 0
     s = json.loads((out / "summary.json").read_text())
     assert s["motion"]["acceleration_exceed_fraction"] == 0.0
+    # the meshed Panda with agents on its link meshes runs the same scan
+    out = tmp_path / "bunny_meshes"
+    rc = main(["explore-arm", "--robot", "panda_meshes", "--agent-surface", "mesh", "--cloud",
+               str(shared_data / "bun270_X.ply"), "--steps", "30", "--out", str(out)])
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["motion"]["acceleration_exceed_fraction"] == 0.0 and s["motion"]["min_floor_clearance"] > 0
+    tc = s["target_coverage_final"]
+    assert 0 < tc["target_mass_touched"] <= 1 and 0 <= tc["coverage_mass_on_target"] < 1
+
+
+def test_target_coverage_ignores_off_target_coverage_and_matches_eq_3_14_on_the_support():
+    from heatfields.ergodic import HEDAC
+    from heatfields.ergodic.metrics import normalized_ergodicity
+    from heatfields.ergodic.wholebody import WholeBodyExplorer
+    from heatfields.geometry.grid import Grid
+    from heatfields.robots import load_bundled
+
+    robot = load_bundled("panda")
+    grid = Grid((20, 20, 20), 0.03, origin=(0.2, -0.3, 0.0))
+    target = np.zeros(grid.shape)
+    target[5:8, 5:8, 5:8] = np.arange(1, 28).reshape(3, 3, 3)  # a small marked block
+    h = HEDAC(grid, target, alpha=4 * grid.dx**2, n_k=1)
+    ex = WholeBodyExplorer(robot, h, np.array([0, 0, 0, -1.5, 0, 1.5, 0]), active_links=["panda_link7"], reach="allow")
+    p = target / target.sum()
+    h.coverage.raw[...] = 0.0
+    tc = ex.target_coverage()  # nothing covered: |p|_2, nothing touched
+    assert tc["ergodicity_on_target"] == pytest.approx(np.linalg.norm(p)) and tc["target_mass_touched"] == 0.0
+    # coverage proportional to the target on its cells, plus 99 times as much elsewhere
+    h.coverage.raw[...] = 3.0 * target
+    h.coverage.raw[0:4] += 99 * 3.0 * target.sum() / h.coverage.raw[0:4].size
+    tc = ex.target_coverage()
+    assert tc["ergodicity_on_target"] == pytest.approx(0.0, abs=1e-15)
+    assert tc["target_mass_touched"] == 1.0 and tc["coverage_mass_on_target"] == pytest.approx(0.01)
+    # Eq. 3.14 over the whole grid stays near |p|_2 (the dilution the on-target numbers avoid)
+    assert normalized_ergodicity(target, h.coverage.raw) == pytest.approx(0.99 * np.linalg.norm(p), rel=1e-9)

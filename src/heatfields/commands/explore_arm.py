@@ -10,8 +10,12 @@
   default ``0.5 0 0.3`` m); a cloud with a red channel weights its points by it (the scans in
   ``../shared/data`` mark their target in red), otherwise all points weigh the same. The robot
   is read from the URDF (``--urdf``; capsule / cylinder / sphere / box collision shapes become
-  the sensing shapes) or a shipped model (``--robot``, default the Panda's URDF); the last three
-  shaped links sense and drive (``--active`` to choose).
+  the sensing shapes; mesh shapes are read and bounded by capsules) or a shipped model
+  (``--robot``, default the Panda's URDF; ``panda_meshes`` has the franka_description meshes); the
+  last three shaped links sense and drive (``--active`` to choose); ``--agent-surface mesh`` puts
+  the agents on the link meshes. Besides Eq. 3.14 the summary reports how the target's own cells
+  are covered (``target_coverage_final``): Eq. 3.14 normalises the coverage over the whole grid,
+  so on a small marked region it hardly falls however well the region is visited.
 
 A target out of the arm's reach (no target voxel within the ball the arm's shapes can reach)
 exits with status 2 and a message before any control step; finding the initial configuration
@@ -33,8 +37,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--cloud", type=Path, default=None,
                    help="point cloud / mesh file (.ply, .obj, .xyz, .pcd, .npy) as the 3D target")
     p.add_argument("--urdf", type=Path, default=None, help="robot URDF file (serial chain, primitive collision shapes)")
-    p.add_argument("--robot", choices=("panda", "ur5"), default=None,
-                   help="a shipped URDF robot (default with --cloud: panda)")
+    p.add_argument("--robot", choices=("panda", "ur5", "panda_meshes"), default=None,
+                   help="a shipped URDF robot (default with --cloud: panda; panda_meshes: with link meshes)")
+    p.add_argument("--agent-surface", choices=("capsules", "mesh"), default="capsules",
+                   help="sample the virtual agents on the link capsules or on the link meshes (URDF mesh shapes)")
     p.add_argument("--place", type=float, nargs=3, default=(0.5, 0.0, 0.3),
                    help="where the cloud's bounding-box centre goes in the robot base frame [m] (default 0.5 0 0.3)")
     p.add_argument("--pad", type=float, default=0.1,
@@ -162,13 +168,13 @@ def _run_model(args) -> int:
     from ..errors import InputError
     from ..geometry.io import load_data
     from ..robots.robot import sample_configurations
-    from ..robots.urdf import bundled_urdf, load_urdf
+    from ..robots.urdf import load_bundled, load_urdf
 
     if args.cloud is None:
         raise InputError("--urdf / --robot explore a point-cloud target: give --cloud FILE")
     if args.urdf is not None and args.robot is not None:
         raise InputError("give either --urdf FILE or --robot NAME, not both")
-    robot = load_urdf(args.urdf if args.urdf is not None else bundled_urdf(args.robot or "panda"))
+    robot = load_urdf(args.urdf) if args.urdf is not None else load_bundled(args.robot or "panda")
     data = load_data(args.cloud)
     P = np.asarray(data.points, dtype=np.float64)
     if P.ndim != 2 or P.shape[1] != 3 or len(P) < 1:
@@ -202,7 +208,7 @@ def _run_model(args) -> int:
     ex = WholeBodyExplorer(robot, h, q0, active_links=active, coverage_links=active,
                            agent_spacing=max(2 * grid.dx, 0.01), dt=args.dt or 0.05,
                            speed=1.0 if args.speed is None else args.speed,
-                           reach="allow", rng=rng)
+                           reach="allow", agent_surface=args.agent_surface, rng=rng)
     return _explore_and_write(args, ex, h, grid, robot, False, str(args.cloud))
 
 
@@ -212,7 +218,7 @@ def _explore_and_write(args, ex, h, grid, robot, planar, target_name) -> int:
     from .._io import save_figure, save_npz, write_json, write_text
 
     q_list = [ex.q.copy()]
-    steps, metric = [], []
+    steps, metric, on_target = [], [], []
     every = max(args.steps // 40, 1)
     t0 = time.perf_counter()
     for t in range(1, args.steps + 1):
@@ -221,6 +227,7 @@ def _explore_and_write(args, ex, h, grid, robot, planar, target_name) -> int:
         if t % every == 0 or t == args.steps:
             steps.append(t)
             metric.append(ex.ergodicity())
+            on_target.append(ex.target_coverage())
     wall = time.perf_counter() - t0
     qs = np.asarray(q_list)
     out = args.out
@@ -230,6 +237,9 @@ def _explore_and_write(args, ex, h, grid, robot, planar, target_name) -> int:
         "ergodicity_start": metric[0] if metric else None, "ergodicity_final": metric[-1] if metric else None,
         "control_rate_hz": args.steps / wall, "n_agents": int(sum(len(v) for v in ex.agents.values())),
         "command": ex.command_kind,
+        # Eq. 3.14 normalises the coverage over the whole grid; on a sparse target these say how the
+        # target itself is covered (WholeBodyExplorer.target_coverage)
+        "target_coverage_final": on_target[-1] if on_target else None,
     }
     if ex.command is not None:
         from ..ergodic.arm_command import motion_statistics
@@ -291,5 +301,8 @@ def _explore_and_write(args, ex, h, grid, robot, planar, target_name) -> int:
     figh.update_layout(title=f"explore-arm: {target_name}", scene=dict(aspectmode="data"))
     write_text(out / "view.html", figh.to_html(include_plotlyjs=True, full_html=True))
     print(f"explore-arm: {robot.name}, {args.steps} steps at {summary['control_rate_hz']:.0f} Hz, "
-          f"ergodicity {summary['ergodicity_start']:.4g} -> {summary['ergodicity_final']:.4g}; wrote {out}")
+          f"ergodicity {summary['ergodicity_start']:.4g} -> {summary['ergodicity_final']:.4g} "
+          f"(on the target's cells {on_target[0]['ergodicity_on_target']:.4g} -> "
+          f"{on_target[-1]['ergodicity_on_target']:.4g}, target mass touched "
+          f"{on_target[-1]['target_mass_touched']:.0%}); wrote {out}")
     return 0

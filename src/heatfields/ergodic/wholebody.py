@@ -325,6 +325,32 @@ class WholeBodyExplorer(_ArmBase):
         """Normalised ergodicity (Eq. 3.14) of the coverage agents' coverage."""
         return self.hedac.ergodicity()
 
+    def target_coverage(self) -> dict[str, float]:
+        """How the target itself is covered, beside Eq. 3.14 (for sparse targets).
+
+        Eq. 3.14 compares the target with the coverage normalised over *all* cells. When the
+        target occupies a small part of the grid (a marked region of a scan) and the links sweep a
+        volume hundreds of times larger, almost all coverage mass lies off the target and Eq. 3.14
+        stays near ``|p|_2`` however well the target is visited. Returned:
+
+        - ``ergodicity_on_target``: Eq. 3.14 between the target and the coverage restricted to the
+          target's cells (``|p|_2 / sum p`` when none is covered, 0 when the restricted coverage is
+          proportional to the target);
+        - ``target_mass_touched``: the fraction of target mass in cells with any coverage;
+        - ``coverage_mass_on_target``: the fraction of coverage mass on the target's cells.
+        """
+        t = np.asarray(self.hedac.target, dtype=np.float64).ravel()
+        c = np.asarray(self.hedac.coverage.raw, dtype=np.float64).ravel()
+        on = t > 0
+        c_on = np.where(on, c, 0.0)
+        if c_on.sum() > 0:
+            eps = normalized_ergodicity(t, c_on)
+        else:
+            eps = float(np.linalg.norm(t / t.sum()))
+        return {"ergodicity_on_target": eps,
+                "target_mass_touched": float(t[on & (c > 0)].sum() / t[on].sum()),
+                "coverage_mass_on_target": float(c[on].sum() / c.sum()) if c.sum() > 0 else 0.0}
+
 
 class TipExplorer(_ArmBase):
     """A single agent at a point of one link drives the arm (the SMC and passive settings of Fig. 3.3).
