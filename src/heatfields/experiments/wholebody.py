@@ -153,6 +153,50 @@ def _table(rows: list[tuple], header: tuple) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _mean_ci(x) -> tuple[float, float, float]:
+    """Mean and normal-approximation 95% interval ``mean +- 1.96 sd / sqrt(n)`` (NaN width for n < 2)."""
+    a = np.asarray(x, dtype=np.float64)
+    m = float(a.mean())
+    h = 1.96 * float(a.std(ddof=1)) / np.sqrt(a.size) if a.size > 1 else float("nan")
+    return m, m - h, m + h
+
+
+def _fmt_ci(x, scale: float = 1.0, digits: int = 2) -> str:
+    m, lo, hi = _mean_ci(np.asarray(x, dtype=np.float64) * scale)
+    return f"{m:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def fig3_4_motion_table(res: dict, motion: dict, t_final: int,
+                        reference: str = "3 links, constant speed") -> tuple[str, dict]:
+    """Markdown table and summary of Fig. 3.4's motion statistics, with 95% intervals over the
+    configurations: final ε, its paired ratio to the constant-speed command on the same start
+    (``reference``), flange reversals, joint-velocity sign flips, acceleration-limit exceedances,
+    and the lowest link capsule above the floor (the mean of the per-run minima, and the minimum)."""
+    ref = np.asarray(res[reference])[:, -1] if reference in res else None
+    rows, out = [], {}
+    for s in res:
+        M = motion[s]
+        fin = np.asarray(res[s])[:, -1]
+        ratio = fin / ref[: len(fin)] if ref is not None else None
+        floor = np.array([m["min_floor_clearance"] for m in M])
+        rows.append((s, _fmt_ci(fin, digits=5), "—" if ratio is None else _fmt_ci(ratio, digits=3),
+                     _fmt_ci([m["flange_reversal_fraction"] for m in M], 100, 1),
+                     _fmt_ci([m["velocity_sign_flip_fraction"] for m in M], 100, 1),
+                     _fmt_ci([m["acceleration_exceed_fraction"] for m in M], 100, 1),
+                     f"{np.median([m['acceleration_exceed_median_factor'] for m in M]):.2f}",
+                     _fmt_ci(floor, 100, 1), f"{floor.min() * 100:.1f}"))
+        out[s] = {"eps_final": _mean_ci(fin), "eps_ratio_to_constant_speed": None if ratio is None else _mean_ci(ratio),
+                  "flange_reversal_fraction": _mean_ci([m["flange_reversal_fraction"] for m in M]),
+                  "velocity_sign_flip_fraction": _mean_ci([m["velocity_sign_flip_fraction"] for m in M]),
+                  "acceleration_exceed_fraction": _mean_ci([m["acceleration_exceed_fraction"] for m in M]),
+                  "min_floor_clearance_mean": _mean_ci(floor), "min_floor_clearance_min": float(floor.min()),
+                  "n_configs": int(len(fin))}
+    header = ("active links", f"ε at t={t_final}", "ε / ε(constant speed), paired", "flange reversals [%]",
+              "joint-velocity sign flips [%]", "acceleration-limit exceedances [%]", "median exceedance factor",
+              "lowest capsule above floor, per-run minimum [cm]", "lowest over all runs [cm]")
+    return _table(rows, header), out
+
+
 def _capsule_traces(robot, F, links, color, name, showlegend=True):
     """Plotly line traces approximating link capsules at frames ``F`` (n+1, 4, 4)."""
     import plotly.graph_objects as go
@@ -380,24 +424,15 @@ def fig3_4(ctx: RunContext) -> dict:
         key = s.split(" (")[0].replace(" ", "_").replace(",", "")
         summary[f"{key}_final_mean"] = float(arr[:, -1].mean())
         summary[f"{key}_rate_hz"] = float(np.median(rates[s]))
-    mrows = []
+    motion_table, motion_summary = fig3_4_motion_table(res, motion, steps[-1])
+    summary["motion"] = motion_summary
     for s in SETTINGS:
-        M = motion[s]
-        fin = np.asarray(res[s])[:, -1]
-        ci = 1.96 * fin.std(ddof=1) / np.sqrt(len(fin)) if len(fin) > 1 else float("nan")
-        mrows.append((s, f"{fin.mean():.5f} [{fin.mean() - ci:.5f}, {fin.mean() + ci:.5f}]",
-                      *(f"{100 * np.mean([m[k] for m in M]):.1f}" for k in
-                        ("flange_reversal_fraction", "velocity_sign_flip_fraction", "acceleration_exceed_fraction")),
-                      f"{np.median([m['acceleration_exceed_median_factor'] for m in M]):.2f}",
-                      f"{min(m['min_floor_clearance'] for m in M) * 100:.1f}"))
         key = s.split(" (")[0].replace(" ", "_").replace(",", "")
-        summary[f"{key}_motion"] = {k: float(np.mean([m[k] for m in M])) for k in M[0]}
+        summary[f"{key}_motion"] = {k: float(np.mean([m[k] for m in motion[s]])) for k in motion[s][0]}
     ctx.save_text("table_fig3_4.md", f"# Fig. 3.4: Franka, normalised ergodicity (mean ± std, {cfg.n_configs} configurations)\n\n"
                   + _table(rows, ("active links", f"ε at t={steps[i500]}", f"ε at t={steps[-1]}", "control rate [Hz]"))
-                  + "\n## Smoothness of the joint paths (mean over configurations)\n\n"
-                  + _table(mrows, ("active links", f"ε at t={steps[-1]} [95% CI]", "flange reversals [%]",
-                                   "joint-velocity sign flips [%]", "acceleration-limit exceedances [%]",
-                                   "median exceedance factor", "lowest capsule above floor [cm]")))
+                  + f"\n## Smoothness of the joint paths (mean [95% CI] over {cfg.n_configs} configurations)\n\n"
+                  + motion_table)
     ctx.save_json("results_fig3_4.json", {"steps": steps, "results": res, "rates_hz": rates})
     fig, axs = plt.subplots(1, 2, figsize=(12, 4.5), gridspec_kw=dict(width_ratios=[2, 1]))
     _mean_std_plot(axs[0], steps, res, f"Franka, uniform cube ({cfg.n_configs} configurations)")
