@@ -46,7 +46,7 @@ def test_peg_beside_the_opening_rests_on_the_surface_in_contact():
 
 
 def test_peg_off_the_opening_by_more_than_the_clearance_does_not_go_in():
-    # 4 mm off with 0.5 mm clearance and no chamfer: the peg lands on the rim and stays out
+    # 4 mm off with 0.5 mm clearance, beyond the 2 mm chamfer: the peg lands on the rim and stays out
     env = MujocoPegInHole(mismatched_hole([0.004, 0.0], [0.0, 0.0]))
     X = _push(env, DOWN, 60)
     assert not env.inserted(X) and env.errors(X)["depth"] < 0.005
@@ -59,3 +59,18 @@ def test_mujoco_and_kinematic_models_share_the_safety_workspace():
     for env in (MujocoPegInHole(config=cfg), KinematicPegInHole(config=cfg)):
         X = _push(env, sideways, 20)  # commands 4 cm sideways; the limit is 1.2 cm
         assert np.hypot(X[0, 3], X[1, 3]) <= cfg.workspace_radius + 5e-4
+
+
+def test_chamfer_guides_a_peg_within_the_capture_radius_and_a_sharp_rim_jams_it():
+    """1.5 mm off the axis with 0.5 mm clearance: the 45-degree bevel (capture radius 2 mm) slides the
+    peg in; the sharp opening (chamfer=False) catches its edge and the compliant peg tilts and jams."""
+    cfg = PegConfig()  # capture_radius 2 mm
+    hole = mismatched_hole([0.0015, 0.0], [0.0, 0.0])
+    env = MujocoPegInHole(hole, cfg)
+    X = _push(env, DOWN, 60)
+    e = env.errors(X)
+    assert env.inserted(X) and e["lateral"] <= cfg.clearance + 1e-4 and e["tilt"] < np.deg2rad(1.0)
+    sharp = MujocoPegInHole(hole, cfg, chamfer=False)
+    X = _push(sharp, DOWN, 60)
+    e = sharp.errors(X)
+    assert not sharp.inserted(X) and e["depth"] < 0.005 and e["tilt"] > np.deg2rad(5.0)

@@ -204,10 +204,17 @@ class MujocoPegInHole:
     position from the peg's measured pose, the orientation integrated from the commanded one)
     and advances the physics by ``dt``, so contacts with the hole (four
     boxes around a square opening, posed at ``T_world_hole``) stop, slide and tilt the peg.
+
+    ``chamfer=True`` (default) bevels the opening at 45 degrees so that it is
+    ``config.capture_radius - config.clearance`` wider on each side at the entrance plane: a peg
+    whose tip is within ``capture_radius`` of the axis lands on the bevel and slides in, as in the
+    kinematic model (whose chamfer is the capture radius and tilt). ``chamfer=False`` is a sharp
+    opening: the peg must arrive within the 0.5 mm clearance.
     Raises :class:`MissingDependencyError` when MuJoCo is not installed.
     """
 
-    def __init__(self, T_world_hole: Any | None = None, config: PegConfig | None = None, *, half_width: float = 0.01):
+    def __init__(self, T_world_hole: Any | None = None, config: PegConfig | None = None, *, half_width: float = 0.01,
+                 chamfer: bool = True):
         try:
             import mujoco  # noqa: F401
         except ImportError:
@@ -221,6 +228,7 @@ class MujocoPegInHole:
         self.config = config or PegConfig()
         self.T_world_hole = np.eye(4) if T_world_hole is None else as_poses(T_world_hole, "T_world_hole")
         self.half_width = check_positive(half_width, "half_width")
+        self.chamfer = bool(chamfer)
         self.model = mujoco.MjModel.from_xml_string(self._xml())
         self.data = mujoco.MjData(self.model)
         self._kin = KinematicPegInHole(self.T_world_hole, self.config)
@@ -236,14 +244,34 @@ class MujocoPegInHole:
         R = self.T_world_hole[:3, :3]
         pos = self.T_world_hole[:3, 3]
         qx, qy, qz, qw = Rotation.from_matrix(R).as_quat()
-        side = 0.5 * (L - hw)
-        boxes = []
-        for sx, sy, hx, hy in ((hw + side, 0.0, side, L), (-(hw + side), 0.0, side, L),
-                               (0.0, hw + side, hw, side), (0.0, -(hw + side), hw, side)):
-            boxes.append(f'<geom type="box" pos="{sx} {sy} {-d}" size="{hx} {hy} {d}" rgba=".6 .6 .7 1"/>')
+        cw = max(c.capture_radius - c.clearance, 0.0) if self.chamfer else 0.0  # bevel width = depth (45 deg)
+
+        def walls(opening, z_top, z_bot):
+            side, dz, zc = 0.5 * (L - opening), 0.5 * (z_top - z_bot), 0.5 * (z_top + z_bot)
+            return [f'<geom type="box" pos="{sx} {sy} {zc}" size="{hx} {hy} {dz}" rgba=".6 .6 .7 1"/>'
+                    for sx, sy, hx, hy in ((opening + side, 0.0, side, L), (-(opening + side), 0.0, side, L),
+                                           (0.0, opening + side, opening, side), (0.0, -(opening + side), opening, side))]
+
+        if cw > 0:
+            boxes = walls(hw, -cw, -2 * d) + walls(hw + cw, 0.0, -cw)
+            # four bevels: thin boxes whose inner face is the 45-degree plane from (hw, -cw) to (hw + cw, 0)
+            t = 0.002
+            half = 0.5 * np.sqrt(2.0) * cw
+            for k, (ex, ey) in enumerate(((1, 0), (-1, 0), (0, 1), (0, -1))):
+                m = hw + 0.5 * cw  # slope midpoint (across), at depth -cw / 2
+                n = np.array([-ex, -ey, 1.0]) / np.sqrt(2.0)  # inward-up normal of the bevel
+                ctr = np.array([ex * m, ey * m, -0.5 * cw]) - t * n
+                # the box's local z is the bevel normal; its local x runs down the slope, y along the side
+                euler = (0.0, -ex * 45.0, 0.0) if ex else (ey * 45.0, 0.0, 0.0)
+                size = (half, hw + cw, t) if ex else (hw + cw, half, t)
+                boxes.append(f'<geom type="box" pos="{ctr[0]} {ctr[1]} {ctr[2]}" euler="{euler[0]} {euler[1]} {euler[2]}" '
+                             f'size="{size[0]} {size[1]} {size[2]}" rgba=".5 .5 .8 1"/>')
+        else:
+            boxes = walls(hw, 0.0, -2 * d)
         boxes.append(f'<geom type="box" pos="0 0 {-c.hole_depth - 0.005}" size="{L} {L} 0.005" rgba=".6 .6 .7 1"/>')
         return f"""
 <mujoco model="peg_in_hole">
+  <compiler angle="degree"/>
   <option timestep="0.002" gravity="0 0 0"/>
   <default><geom solref="0.004 1" solimp="0.95 0.99 0.001"/></default>
   <worldbody>
