@@ -79,3 +79,46 @@ def test_meshed_and_capsule_panda_share_their_kinematics_up_to_the_limits():
     np.testing.assert_allclose(a.chain.fk(q), b.chain.fk(q), atol=1e-9, rtol=0)
     # pybullet's franka file keeps the hardware limits a little wider than Franka's documented ones
     assert np.all(a.chain.lower <= b.chain.lower) and np.all(a.chain.upper >= b.chain.upper)
+
+
+def test_fixed_joints_mid_chain_rpy_origins_prismatic_and_continuous_joints_match_pinocchio(tmp_path):
+    """A synthetic chain exercising every joint type and origin form the reader supports."""
+    rng = np.random.default_rng(11)
+
+    def origin():
+        xyz = " ".join(f"{v:.17g}" for v in rng.uniform(-0.3, 0.3, 3))
+        rpy = " ".join(f"{v:.17g}" for v in rng.uniform(-np.pi, np.pi, 3))
+        return f'<origin xyz="{xyz}" rpy="{rpy}"/>'
+
+    joints = [("revolute", "0 0 1"), ("fixed", None), ("prismatic", "0.6 0 0.8"), ("continuous", "0 1 0"),
+              ("fixed", None), ("fixed", None), ("revolute", "1 0 0"), ("fixed", None)]
+    links = "".join(f'<link name="l{i}"/>' for i in range(len(joints) + 1))
+    js = []
+    for i, (t, ax) in enumerate(joints):
+        lim = '<limit lower="-0.4" upper="0.5" velocity="1" effort="1"/>' if t in ("revolute", "prismatic") else ""
+        axis = f'<axis xyz="{ax}"/>' if ax else ""
+        js.append(f'<joint name="j{i}" type="{t}"><parent link="l{i}"/><child link="l{i + 1}"/>{origin()}{axis}{lim}</joint>')
+    f = tmp_path / "mixed.urdf"
+    f.write_text(f'<robot name="mixed">{links}{"".join(js)}</robot>')
+    from heatfields.robots import load_urdf
+
+    ch = load_urdf(f).chain
+    assert ch.joint_types == ("revolute", "prismatic", "revolute", "revolute")
+    model = pin.buildModelFromUrdf(str(f))
+    data = model.createData()
+    fid = {fr.name: i for i, fr in enumerate(model.frames)}
+    qs = rng.uniform(-0.4, 0.5, (100, 4))
+    qs[:, 2] = rng.uniform(-np.pi, np.pi, 100)  # the continuous joint
+    for q in qs:
+        qp = np.array([q[0], q[1], np.cos(q[2]), np.sin(q[2]), q[3]])  # pinocchio: continuous = (cos, sin)
+        pin.framesForwardKinematics(model, data, qp)
+        pin.computeJointJacobians(model, data, qp)
+        F = ch.fk(q)
+        for k, lname in enumerate(ch.link_names):
+            np.testing.assert_allclose(F[k], data.oMf[fid[lname]].homogeneous, atol=ATOL, rtol=0, err_msg=lname)
+        for fname in ("l2", "l5", "l6", "l8"):  # fixed links, in the middle and at the end
+            idx, T = ch.fixed_frames[fname]
+            np.testing.assert_allclose(ch.fk(q)[idx] @ T, data.oMf[fid[fname]].homogeneous, atol=ATOL, rtol=0)
+            Jp = pin.getFrameJacobian(model, data, fid[fname], pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+            # pinocchio's velocity order is the chain's (one column per joint, continuous included)
+            np.testing.assert_allclose(ch.jacobian(q, idx, T[None, :3, 3])[0], Jp, atol=ATOL, rtol=0, err_msg=fname)
