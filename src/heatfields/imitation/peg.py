@@ -16,7 +16,8 @@ Two versions share the interface ``reset() -> X``, ``step(X, twist, dt) -> X``,
   compliance a chamfer gives a real peg). Insertion succeeds at ``success_depth``.
 * :class:`MujocoPegInHole`: the same task simulated with MuJoCo (optional extra,
   ``pip install 'heatfields[sim]'``); a mocap body drives a free square peg through a weld
-  constraint into a square hole built from four boxes.
+  constraint into a square hole built from four boxes, bevelled at the entrance by a 45-degree
+  chamfer as wide as the kinematic model's capture radius (``chamfer=False``: a sharp opening).
 
 Demonstrations (:func:`peg_demonstrations`) are collected against the nominal hole; at test
 time the hole is displaced and tilted (:func:`mismatched_hole`).
