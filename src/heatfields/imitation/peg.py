@@ -258,7 +258,7 @@ class MujocoPegInHole:
             # four bevels: thin boxes whose inner face is the 45-degree plane from (hw, -cw) to (hw + cw, 0)
             t = 0.002
             half = 0.5 * np.sqrt(2.0) * cw
-            for k, (ex, ey) in enumerate(((1, 0), (-1, 0), (0, 1), (0, -1))):
+            for ex, ey in ((1, 0), (-1, 0), (0, 1), (0, -1)):
                 m = hw + 0.5 * cw  # slope midpoint (across), at depth -cw / 2
                 n = np.array([-ex, -ey, 1.0]) / np.sqrt(2.0)  # inward-up normal of the bevel
                 ctr = np.array([ex * m, ey * m, -0.5 * cw]) - t * n
