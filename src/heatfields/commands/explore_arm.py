@@ -10,8 +10,12 @@
   default ``0.5 0 0.3`` m); a cloud with a red channel weights its points by it (the scans in
   ``../shared/data`` mark their target in red), otherwise all points weigh the same. The robot
   is read from the URDF (``--urdf``; capsule / cylinder / sphere / box collision shapes become
-  the sensing shapes) or a shipped model (``--robot``, default the Panda's URDF); the last three
-  shaped links sense and drive (``--active`` to choose).
+  the sensing shapes; mesh shapes are read and bounded by capsules) or a shipped model
+  (``--robot``, default the Panda's URDF; ``panda_meshes`` has the franka_description meshes); the
+  last three shaped links sense and drive (``--active`` to choose); ``--agent-surface mesh`` puts
+  the agents on the link meshes. Besides Eq. 3.14 the summary reports how the target's own cells
+  are covered (``target_coverage_final``): Eq. 3.14 normalises the coverage over the whole grid,
+  so on a small marked region it hardly falls however well the region is visited.
 
 A target out of the arm's reach (no target voxel within the ball the arm's shapes can reach)
 exits with status 2 and a message before any control step; finding the initial configuration
@@ -35,9 +39,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=".npy file with a non-negative 2D (planar arm) or 3D (Franka) target (or give --cloud)")
     p.add_argument("--cloud", type=input_file, default=None,
                    help="point cloud / mesh file (.ply, .obj, .xyz, .pcd, .npy) as the 3D target")
-    p.add_argument("--urdf", type=input_file, default=None, help="robot URDF file (serial chain, primitive collision shapes)")
-    p.add_argument("--robot", choices=("panda", "ur5"), default=None,
-                   help="a shipped URDF robot (default with --cloud: panda)")
+    p.add_argument("--urdf", type=input_file, default=None,
+                   help="robot URDF file (serial chain; primitive or mesh collision shapes)")
+    p.add_argument("--robot", choices=("panda", "ur5", "panda_meshes"), default=None,
+                   help="a shipped URDF robot (default with --cloud: panda; panda_meshes: with link meshes)")
+    p.add_argument("--agent-surface", choices=("capsules", "mesh"), default="capsules",
+                   help="sample the virtual agents on the link capsules or on the link meshes (URDF mesh shapes)")
     p.add_argument("--place", type=finite_float, nargs=3, default=(0.5, 0.0, 0.3),
                    help="where the cloud's bounding-box centre goes in the robot base frame [m] (default 0.5 0 0.3)")
     p.add_argument("--pad", type=nonneg_float, default=0.1,
@@ -171,13 +178,13 @@ def _run_model(args) -> int:
     from ..errors import InputError
     from ..geometry.io import load_data
     from ..robots.robot import sample_configurations
-    from ..robots.urdf import bundled_urdf, load_urdf
+    from ..robots.urdf import load_bundled, load_urdf
 
     if args.cloud is None:
         raise InputError("--urdf / --robot explore a point-cloud target: give --cloud FILE")
     if args.urdf is not None and args.robot is not None:
         raise InputError("give either --urdf FILE or --robot NAME, not both")
-    robot = load_urdf(args.urdf if args.urdf is not None else bundled_urdf(args.robot or "panda"))
+    robot = load_urdf(args.urdf) if args.urdf is not None else load_bundled(args.robot or "panda")
     from ._fieldio import _printed_warnings
     from ._inputs import raw_points
 
@@ -213,7 +220,7 @@ def _run_model(args) -> int:
     ex = WholeBodyExplorer(robot, h, q0, active_links=active, coverage_links=active,
                            agent_spacing=max(2 * grid.dx, 0.01), dt=args.dt or 0.05,
                            speed=1.0 if args.speed is None else args.speed,
-                           reach="allow", rng=rng)
+                           reach="allow", agent_surface=args.agent_surface, rng=rng)
     return _explore_and_write(args, ex, h, grid, robot, False, str(args.cloud))
 
 
@@ -224,7 +231,7 @@ def _explore_and_write(args, ex, h, grid, robot, planar, target_name) -> int:
     from .._progress import progress, stage
 
     q_list = [ex.q.copy()]
-    steps, metric = [], []
+    steps, metric, on_target = [], [], []
     every = max(args.steps // 40, 1)
     t0 = time.perf_counter()
     with stage("whole-body exploration", steps=args.steps):
@@ -234,6 +241,7 @@ def _explore_and_write(args, ex, h, grid, robot, planar, target_name) -> int:
             if t % every == 0 or t == args.steps:
                 steps.append(t)
                 metric.append(ex.ergodicity())
+                on_target.append(ex.target_coverage())
     wall = time.perf_counter() - t0
     qs = np.asarray(q_list)
     out = args.out
@@ -243,6 +251,9 @@ def _explore_and_write(args, ex, h, grid, robot, planar, target_name) -> int:
         "ergodicity_start": metric[0] if metric else None, "ergodicity_final": metric[-1] if metric else None,
         "control_rate_hz": args.steps / wall, "n_agents": int(sum(len(v) for v in ex.agents.values())),
         "command": ex.command_kind,
+        # Eq. 3.14 normalises the coverage over the whole grid; on a sparse target these say how the
+        # target itself is covered (WholeBodyExplorer.target_coverage)
+        "target_coverage_final": on_target[-1] if on_target else None,
     }
     if ex.command is not None:
         from ..ergodic.arm_command import motion_statistics
@@ -313,5 +324,8 @@ def _explore_and_write(args, ex, h, grid, robot, planar, target_name) -> int:
 
     write_figure_page(out / "view.html", figh, title=f"heatfields explore-arm: {target_name}")
     print(f"explore-arm: {robot.name}, {args.steps} steps at {summary['control_rate_hz']:.0f} Hz, "
-          f"ergodicity {summary['ergodicity_start']:.4g} -> {summary['ergodicity_final']:.4g}")
+          f"ergodicity {summary['ergodicity_start']:.4g} -> {summary['ergodicity_final']:.4g} "
+          f"(on the target's cells {on_target[0]['ergodicity_on_target']:.4g} -> "
+          f"{on_target[-1]['ergodicity_on_target']:.4g}, target mass touched "
+          f"{on_target[-1]['target_mass_touched']:.0%})")
     return 0
