@@ -323,6 +323,23 @@ class FieldScene:
             best = np.full(X.shape[0], np.nan)
         return best, which
 
+    def open_data(self, bi: int):
+        """(rim directions (N, 3), progress gradient (N, 3) or None, surface anchors (N, 3)) of
+        field boundary ``bi`` (:mod:`heatfields.fields.openscan`), built once."""
+        return self._open_data(bi)
+
+    def compiled_query(self, n_walks: int = 256, **kwargs):
+        """The :class:`~heatfields.fields.fastquery.CompiledQuery` of this scene for ``n_walks``
+        walks (built on the first call with these arguments, then cached): one-point queries in
+        one compiled call, for control loops. Scenes of point-cloud fields only."""
+        from .fastquery import CompiledQuery
+
+        key = (int(n_walks), tuple(sorted(kwargs.items())))
+        cache = self.__dict__.setdefault("_compiled", {})
+        if key not in cache:
+            cache[key] = CompiledQuery(self, n_walks, **kwargs)
+        return cache[key]
+
     def _open_data(self, bi: int):
         """(rim directions (N, 3), progress gradient (N, 3) or None, surface anchors (N, 3)) of
         field boundary ``bi``, built on first use (:mod:`heatfields.fields.openscan`)."""

@@ -1,6 +1,7 @@
 """heatfields.wos: Walk on Spheres for Laplace's equation on scenes of point clouds, meshes
 and primitives, with scalar, vector and rotation Dirichlet data (thesis Sec. 6.2.3)."""
 
+from ._kernels import walk_range, walk_scratch
 from .bench import benchmark_wos
 from .covering import estimate_covering_radius
 from .exterior import exterior_return_cos_cdf, sample_exterior_return
@@ -18,4 +19,6 @@ __all__ = [
     "sample_exterior_return",
     "exterior_return_cos_cdf",
     "benchmark_wos",
+    "walk_range",
+    "walk_scratch",
 ]

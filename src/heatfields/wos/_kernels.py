@@ -219,22 +219,43 @@ def _walk_block(blk, x0, n_walks, seed, gid0, nc1,
                 f_box, f_right, f_start, f_end, f_roots, f_pts, f_sample, c_eps, c_delta,
                 p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh, use_grid, G, go, gs, gn, t_far, bounded,
                 center, radius, max_steps, status, steps, term_b, term_idx, term_pos):
-    """Walkers ``blk * BLOCK ... (blk + 1) * BLOCK - 1``: one full walk each (exterior jump,
-    grid bound or exact queries, termination, sphere step). Everything on the per-step path is
-    inlined: calls with many array arguments cost tens of nanoseconds each."""
+    """Walkers ``blk * BLOCK ... (blk + 1) * BLOCK - 1`` with scratch arrays of their own
+    (:func:`walk_range`)."""
     total = x0.shape[0] * n_walks
-    stack_n = np.empty(STACK, dtype=np.int64)
-    stack_d = np.empty(STACK)
-    m_stack = np.empty(256, dtype=np.int64)
-    warm = np.empty(nc1, dtype=np.int64)
+    scratch = (np.empty(STACK, dtype=np.int64), np.empty(STACK), np.empty(256, dtype=np.int64),
+               np.empty(nc1, dtype=np.int64), np.empty(nc1, dtype=np.int64))
+    walk_range(blk * BLOCK, min(total, (blk + 1) * BLOCK), x0, n_walks, seed, gid0, nc1,
+               f_box, f_right, f_start, f_end, f_roots, f_pts, f_sample, c_eps, c_delta,
+               p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh, use_grid, G, go, gs, gn, t_far, bounded,
+               center, radius, max_steps, status, steps, term_b, term_idx, term_pos, scratch)
+
+
+def walk_scratch(n_clouds: int) -> tuple:
+    """Scratch arrays of :func:`walk_range` (k-d stack, BVH stack, warm starts), allocated once
+    by callers that walk many times (the compiled single-query path)."""
+    nc1 = max(int(n_clouds), 1)
+    return (np.empty(STACK, dtype=np.int64), np.empty(STACK), np.empty(256, dtype=np.int64),
+            np.empty(nc1, dtype=np.int64), np.empty(nc1, dtype=np.int64))
+
+
+@njit
+def walk_range(w0, w1, x0, n_walks, seed, gid0, nc1,
+               f_box, f_right, f_start, f_end, f_roots, f_pts, f_sample, c_eps, c_delta,
+               p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh, use_grid, G, go, gs, gn, t_far, bounded,
+               center, radius, max_steps, status, steps, term_b, term_idx, term_pos, scratch):
+    """Walkers ``w0 ... w1 - 1`` (walker ``w`` starts at ``x0[w // n_walks]`` with the random
+    stream of global id ``gid0 + w``), one full walk each (exterior jump, grid bound or exact
+    queries, termination, sphere step), serially, with caller-owned ``scratch``
+    (:func:`walk_scratch`): no allocation. Everything on the per-step path is inlined: calls
+    with many array arguments cost tens of nanoseconds each."""
+    stack_n, stack_d, m_stack, warm, c_warm = scratch
     # the first step is the same for every walker of a query: computed by the first walker of
-    # the query in this block and reused by the others (same call site, so one inlined copy)
+    # the query in this range and reused by the others (same call site, so one inlined copy)
     cq = -1
     c_r = 0.0
     c_tb = -1
     c_ti = -1
-    c_warm = np.empty(nc1, dtype=np.int64)
-    for w in range(blk * BLOCK, min(total, (blk + 1) * BLOCK)):
+    for w in range(w0, w1):
         q = w // n_walks
         for b in range(nc1):
             warm[b] = -1

@@ -472,6 +472,28 @@ class WalkOnSpheres:
             self.scene.check_queries(X)
         return self._walk(X, W, seed, gid0)
 
+    def kernel_args(self) -> tuple:
+        """The compiled walker's scene arrays, in the order :func:`heatfields.wos.walk_range`
+        takes them after ``nc1`` (``f_box ... max_steps``: k-d forest, shells and covering
+        radii, primitives, surface fits, meshes, far-field grid, enclosing ball, step cap), for
+        compiled callers that run walks themselves (the single-query path of
+        :mod:`heatfields.fields.fastquery`). Boundary indices of the walks are in the kernel's
+        order (:attr:`kernel_order`: clouds, then primitives, then meshes). numba backend only."""
+        if self.backend != "numba":
+            raise InputError(f"kernel_args needs the numba backend, this solver runs on {self.backend!r}")
+        plan = self._kernel_plan()
+        fo = plan["forest"]
+        ug, G, go, gs, gn = self._grid_args()
+        return (fo.box, fo.right, fo.start, fo.end, fo.roots, fo.pts, fo.sample,
+                plan["c_eps"], plan["c_delta"], plan["p_code"], plan["p_params"], plan["p_eps"],
+                plan["f_fit"], plan["c_patch"], plan["c_fine"], plan["mesh"], ug, G, go, float(gs), np.int64(gn),
+                float(self.t_far), bool(self.bounded), self.center, float(self.radius), np.int64(self.max_steps))
+
+    @property
+    def kernel_order(self) -> np.ndarray:
+        """Scene index of each boundary in the compiled kernel's order (clouds, primitives, meshes)."""
+        return self._kernel_plan()["order"]
+
     def _walk(self, x0, n_walks, seed, gid0):
         if self.backend == "numba":
             from ._kernels import walk_kernel
