@@ -160,7 +160,7 @@ def _nearest_open(x0, x1, x2, box, right, start, end, roots, pts, sample, off, a
 @njit
 def _one_query(x, n_walks, seed, gid0, min_term, max_walks, max_distance,
                f_box, f_right, f_start, f_end, f_roots, f_pts, f_sample, c_eps, c_delta,
-               p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh, use_grid, G, go, gs, gn, t_far, bounded,
+               p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh, knn, use_grid, G, go, gs, gn, t_far, bounded,
                center, radius, max_steps,
                off, quats, points, normals, anchors, rim, grad, progress, has_prog, hs, prog_cloud,
                x0, status, steps, term_b, term_idx, term_pos, scratch, S, V, frame, out, rim_out, frac):
@@ -201,7 +201,7 @@ def _one_query(x, n_walks, seed, gid0, min_term, max_walks, max_distance,
     while True:
         walk_range(0, n_walks, x0, n_walks, seed, gid0 + done, nc1,
                    f_box, f_right, f_start, f_end, f_roots, f_pts, f_sample, c_eps, c_delta,
-                   p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh, use_grid, G, go, gs, gn, t_far, bounded,
+                   p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh, knn, use_grid, G, go, gs, gn, t_far, bounded,
                    center, radius, max_steps, status, steps, term_b, term_idx, term_pos, scratch)
         done += n_walks
         for w in range(n_walks):

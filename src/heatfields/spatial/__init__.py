@@ -12,7 +12,7 @@ Nothing here imports any other heatfields package but the base layer.
 """
 
 from .bvh import TriangleBVH, bvh_nearest_d2, closest_points_on_triangles
-from .kdforest import STACK, KDForest, kd_nearest
+from .kdforest import STACK, KDForest, kd_nearest, knn_nearest, neighbour_lists
 from .kdtree import SMALL_BATCH, KDTree, kdtree_backend
 from .voxel import VoxelIndex, select_smallest, voxel_knn
 
@@ -22,6 +22,8 @@ __all__ = [
     "kdtree_backend",
     "KDForest",
     "kd_nearest",
+    "knn_nearest",
+    "neighbour_lists",
     "STACK",
     "TriangleBVH",
     "closest_points_on_triangles",

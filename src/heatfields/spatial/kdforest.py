@@ -21,7 +21,7 @@ import numpy as np
 
 from .._numba import njit
 
-__all__ = ["KDForest", "kd_nearest", "STACK"]
+__all__ = ["KDForest", "kd_nearest", "knn_nearest", "neighbour_lists", "STACK"]
 
 STACK = 128
 
@@ -199,6 +199,78 @@ def kd_nearest(box, right, start, end, root, pts, x0, x1, x2, warm, stack_n, sta
                     break
                 node = rc
     return best, bj
+
+
+KNN_HOPS = 3  # neighbour-list hops of knn_nearest before it gives up
+
+
+@njit(inline="always")
+def knn_nearest(pts, nbr, r2, x0, x1, x2, j, gate2):
+    """Exact nearest point to (x0, x1, x2) from the neighbour lists of a start point ``j``
+    (positions in ``pts``), when it can be certified; the walker's cheap alternative to
+    :func:`kd_nearest` near the surface.
+
+    ``nbr[j]`` lists the ``K`` nearest points of ``pts[j]`` (itself included) and ``r2[j]`` is
+    the squared distance to the farthest of them, so every point closer to ``pts[j]`` than
+    ``sqrt(r2[j])`` is in the list. If the query is at distance ``d`` from ``pts[j]`` with
+    ``4 d^2 < r2[j]``, any point closer to the query than ``d`` is within ``2 d`` of ``pts[j]``,
+    hence in the list: the list's nearest is the exact nearest point. Otherwise the search
+    moves to the list's nearest and tries again, at most ``KNN_HOPS`` times. A start point
+    farther than ``sqrt(gate2)`` from the query is not tried at all (the walker passes its
+    epsilon-shell: farther out the certificate rarely holds and the scans only add to the k-d
+    search; measured 85% certified inside the shell, 7% between one and two shell widths).
+
+    Returns ``(squared distance, position, certified)``; when not certified the position is
+    the best point found (a warm start for :func:`kd_nearest`).
+    """
+    d0 = pts[j, 0] - x0
+    d1 = pts[j, 1] - x1
+    d2 = pts[j, 2] - x2
+    dj = d0 * d0 + d1 * d1 + d2 * d2
+    if dj >= gate2:  # not tried from start points farther than sqrt(gate2)
+        return dj, j, False
+    for _hop in range(KNN_HOPS):
+        cert = 4.0 * dj < r2[j]
+        bk = j
+        bd = dj
+        for t in range(nbr.shape[1]):
+            k = nbr[j, t]
+            e0 = pts[k, 0] - x0
+            e1 = pts[k, 1] - x1
+            e2 = pts[k, 2] - x2
+            dd = e0 * e0 + e1 * e1 + e2 * e2
+            if dd < bd:
+                bd = dd
+                bk = k
+        if cert:
+            return bd, bk, True
+        if bk == j:
+            return dj, j, False
+        j = bk
+        dj = bd
+    return dj, j, False
+
+
+def neighbour_lists(forest: KDForest, knn: list) -> tuple[np.ndarray, np.ndarray]:
+    """Neighbour lists of the forest's points for :func:`knn_nearest`: ``knn[b] = (dist, idx)``
+    ``(N_b, K)`` of cloud ``b`` (self first, cloud indices, ascending distances) becomes
+    ``(nbr (N, K) int32 positions in forest.pts, r2 (N,) squared distance to the K-th)``."""
+    n = forest.pts.shape[0]
+    if not knn:
+        return np.zeros((0, 1), dtype=np.int32), np.zeros(0)
+    K = min(np.asarray(i).shape[1] for _, i in knn)
+    nbr = np.empty((n, K), dtype=np.int32)
+    r2 = np.empty(n)
+    off = 0
+    for dist, idx in knn:
+        nb = np.asarray(idx).shape[0]
+        s = forest.sample[off:off + nb]
+        inv = np.empty(nb, dtype=np.int64)
+        inv[s] = np.arange(off, off + nb)
+        nbr[off:off + nb] = inv[np.asarray(idx)[s, :K]]
+        r2[off:off + nb] = np.asarray(dist)[s, K - 1] ** 2
+        off += nb
+    return nbr, r2
 
 
 @njit

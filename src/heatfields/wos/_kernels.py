@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._numba import njit, prange
-from ..spatial import STACK, bvh_nearest_d2, kd_nearest
+from ..spatial import STACK, bvh_nearest_d2, kd_nearest, knn_nearest
 from ._rng import uniform_nb, walker_key_nb
 from .status import WalkStatus
 
@@ -165,7 +165,7 @@ def fit_step(y0, y1, y2, j, d, d2, r, f_pts, f_fit, patch, fine):
 @njit(inline="always")
 def query_scene(y0, y1, y2, warm, stack_n, stack_d,
                 f_box, f_right, f_start, f_end, f_roots, f_pts, f_sample, c_eps, c_delta,
-                p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh, m_stack):
+                p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh, knn, m_stack):
     """Exact closest-point queries of every boundary at (y0, y1, y2).
 
     Returns ``(safe radius, terminating boundary or -1, its nearest sample or -1)``; ``warm``
@@ -177,8 +177,15 @@ def query_scene(y0, y1, y2, warm, stack_n, stack_d,
     tb = -1
     tidx = -1
     n_cl = f_roots.shape[0]
+    k_nbr, k_r2 = knn
+    use_knn = k_nbr.shape[0] > 0
     for b in range(n_cl):
-        d2, j = kd_nearest(f_box, f_right, f_start, f_end, f_roots[b], f_pts, y0, y1, y2, warm[b], stack_n, stack_d)
+        ok = False
+        if use_knn and warm[b] >= 0:  # certified search in the warm sample's neighbour list
+            d2, j, ok = knn_nearest(f_pts, k_nbr, k_r2, y0, y1, y2, warm[b], c_eps[b] * c_eps[b])
+        if not ok:
+            d2, j = kd_nearest(f_box, f_right, f_start, f_end, f_roots[b], f_pts, y0, y1, y2, warm[b], stack_n,
+                               stack_d)
         warm[b] = j
         d = np.sqrt(d2)
         r = d - c_delta[b]
@@ -217,7 +224,7 @@ def query_scene(y0, y1, y2, warm, stack_n, stack_d,
 @njit
 def _walk_block(blk, x0, n_walks, seed, gid0, nc1,
                 f_box, f_right, f_start, f_end, f_roots, f_pts, f_sample, c_eps, c_delta,
-                p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh, use_grid, G, go, gs, gn, t_far, bounded,
+                p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh, knn, use_grid, G, go, gs, gn, t_far, bounded,
                 center, radius, max_steps, status, steps, term_b, term_idx, term_pos):
     """Walkers ``blk * BLOCK ... (blk + 1) * BLOCK - 1`` with scratch arrays of their own
     (:func:`walk_range`)."""
@@ -226,7 +233,7 @@ def _walk_block(blk, x0, n_walks, seed, gid0, nc1,
                np.empty(nc1, dtype=np.int64), np.empty(nc1, dtype=np.int64))
     walk_range(blk * BLOCK, min(total, (blk + 1) * BLOCK), x0, n_walks, seed, gid0, nc1,
                f_box, f_right, f_start, f_end, f_roots, f_pts, f_sample, c_eps, c_delta,
-               p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh, use_grid, G, go, gs, gn, t_far, bounded,
+               p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh, knn, use_grid, G, go, gs, gn, t_far, bounded,
                center, radius, max_steps, status, steps, term_b, term_idx, term_pos, scratch)
 
 
@@ -241,7 +248,7 @@ def walk_scratch(n_clouds: int) -> tuple:
 @njit
 def walk_range(w0, w1, x0, n_walks, seed, gid0, nc1,
                f_box, f_right, f_start, f_end, f_roots, f_pts, f_sample, c_eps, c_delta,
-               p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh, use_grid, G, go, gs, gn, t_far, bounded,
+               p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh, knn, use_grid, G, go, gs, gn, t_far, bounded,
                center, radius, max_steps, status, steps, term_b, term_idx, term_pos, scratch):
     """Walkers ``w0 ... w1 - 1`` (walker ``w`` starts at ``x0[w // n_walks]`` with the random
     stream of global id ``gid0 + w``), one full walk each (exterior jump, grid bound or exact
@@ -313,7 +320,7 @@ def walk_range(w0, w1, x0, n_walks, seed, gid0, nc1,
                 else:
                     rmin, tb, tidx = query_scene(y0, y1, y2, warm, stack_n, stack_d, f_box, f_right, f_start,
                                                  f_end, f_roots, f_pts, f_sample, c_eps, c_delta, p_code, p_params,
-                                                 p_eps, f_fit, c_patch, c_fine, mesh, m_stack)
+                                                 p_eps, f_fit, c_patch, c_fine, mesh, knn, m_stack)
                 if s == 0:
                     cq = q
                     c_r = rmin
@@ -351,7 +358,7 @@ def walk_range(w0, w1, x0, n_walks, seed, gid0, nc1,
 def walk_kernel(
     x0, n_walks, seed, gid0,
     f_box, f_right, f_start, f_end, f_roots, f_pts, f_sample, c_eps, c_delta,
-    p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh,
+    p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh, knn,
     use_grid, G, go, gs, gn, t_far,
     bounded, center, radius, max_steps,
     status, steps, term_b, term_idx, term_pos,
@@ -378,5 +385,5 @@ def walk_kernel(
     for blk in prange(n_blocks):
         _walk_block(np.int64(blk), x0, n_walks, seed, gid0, nc1,
                     f_box, f_right, f_start, f_end, f_roots, f_pts, f_sample, c_eps, c_delta,
-                    p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh, use_grid, G, go, gs, gn, t_far, bounded,
+                    p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh, knn, use_grid, G, go, gs, gn, t_far, bounded,
                     center, radius, max_steps, status, steps, term_b, term_idx, term_pos)

@@ -159,9 +159,11 @@ class WalkOnSpheres:
             Nodes every ``max(min cloud epsilon, 2a / (grid_max - 1))`` over the ball's cube
             store the exact safe radius ``s(n) = min_b (d_b(n) - delta_b)``; since ``s`` is
             1-Lipschitz, ``s(x) >= max over the 8 cell corners of s(n_k) - |x - n_k|``. When
-            that bound is at least ``far_factor x max(epsilon)`` it is the step radius and no
-            boundary is queried (no shell can be within reach); otherwise the exact queries
-            run. Steps stay exact WoS steps (a valid, slightly smaller sphere), so the
+            that bound is at least ``t_far = far_factor x max_b(epsilon_b - delta_b)`` it is the
+            step radius and no boundary is queried: then ``d_b >= s(x) + delta_b >= epsilon_b`` for
+            every boundary, so no shell is within reach (the bound used to be ``max(epsilon)``,
+            one covering radius more than needed: on a 12k banana it costs 1.9 more exact queries
+            per walk for 1.4 fewer moves); otherwise the exact queries run. Steps stay exact WoS steps (a valid, slightly smaller sphere), so the
             estimator is unchanged.
         far_factor: see ``grid`` (>= 1; 1 skips the most queries, measured fastest).
         grid_max: nodes per axis at most (memory and setup time grow as its cube).
@@ -170,6 +172,11 @@ class WalkOnSpheres:
             which removes most of the ``O(epsilon)`` shell bias; False keeps the sample shell.
         fit_epsilon: shell width [m] on the fitted surfaces for clouds added without their own
             (default ``0.1 h`` per cloud).
+        neighbours: compiled walker: near a cloud, the nearest sample is first sought in the
+            ``neighbours`` nearest samples of the previous one (:func:`heatfields.spatial.knn_nearest`,
+            exact when its certificate holds, else the k-d forest is searched as before), about
+            3x cheaper than a k-d search for walkers in the epsilon-shell; 0 turns it off. Same
+            nearest samples, so the same walks.
 
     Setup (k-d trees, covering radii, the ball, the grid) happens here; :meth:`estimate` is
     the cheap, batched query. Attributes: ``epsilon`` and ``covering_radius`` ``(B,)`` [m]
@@ -181,7 +188,7 @@ class WalkOnSpheres:
     def __init__(self, scene: Scene, epsilon: float | None = None, *, max_steps: int = 100_000,
                  backend: str = "auto", value_at_infinity=None, center=None, radius: float | None = None,
                  leafsize: int = 32, grid="auto", far_factor: float = 1.0, grid_max: int = 48,
-                 surface_fit: bool = True, fit_epsilon: float | None = None):
+                 surface_fit: bool = True, fit_epsilon: float | None = None, neighbours: int = 32):
         if not isinstance(scene, Scene):
             raise InputError(f"scene must be a heatfields.wos.Scene, got {type(scene).__name__}")
         if len(scene) == 0:
@@ -198,6 +205,7 @@ class WalkOnSpheres:
                 f"far_factor must be >= 1 (the grid may only skip queries outside every shell), got {far_factor}"
             )
         self.grid_max = check_int(grid_max, "grid_max", minimum=3, maximum=512)
+        self.neighbours = check_int(neighbours, "neighbours", minimum=0)
         if grid not in ("auto", True, False):
             raise InputError(f"grid must be 'auto', True or False, got {grid!r}")
         if backend not in ("auto", "numba", "numpy"):
@@ -321,7 +329,7 @@ class WalkOnSpheres:
         self._kernel = None
         expensive = any(b.kind != "primitive" for b in self.boundaries)
         self.use_grid = bool(self.bounded and (grid is True or (grid == "auto" and expensive)))
-        self.t_far = self.far_factor * float(self.epsilon.max())
+        self.t_far = self.far_factor * float(np.max(self.epsilon - self.covering_radius))
         self._grid = None
         if self.use_grid:
             self._grid = self._build_grid()
@@ -356,7 +364,7 @@ class WalkOnSpheres:
 
     def _kernel_plan(self):
         if self._kernel is None:
-            from ..spatial import KDForest
+            from ..spatial import KDForest, neighbour_lists
 
             clouds = [i for i, b in enumerate(self.boundaries) if b.kind == "cloud"]
             prims = [i for i, b in enumerate(self.boundaries) if b.kind == "primitive"]
@@ -377,7 +385,10 @@ class WalkOnSpheres:
                     c_patch[r] = self.surface_fits[i].patch
                     c_fine[r] = self.surface_fits[i].epsilon_fit
                 off += n_i
+            knn = neighbour_lists(forest, [self._neighbour_table(self.boundaries[i].shape) for i in clouds]) \
+                if (clouds and self.neighbours > 1) else neighbour_lists(forest, [])
             self._kernel = {
+                "knn": knn,
                 "f_fit": np.ascontiguousarray(f_fit), "c_patch": c_patch, "c_fine": c_fine,
                 "mesh": _mesh_arrays([self.boundaries[i].shape for i in meshes], self.epsilon[meshes]),
                 "order": np.array(clouds + prims + meshes, dtype=np.int64),
@@ -389,6 +400,15 @@ class WalkOnSpheres:
                 "p_eps": self.epsilon[prims].copy() if prims else np.zeros(0),
             }
         return self._kernel
+
+    def _neighbour_table(self, cloud):
+        """``(dist, idx)`` of the ``neighbours`` nearest samples of each sample of ``cloud`` (self
+        first): the cloud's own k-NN lists when they are long enough, else one query."""
+        K = min(self.neighbours, cloud.n_points)
+        if cloud.k >= K and "knn" in cloud.__dict__:
+            d, i = cloud.knn
+            return d[:, :K], i[:, :K]
+        return cloud.query(cloud.points, K)
 
     def _build_grid(self):
         """Node grid of rigorous lower bounds of the safe step radius over the ball's cube."""
@@ -486,7 +506,8 @@ class WalkOnSpheres:
         ug, G, go, gs, gn = self._grid_args()
         return (fo.box, fo.right, fo.start, fo.end, fo.roots, fo.pts, fo.sample,
                 plan["c_eps"], plan["c_delta"], plan["p_code"], plan["p_params"], plan["p_eps"],
-                plan["f_fit"], plan["c_patch"], plan["c_fine"], plan["mesh"], ug, G, go, float(gs), np.int64(gn),
+                plan["f_fit"], plan["c_patch"], plan["c_fine"], plan["mesh"], plan["knn"], ug, G, go, float(gs),
+                np.int64(gn),
                 float(self.t_far), bool(self.bounded), self.center, float(self.radius), np.int64(self.max_steps))
 
     @property
@@ -510,7 +531,8 @@ class WalkOnSpheres:
             walk_kernel(np.ascontiguousarray(x0), n_walks, np.uint64(seed), np.int64(gid0),
                         fo.box, fo.right, fo.start, fo.end, fo.roots, fo.pts, fo.sample,
                         plan["c_eps"], plan["c_delta"], plan["p_code"], plan["p_params"], plan["p_eps"],
-                        plan["f_fit"], plan["c_patch"], plan["c_fine"], plan["mesh"], ug, G, go, gs, gn, self.t_far,
+                        plan["f_fit"], plan["c_patch"], plan["c_fine"], plan["mesh"], plan["knn"], ug, G, go, gs, gn,
+                        self.t_far,
                         bool(self.bounded), self.center, float(self.radius), self.max_steps,
                         status, steps, tb, tidx, tpos)
             order = plan["order"]
