@@ -152,11 +152,23 @@ def run(quick: bool = False, data_dir=None) -> list[BenchRecord]:
 TARGET_ONLINE_PREPROCESSING_MS = 300.0  # points -> surface frames + ready WoS scene at 12k
 
 
-def online_preprocessing_timings(P: np.ndarray, method: str = "fast", keypoints="auto", beta: float = 1000.0):
+# The online path factorises with SuperLU-COLAMD: measured at 12k points (banana, M + tau C),
+# cholespy factorises in 51.7 ms and solves in 0.4 ms, SuperLU in 39.9 ms and 1.2-1.8 ms;
+# preprocessing solves 3-4 times, so SuperLU is ~8 ms faster there. cholespy stays the library
+# default (repeated solves: spectral bases, incremental updates, geodesics).
+ONLINE_FACTOR_BACKEND = "superlu"
+
+
+def online_preprocessing_timings(P: np.ndarray, method: str = "fast", keypoints="auto", beta: float = 1000.0,
+                                 factor_backend: str | None = ONLINE_FACTOR_BACKEND, n_walks: int = 256):
     """Points ``P`` to surface frames and a ready Walk-on-Spheres scene, stage by stage [s]
-    (``cloud`` k-d tree + kNN, ``normals``, ``laplacian`` (its own kNN, fans and assembly for
-    ``method="fast"``), ``factorisation``, ``keypoints``, ``diffusion``, ``surface_frames``,
-    ``scene_setup``). ``method="robust"`` is the path of the reference operator (the baseline)."""
+    (``cloud`` k-d tree + kNN, ``normals``, ``laplacian`` (its neighbour table, fans and
+    assembly for ``method="fast"``), ``factorisation``, ``keypoints``, ``diffusion``,
+    ``surface_frames``, ``scene_setup``: the FieldScene (covering radius, surface fits, k-d
+    forest and neighbour lists, far-field grid) and its compiled one-point query (surface
+    anchors, rim directions, progress gradient), so the first query does no set-up).
+    ``method="robust"`` is the path of the reference operator (the baseline). Returns
+    ``(timings, field, scene)``."""
     from ..diffusion.heat import HeatSolver
     from ..fields import FieldScene, OrientationField
     from ..geometry.pointcloud import PointCloud
@@ -173,13 +185,14 @@ def online_preprocessing_timings(P: np.ndarray, method: str = "fast", keypoints=
     L = laplacian(cloud, method=method)
     t["laplacian"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    solver = HeatSolver(L, beta=beta)
+    solver = HeatSolver(L, beta=beta, backend=factor_backend)
     t["factorisation"] = time.perf_counter() - t0
     field = OrientationField(cloud, keypoints=keypoints, beta=beta, solver=solver)
     for k in ("keypoints", "diffusion", "surface_frames"):
         t[k] = field.timings.get(k, 0.0)
     t0 = time.perf_counter()
     scene = FieldScene([field])
+    scene.compiled_query(n_walks)
     t["scene_setup"] = time.perf_counter() - t0
     return t, field, scene
 

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._numba import HAVE_NUMBA, njit, prange
 from ..operators import surface_gradient_operator
 
 __all__ = ["rim_directions", "surface_anchors", "open_signed_distance", "extrapolated_progress", "progress_gradient"]
@@ -59,6 +60,16 @@ def surface_anchors(cloud) -> np.ndarray:
     P, Nrm = cloud.points, cloud.normals
     F = cloud.frames
     idx = cloud.knn[1]
+    if HAVE_NUMBA:  # the compiled twin of the numpy fit below (tested equal)
+        out = np.array(P, dtype=np.float64, copy=True)
+        _anchors_nb(np.ascontiguousarray(P, dtype=np.float64), np.ascontiguousarray(Nrm, dtype=np.float64),
+                    np.ascontiguousarray(F, dtype=np.float64), np.ascontiguousarray(idx, dtype=np.int64), out)
+        return out
+    return _anchors_numpy(P, Nrm, F, idx)
+
+
+def _anchors_numpy(P, Nrm, F, idx) -> np.ndarray:
+    """The numpy quadric fit of :func:`surface_anchors` (reference of :func:`_anchors_nb`)."""
     d = P[idx] - P[:, None, :]  # (N, k, 3)
     x = np.einsum("nkj,nj->nk", d, F[:, :, 0])
     y = np.einsum("nkj,nj->nk", d, F[:, :, 1])
@@ -75,6 +86,117 @@ def surface_anchors(cloud) -> np.ndarray:
         coef = np.linalg.solve(G[ok], r[ok][..., None])[..., 0]
         out[ok] += coef[:, 0, None] * Nrm[ok]
     return out
+
+
+@njit(inline="always")
+def _sym_eig_range(G, A):
+    """``(min |lambda|, max |lambda|)`` of the symmetric ``G`` by cyclic Jacobi rotations on the
+    scratch copy ``A`` (same size)."""
+    n = G.shape[0]
+    for i in range(n):
+        for j in range(n):
+            A[i, j] = G[i, j]
+    for _sweep in range(60):
+        off = 0.0
+        dg = 0.0
+        for p in range(n):
+            dg += A[p, p] * A[p, p]
+            for q in range(p + 1, n):
+                off += A[p, q] * A[p, q]
+        if off <= 1e-28 * dg:
+            break
+        for p in range(n - 1):
+            for q in range(p + 1, n):
+                apq = A[p, q]
+                if apq == 0.0:
+                    continue
+                th = (A[q, q] - A[p, p]) / (2.0 * apq)
+                t = (1.0 if th >= 0.0 else -1.0) / (abs(th) + np.sqrt(th * th + 1.0))
+                c = 1.0 / np.sqrt(t * t + 1.0)
+                s = t * c
+                for k in range(n):
+                    akp = A[k, p]
+                    akq = A[k, q]
+                    A[k, p] = c * akp - s * akq
+                    A[k, q] = s * akp + c * akq
+                for k in range(n):
+                    apk = A[p, k]
+                    aqk = A[q, k]
+                    A[p, k] = c * apk - s * aqk
+                    A[q, k] = s * apk + c * aqk
+    lo = np.inf
+    hi = 0.0
+    for i in range(n):
+        v = abs(A[i, i])
+        lo = min(lo, v)
+        hi = max(hi, v)
+    return lo, hi
+
+
+@njit(inline="always")
+def _cholesky_first(G, r):
+    """First component of the solution of ``G c = r`` (``G`` symmetric positive definite; both
+    overwritten) by Cholesky."""
+    n = G.shape[0]
+    for a in range(n):
+        for b in range(a + 1):
+            acc = G[a, b]
+            for c in range(b):
+                acc -= G[a, c] * G[b, c]
+            if a == b:
+                G[a, a] = np.sqrt(acc) if acc > 0.0 else 1e-300
+            else:
+                G[a, b] = acc / G[b, b]
+    for a in range(n):
+        acc = r[a]
+        for c in range(a):
+            acc -= G[a, c] * r[c]
+        r[a] = acc / G[a, a]
+    for a in range(n - 1, -1, -1):
+        acc = r[a]
+        for c in range(a + 1, n):
+            acc -= G[c, a] * r[c]
+        r[a] = acc / G[a, a]
+    return r[0]
+
+
+@njit(parallel=True)
+def _anchors_nb(P, Nrm, F, idx, out):
+    """Compiled twin of :func:`_anchors_numpy`: the same scaled 6 x 6 normal equations per
+    sample, the same condition test (2-norm, < 1e10, from Jacobi eigenvalues) and a Cholesky solve
+    (LAPACK calls per sample cost more than the fit itself)."""
+    N, k = idx.shape
+    for i in prange(N):
+        x = np.empty(k)
+        y = np.empty(k)
+        z = np.empty(k)
+        ss = 0.0
+        for t in range(k):
+            j = idx[i, t]
+            d0, d1, d2 = P[j, 0] - P[i, 0], P[j, 1] - P[i, 1], P[j, 2] - P[i, 2]
+            x[t] = d0 * F[i, 0, 0] + d1 * F[i, 1, 0] + d2 * F[i, 2, 0]
+            y[t] = d0 * F[i, 0, 1] + d1 * F[i, 1, 1] + d2 * F[i, 2, 1]
+            z[t] = d0 * Nrm[i, 0] + d1 * Nrm[i, 1] + d2 * Nrm[i, 2]
+            ss += x[t] * x[t] + y[t] * y[t]
+        sc = max(np.sqrt(ss / k), 1e-300)
+        G = np.zeros((6, 6))
+        r = np.zeros((6, 1))
+        row = np.empty(6)
+        A = np.empty((6, 6))
+        for t in range(k):
+            xs = x[t] / sc
+            ys = y[t] / sc
+            row[0], row[1], row[2], row[3], row[4], row[5] = 1.0, xs, ys, xs * xs, xs * ys, ys * ys
+            for a in range(6):
+                r[a, 0] += row[a] * z[t]
+                for b in range(6):
+                    G[a, b] += row[a] * row[b]
+        lo, hi = _sym_eig_range(G, A)  # 2-norm condition number of the symmetric G
+        if lo > 0.0 and hi < 1e10 * lo:
+            f = _cholesky_first(G, r[:, 0])
+            out[i, 0] += f * Nrm[i, 0]
+            out[i, 1] += f * Nrm[i, 1]
+            out[i, 2] += f * Nrm[i, 2]
 
 
 def rim_directions(cloud) -> np.ndarray:

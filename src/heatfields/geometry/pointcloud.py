@@ -435,6 +435,24 @@ class PointCloud:
             d, i = d[:, None], i[:, None]
         return d, i
 
+    def neighbours(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(dist, idx)`` ``(N, k)`` of the ``k`` nearest points of each point (self first),
+        sliced from one cached table: a call with a larger ``k`` than before queries once more,
+        smaller ones slice, so the fast Laplacian's fans, the WoS surface fits and the walker's
+        neighbour lists share one k-d query (read-only arrays)."""
+        k = check_int(k, "k", minimum=1, maximum=self.n_points)
+        t = self.__dict__.get("_neighbour_table")
+        if t is None or t[0].shape[1] < k:
+            if k <= self.k and "knn" in self.__dict__:
+                d, i = self.knn
+            else:
+                d, i = self._tree.query(self._points, k=k)
+            d, i = np.atleast_2d(np.asarray(d, dtype=np.float64)), np.atleast_2d(np.asarray(i, dtype=np.int64))
+            d.setflags(write=False)
+            i.setflags(write=False)
+            t = self.__dict__["_neighbour_table"] = (d, i)
+        return t[0][:, :k], t[1][:, :k]
+
     def closest_point(self, x) -> tuple[np.ndarray, np.ndarray]:
         """Closest cloud point to each query: ``(points (Q, 3), dist (Q,))``."""
         d, i = self.nearest(x)

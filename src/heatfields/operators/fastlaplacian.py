@@ -236,10 +236,7 @@ def pointcloud_fans(cloud, n_neighbors: int = 30) -> np.ndarray:
     if key not in cache:
         nn = int(n_neighbors)
         P = cloud.points
-        if cloud.k >= nn + 1 and "knn" in cloud.__dict__:
-            idx = cloud.knn[1][:, : nn + 1]  # reuse the cloud's neighbour lists (self first)
-        else:
-            idx = cloud.query(P, nn + 1)[1]
+        idx = cloud.neighbours(nn + 1)[1]  # the cloud's shared neighbour table (self first)
         T = fan_triangles(P, cloud.normals, idx)
         T.setflags(write=False)
         cache[key] = T

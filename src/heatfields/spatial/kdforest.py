@@ -19,14 +19,86 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._numba import njit
+from .._numba import HAVE_NUMBA, njit, prange
 
 __all__ = ["KDForest", "kd_nearest", "knn_nearest", "neighbour_lists", "STACK"]
+
+_CHUNK = 64  # consecutive query rows per parallel work item of KDForest.min_distance
 
 STACK = 128
 
 
 def _build_tree(pts: np.ndarray, leafsize: int):
+    """Node arrays of one tree over ``pts`` (N, 3) in DFS pre-order: ``(box (m, 6), right (m,),
+    start (m,), end (m,), perm (N,))``; compiled (:func:`_build_tree_nb`, 10x faster) when numba
+    is active, else :func:`_build_tree_numpy`."""
+    if HAVE_NUMBA:
+        n = pts.shape[0]
+        cap = 4 * (n // max(leafsize, 1)) + 8
+        box, right, start, end, perm, m = _build_tree_nb(np.ascontiguousarray(pts, dtype=np.float64), leafsize, cap)
+        return box[:m].copy(), right[:m].copy(), start[:m].copy(), end[:m].copy(), perm
+    return _build_tree_numpy(pts, leafsize)
+
+
+@njit
+def _build_tree_nb(pts, leafsize, cap):
+    """Compiled twin of :func:`_build_tree_numpy` (the median split sorts the node's points along
+    its widest side instead of partitioning them; any median split gives a valid tree)."""
+    n = pts.shape[0]
+    perm = np.arange(n)
+    box = np.empty((cap, 6))
+    right = np.empty(cap, dtype=np.int64)
+    start = np.empty(cap, dtype=np.int64)
+    end = np.empty(cap, dtype=np.int64)
+    st_s = np.empty(cap, dtype=np.int64)
+    st_e = np.empty(cap, dtype=np.int64)
+    st_p = np.empty(cap, dtype=np.int64)
+    st_s[0], st_e[0], st_p[0] = 0, n, -1
+    sp = 1
+    m = 0
+    while sp > 0:
+        sp -= 1
+        s, e, par = st_s[sp], st_e[sp], st_p[sp]
+        node = m
+        m += 1
+        if par >= 0:
+            right[par] = node
+        lo0 = lo1 = lo2 = np.inf
+        hi0 = hi1 = hi2 = -np.inf
+        for t in range(s, e):
+            p = perm[t]
+            lo0 = min(lo0, pts[p, 0])
+            lo1 = min(lo1, pts[p, 1])
+            lo2 = min(lo2, pts[p, 2])
+            hi0 = max(hi0, pts[p, 0])
+            hi1 = max(hi1, pts[p, 1])
+            hi2 = max(hi2, pts[p, 2])
+        box[node, 0], box[node, 1], box[node, 2] = lo0, lo1, lo2
+        box[node, 3], box[node, 4], box[node, 5] = hi0, hi1, hi2
+        start[node] = s
+        end[node] = e
+        if e - s <= leafsize:
+            right[node] = -1
+            continue
+        right[node] = 0
+        w0, w1, w2 = hi0 - lo0, hi1 - lo1, hi2 - lo2
+        dim = 0 if (w0 >= w1 and w0 >= w2) else (1 if w1 >= w2 else 2)
+        vals = np.empty(e - s)
+        for t in range(s, e):
+            vals[t - s] = pts[perm[t], dim]
+        order = np.argsort(vals)
+        seg = perm[s:e].copy()
+        for t in range(e - s):
+            perm[s + t] = seg[order[t]]
+        mid = (e - s) // 2
+        st_s[sp], st_e[sp], st_p[sp] = s + mid, e, node  # right half first: the left gets id node + 1
+        sp += 1
+        st_s[sp], st_e[sp], st_p[sp] = s, s + mid, -1
+        sp += 1
+    return box, right, start, end, perm, m
+
+
+def _build_tree_numpy(pts: np.ndarray, leafsize: int):
     """Node arrays of one tree over ``pts`` (N, 3) in DFS pre-order (numpy; no compilation):
     ``(box (m, 6), right (m,), start (m,), end (m,), perm (N,))``."""
     n = pts.shape[0]
@@ -107,6 +179,17 @@ class KDForest:
             np.ascontiguousarray(np.concatenate(ptss)),
             np.concatenate(samples).astype(np.int64),
         )
+
+    def min_distance(self, x: np.ndarray, trees: np.ndarray | None = None) -> np.ndarray:
+        """``(M,)`` distance [m] from each row of ``x`` ``(M, 3)`` to the nearest point of any of
+        the ``trees`` (default all), in parallel chunks of consecutive rows, each query
+        warm-started from the previous row's nearest point (rows in grid order are neighbours:
+        about 3x fewer node visits than cold queries). Exact, like :meth:`query`."""
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        t = np.arange(self.roots.shape[0]) if trees is None else np.asarray(trees, dtype=np.int64)
+        out = np.empty(x.shape[0])
+        _min_dist_many(self.box, self.right, self.start, self.end, self.roots[t], self.pts, x, out)
+        return out
 
     def query(self, b: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Nearest sample of tree ``b`` for each row of ``x`` (M, 3): ``(dist (M,), index
@@ -271,6 +354,25 @@ def neighbour_lists(forest: KDForest, knn: list) -> tuple[np.ndarray, np.ndarray
         r2[off:off + nb] = np.asarray(dist)[s, K - 1] ** 2
         off += nb
     return nbr, r2
+
+
+@njit(parallel=True)
+def _min_dist_many(box, right, start, end, roots, pts, x, out):
+    m = x.shape[0]
+    nb = roots.shape[0]
+    n_chunks = (m + _CHUNK - 1) // _CHUNK
+    for c in prange(n_chunks):
+        sn = np.empty(STACK, dtype=np.int64)
+        sd = np.empty(STACK)
+        warm = np.full(max(nb, 1), -1, dtype=np.int64)
+        for i in range(c * _CHUNK, min(m, (c + 1) * _CHUNK)):
+            best = np.inf
+            for b in range(nb):
+                d2, j = kd_nearest(box, right, start, end, roots[b], pts, x[i, 0], x[i, 1], x[i, 2], warm[b], sn, sd)
+                warm[b] = j
+                if d2 < best:
+                    best = d2
+            out[i] = np.sqrt(best)
 
 
 @njit

@@ -188,7 +188,7 @@ class WalkOnSpheres:
     def __init__(self, scene: Scene, epsilon: float | None = None, *, max_steps: int = 100_000,
                  backend: str = "auto", value_at_infinity=None, center=None, radius: float | None = None,
                  leafsize: int = 32, grid="auto", far_factor: float = 1.0, grid_max: int = 48,
-                 surface_fit: bool = True, fit_epsilon: float | None = None, neighbours: int = 32):
+                 surface_fit: bool = True, fit_epsilon: float | None = None, neighbours: int = 31):
         if not isinstance(scene, Scene):
             raise InputError(f"scene must be a heatfields.wos.Scene, got {type(scene).__name__}")
         if len(scene) == 0:
@@ -331,10 +331,10 @@ class WalkOnSpheres:
         self.use_grid = bool(self.bounded and (grid is True or (grid == "auto" and expensive)))
         self.t_far = self.far_factor * float(np.max(self.epsilon - self.covering_radius))
         self._grid = None
-        if self.use_grid:
-            self._grid = self._build_grid()
         if self.backend == "numba":
             self._kernel_plan()  # the compiled path's k-d trees, built now rather than at the first query
+        if self.use_grid:
+            self._grid = self._build_grid()
 
     # ------------------------------------------------------------------ setup helpers
     def __repr__(self) -> str:
@@ -403,12 +403,8 @@ class WalkOnSpheres:
 
     def _neighbour_table(self, cloud):
         """``(dist, idx)`` of the ``neighbours`` nearest samples of each sample of ``cloud`` (self
-        first): the cloud's own k-NN lists when they are long enough, else one query."""
-        K = min(self.neighbours, cloud.n_points)
-        if cloud.k >= K and "knn" in cloud.__dict__:
-            d, i = cloud.knn
-            return d[:, :K], i[:, :K]
-        return cloud.query(cloud.points, K)
+        first), from the cloud's shared neighbour table (:meth:`PointCloud.neighbours`)."""
+        return cloud.neighbours(min(self.neighbours, cloud.n_points))
 
     def _build_grid(self):
         """Node grid of rigorous lower bounds of the safe step radius over the ball's cube."""
@@ -428,8 +424,17 @@ class WalkOnSpheres:
         G = np.full(nodes.shape[0], -np.inf)
         Ni = nodes[inside]
         r = np.full(Ni.shape[0], np.inf)
-        for f, dl in zip(self._dist_fns(), self.covering_radius):
-            np.minimum(r, f(Ni)[0] - dl, out=r)
+        forest = self._kernel_plan()["forest"] if self.backend == "numba" else None
+        n_cloud = 0
+        for f, dl, b in zip(self._dist_fns(), self.covering_radius, self.boundaries):
+            if forest is not None and b.kind == "cloud":
+                # the compiled forest, warm-started along grid rows (exact; 3-4x faster than batched
+                # k-d tree queries of the nodes)
+                np.minimum(r, forest.min_distance(Ni, [n_cloud]) - dl, out=r)
+                n_cloud += 1
+            else:
+                n_cloud += b.kind == "cloud"
+                np.minimum(r, f(Ni)[0] - dl, out=r)
         G[inside] = r
         G = np.ascontiguousarray(G, dtype=np.float64)
         G.setflags(write=False)

@@ -36,6 +36,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._numba import HAVE_NUMBA, njit, prange
+
 __all__ = ["SurfaceFit", "fit_local_surfaces"]
 
 
@@ -92,7 +94,18 @@ def fit_local_surfaces(cloud, *, patch: float, epsilon_fit: float, k: int = 24) 
         from ..geometry.pointcloud import pca_normals
 
         n = pca_normals(P, cloud.knn[1])
-    dist, idx = cloud.tree.query(P, k=k + 1)
+    dist, idx = cloud.neighbours(k + 1)  # shared with the fast Laplacian and the walker's lists
+    if HAVE_NUMBA:  # the compiled twin of the numpy fit below (tested equal)
+        c0, grad, kappa = (np.empty(N), np.empty(N), np.empty(N))
+        _fit_rows_nb(P, np.ascontiguousarray(n), np.ascontiguousarray(idx), np.ascontiguousarray(dist[:, -1]),
+                     c0, grad, kappa)
+        return SurfaceFit(n, c0, grad, kappa, dist[:, -1], patch=patch, epsilon_fit=epsilon_fit)
+    return _fit_numpy(P, n, dist, idx, patch, epsilon_fit)
+
+
+def _fit_numpy(P, n, dist, idx, patch, epsilon_fit) -> SurfaceFit:
+    """The numpy fit (reference of the compiled :func:`_fit_rows_nb`)."""
+    N = P.shape[0]
     nb = P[idx[:, 1:]] - P[:, None, :]  # (N, k, 3)
     # tangent basis per sample
     ax = np.zeros_like(n)
@@ -119,3 +132,72 @@ def fit_local_surfaces(cloud, *, patch: float, epsilon_fit: float, k: int = 24) 
     kappa = 0.5 * np.abs(a + c) + np.sqrt(0.25 * (a - c) ** 2 + b * b)
     c0 = np.abs(f) + np.abs(resid).max(axis=1)
     return SurfaceFit(n, c0, grad, kappa, dist[:, -1], patch=patch, epsilon_fit=epsilon_fit)
+
+
+@njit(parallel=True)
+def _fit_rows_nb(P, n, idx, reach, c0, grad, kappa):
+    """Compiled twin of :func:`_fit_numpy`: per sample the tangent basis, the scaled 6 x 6
+    normal equations (regularised by 1e-10 like the numpy path), a Cholesky solve and the
+    model-error coefficients."""
+    N = P.shape[0]
+    k = idx.shape[1] - 1
+    for i in prange(N):
+        n0, n1, n2 = n[i, 0], n[i, 1], n[i, 2]
+        a0, a1, a2 = abs(n0), abs(n1), abs(n2)
+        ax = 0 if (a0 <= a1 and a0 <= a2) else (1 if a1 <= a2 else 2)
+        e = np.zeros(3)
+        e[ax] = 1.0
+        dot = e[0] * n0 + e[1] * n1 + e[2] * n2
+        u0, u1, u2 = e[0] - dot * n0, e[1] - dot * n1, e[2] - dot * n2
+        un = np.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+        u0, u1, u2 = u0 / un, u1 / un, u2 / un
+        v0, v1, v2 = n1 * u2 - n2 * u1, n2 * u0 - n0 * u2, n0 * u1 - n1 * u0
+        sc = max(reach[i], 1e-300)
+        G = np.zeros((6, 6))
+        r = np.zeros(6)
+        xs = np.empty(k)
+        ys = np.empty(k)
+        hs = np.empty(k)
+        row = np.empty(6)
+        for t in range(k):
+            j = idx[i, t + 1]
+            d0, d1, d2 = P[j, 0] - P[i, 0], P[j, 1] - P[i, 1], P[j, 2] - P[i, 2]
+            x = (d0 * u0 + d1 * u1 + d2 * u2) / sc
+            y = (d0 * v0 + d1 * v1 + d2 * v2) / sc
+            h = d0 * n0 + d1 * n1 + d2 * n2
+            xs[t], ys[t], hs[t] = x, y, h
+            row[0], row[1], row[2], row[3], row[4], row[5] = 1.0, x, y, 0.5 * x * x, x * y, 0.5 * y * y
+            for a in range(6):
+                r[a] += row[a] * h
+                for b in range(a + 1):
+                    G[a, b] += row[a] * row[b]
+        for a in range(6):  # Cholesky of G + 1e-10 I (lower triangle), in place
+            G[a, a] += 1e-10
+            for b in range(a + 1):
+                acc = G[a, b]
+                for c in range(b):
+                    acc -= G[a, c] * G[b, c]
+                if a == b:
+                    G[a, a] = np.sqrt(acc) if acc > 0.0 else 1e-300
+                else:
+                    G[a, b] = acc / G[b, b]
+        for a in range(6):  # forward then backward substitution
+            acc = r[a]
+            for c in range(a):
+                acc -= G[a, c] * r[c]
+            r[a] = acc / G[a, a]
+        for a in range(5, -1, -1):
+            acc = r[a]
+            for c in range(a + 1, 6):
+                acc -= G[c, a] * r[c]
+            r[a] = acc / G[a, a]
+        mres = 0.0
+        for t in range(k):
+            x, y = xs[t], ys[t]
+            res = abs(hs[t] - (r[0] + r[1] * x + r[2] * y + r[3] * 0.5 * x * x + r[4] * x * y + r[5] * 0.5 * y * y))
+            if res > mres:
+                mres = res
+        c0[i] = abs(r[0]) + mres
+        grad[i] = np.hypot(r[1], r[2]) / sc
+        qa, qb, qc = r[3] / (sc * sc), r[4] / (sc * sc), r[5] / (sc * sc)
+        kappa[i] = 0.5 * abs(qa + qc) + np.sqrt(0.25 * (qa - qc) ** 2 + qb * qb)
