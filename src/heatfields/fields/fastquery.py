@@ -579,10 +579,11 @@ class FrameGrid:
     Args:
         compiled: a :class:`CompiledQuery` (its scene and walks are used for the nodes).
         spacing: node spacing [m] (default 4 h of the first field).
-        band: distance band [m] of the cells that get nodes (default ``(0.5 spacing, 8
-            spacing)``): a cell whose 8 corners lie in ``(d_min - spacing sqrt(3), d_max +
-            spacing sqrt(3))`` of the nearest sample distance gets nodes, so every query point
-            whose distance is in the band is answered from the grid.
+        band: distance band [m] (default ``(2 spacing, 8 spacing)``): nodes are placed
+            outside the objects at signed distances in ``(max(d_min - spacing sqrt(3), spacing
+            / 4), d_max + spacing sqrt(3))``, so every query outside the objects at a distance in
+            ``[max(d_min, spacing (1/4 + sqrt(3))), d_max]`` has its 8 cell corners and is
+            answered from the grid (no cell straddles a surface).
         n_walks: walks per node (default the compiled query's ``n_walks``).
         seed: walk seed of the nodes.
 
@@ -598,7 +599,7 @@ class FrameGrid:
         scene = compiled.scene
         f0 = scene.fields[0]
         self.spacing = check_positive(spacing if spacing is not None else 4.0 * f0.cloud.h, "spacing")
-        lo, hi = (0.5 * self.spacing, 8.0 * self.spacing) if band is None else (float(band[0]), float(band[1]))
+        lo, hi = (2.0 * self.spacing, 8.0 * self.spacing) if band is None else (float(band[0]), float(band[1]))
         if not (0.0 <= lo < hi):
             raise InputError(f"band must be (d_min, d_max) with 0 <= d_min < d_max [m], got {band!r}")
         self.band = (lo, hi)
@@ -613,7 +614,11 @@ class FrameGrid:
         for f in scene.fields:
             np.minimum(d, f.cloud.tree.query(nodes, k=1)[0], out=d)
         slack = g * np.sqrt(3.0)
-        keep = (d > lo - slack) & (d < hi + slack) & (d > 0.25 * g)
+        near = np.flatnonzero(d < hi + slack)
+        sd = np.full(nodes.shape[0], -np.inf)
+        sd[near] = scene.signed_distance(nodes[near])[0]
+        # nodes outside the objects only (a cell never straddles a surface), not in its shell
+        keep = (sd > max(lo - slack, 0.25 * g)) & (sd < hi + slack)
         node_of = np.full(nodes.shape[0], -1, dtype=np.int64)
         node_of[keep] = np.arange(int(keep.sum()))
         X = nodes[keep]
