@@ -29,11 +29,28 @@ def test_bench_fields_online_records():
 
     recs = _online_records("banana3k", banana_points(3000), quick=True) + _geodesic_records(quick=True)
     names = {r.name.split("[")[0] for r in recs}
-    assert {"online.total_to_ready_scene", "online.scene_setup", "laplacian.fast_total",
+    assert {"online.total_to_ready_scene", "online.scene_setup", "laplacian.fast_total", "factorisation.superlu",
+            "scene_setup.far_field_grid", "scene_setup.anchors_rim_progress_gradient",
             "update.laplacian", "update.heat_policy", "geodesic_error.faces"} <= names
     by = {r.name: r for r in recs}
     # accuracy records are numbers, not timings: the faces scheme is within 10% of potpourri3d
     g = by["geodesic_error.faces[sphere_fibonacci4k]"]
     assert g.value < 1.1 * g.baseline
     assert by["laplacian.fast_vs_robust_eig16_max_rel_diff[sphere_fibonacci4k]"].value < 0.01
+    assert all(np.isfinite(r.value) for r in recs)
+
+
+@pytest.mark.slow
+def test_bench_fields_query_records():
+    import numpy as np
+
+    from heatfields.bench.fields import _query_records
+    from heatfields.experiments.timing import banana_points
+
+    recs = _query_records("banana3k", banana_points(3000), quick=True, cached=True)
+    by = {r.name.split("[")[0]: r for r in recs}
+    assert {"query.compiled_1pt_256walks", "query.per_call_1pt_256walks", "query.batch_100pt_256walks",
+            "cached.query_1pt", "cached.angle_error_p95", "cached.build"} <= set(by)
+    assert by["query.compiled_1pt_256walks"].baseline is not None  # the per-call path of main, in process
+    assert by["cached.answered_fraction"].value > 0.9  # the query points lie in the grid's band
     assert all(np.isfinite(r.value) for r in recs)

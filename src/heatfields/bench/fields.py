@@ -118,16 +118,57 @@ def _records(name: str, P: np.ndarray, quick: bool, keypoints="auto") -> list[Be
     return recs
 
 
+class _pinned_blas:
+    """BLAS / OpenMP pools pinned to one thread for the block (threadpoolctl, when installed);
+    ``threads`` is the limit applied (None when it could not be pinned)."""
+
+    def __enter__(self):
+        try:
+            from threadpoolctl import threadpool_limits
+        except ImportError:  # pragma: no cover - the test extra installs it
+            self._ctx, self.threads = None, None
+            return self
+        self._ctx = threadpool_limits(limits=1, user_api="blas")
+        self._ctx.__enter__()
+        self.threads = 1
+        return self
+
+    def __exit__(self, *exc):
+        if self._ctx is not None:
+            self._ctx.__exit__(*exc)
+
+
+def _env_records(tag: str) -> list[BenchRecord]:
+    import os
+
+    from .._numba import HAVE_NUMBA
+
+    out = [BenchRecord(SUITE, f"env.load_1min[{tag}]", None, float(os.getloadavg()[0]), "load average (uptime)")]
+    if HAVE_NUMBA:
+        import numba
+
+        out.append(BenchRecord(SUITE, f"env.numba_threads[{tag}]", None, float(numba.get_num_threads()),
+                               "threads (parallel kernels: fast Laplacian, grid, fits; queries run on 1)"))
+    return out
+
+
 def run(quick: bool = False, data_dir=None) -> list[BenchRecord]:
-    sizes = (3000, 12000) if quick else (3000, 6000, 12000)
+    """Issue 16 first (online path, queries, cached mode, updates, geodesics at 3k/6k/12k/50k;
+    ``quick``: 3k and 12k, fewer repeats), then the earlier orientation-field records at 12k.
+    BLAS pinned to one thread (``env.blas_threads``), load averages recorded before and after."""
     recs: list[BenchRecord] = []
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), _pinned_blas() as pin:
         warnings.simplefilter("ignore")
-        for n in sizes:
-            recs += _records(f"banana{n // 1000}k", banana_points(n), quick)
+        recs += _env_records("start")
+        recs.append(BenchRecord(SUITE, "env.blas_threads", None, float(pin.threads or 0),
+                                "threads (threadpoolctl; 0 = not pinned)"))
         for n in (3000, 12000) if quick else (3000, 6000, 12000, 50000):
-            recs += _online_records(f"banana{n // 1000}k", banana_points(n), quick, updates=quick or n != 50000)
+            name = f"banana{n // 1000}k"
+            P = banana_points(n)
+            recs += _online_records(name, P, quick, updates=(n == 12000) or (quick and n == 3000))
+            recs += _query_records(name, P, quick, cached=(n == 12000))
         recs += _geodesic_records(quick)
+        recs += _records("banana12k" if not quick else "banana3k", banana_points(12000 if not quick else 3000), quick)
         if data_dir is not None and not quick:
             recs += _bottle_records(data_dir)
         if data_dir is not None and not quick:
@@ -143,6 +184,7 @@ def run(quick: bool = False, data_dir=None) -> list[BenchRecord]:
                 _, lab = PointCloud(P).components  # the scan has small islands: keep the main piece
                 P = P[lab == np.bincount(lab).argmax()]
                 recs += _records(f"bunny{P.shape[0] // 1000}k", P, quick, keypoints=_pca_ends(P))
+        recs += _env_records("end")
     return recs
 
 
@@ -247,10 +289,14 @@ def _online_records(name: str, P: np.ndarray, quick: bool, updates: bool = True)
     # factorisation backends of M + tau C
     L = laplacian(cloud, method="fast")
     A = (L.M + 1000.0 * L.h**2 * L.C).tocsr()
-    t_chol = timeit(lambda: SPDFactor(A), repeat=rep + 1)
-    t_lu = timeit(lambda: SPDFactor(A, backend="superlu"), repeat=1)
-    add(f"factorisation.default_backend[{name}]", n, 1e3 * t_chol, "ms (baseline: scipy SuperLU COLAMD)",
-        baseline=1e3 * t_lu)
+    t_chol = timeit(lambda: SPDFactor(A, backend="cholespy"), repeat=rep + 1)
+    t_lu = timeit(lambda: SPDFactor(A, backend="superlu"), repeat=rep + 1)
+    add(f"factorisation.superlu[{name}]", n, 1e3 * t_lu, "ms factorise, SuperLU COLAMD: the online path's "
+        "(baseline: cholespy, the library default)", baseline=1e3 * t_chol)
+    b3 = np.ones((A.shape[0], 3))
+    Fc, Fl = SPDFactor(A, backend="cholespy"), SPDFactor(A, backend="superlu")
+    add(f"factorisation.solve3_superlu[{name}]", n, 1e3 * timeit(lambda: Fl.solve(b3), repeat=rep + 2),
+        "ms per 3-column solve (baseline: cholespy)", baseline=1e3 * timeit(lambda: Fc.solve(b3), repeat=rep + 2))
     try:  # CHOLMOD only when scikit-sparse is installed
         SPDFactor(A, backend="cholmod")
     except SolverError:
@@ -260,9 +306,139 @@ def _online_records(name: str, P: np.ndarray, quick: bool, updates: bool = True)
             "ms (baseline: default backend)", baseline=1e3 * t_chol)
     t_cov = timeit(lambda: estimate_covering_radius(cloud), repeat=rep)
     add(f"scene_setup.covering_radius[{name}]", n, 1e3 * t_cov, "ms (part of scene_setup)")
+    recs += _scene_setup_records(name, P, rep)
 
     if updates:
         recs += _update_records(name, P, quick)
+    return recs
+
+
+def _scene_setup_records(name: str, P: np.ndarray, rep: int) -> list[BenchRecord]:
+    """The pieces of ``online.scene_setup`` (each timed alone on a built field)."""
+    from ..fields import FieldScene
+    from ..fields.fastquery import CompiledQuery
+    from ..spatial import KDForest, neighbour_lists
+    from ..wos import WalkOnSpheres
+    from ..wos.surface_fit import fit_local_surfaces
+
+    n = P.shape[0]
+    _, field, scene = online_preprocessing_timings(P)
+    cloud = field.cloud
+    out = []
+
+    def add(k, v, unit="ms (part of scene_setup)"):
+        out.append(BenchRecord(SUITE, f"scene_setup.{k}[{name}]", n, 1e3 * v, unit))
+
+    wos = scene.wos
+    add("surface_fits", timeit(lambda: fit_local_surfaces(cloud, patch=float(wos.covering_radius[0]),
+                                                          epsilon_fit=0.5 * cloud.h), repeat=rep))
+    add("forest_and_lists", timeit(lambda: neighbour_lists(KDForest.build([cloud.points], leafsize=32),
+                                                         [cloud.neighbours(31)]), repeat=rep))
+    t_all = timeit(lambda: WalkOnSpheres(scene.scene), repeat=rep)
+    t_nogrid = timeit(lambda: WalkOnSpheres(scene.scene, grid=False), repeat=rep)
+    add("far_field_grid", max(t_all - t_nogrid, 0.0))
+    add("walk_on_spheres_total", t_all)
+
+    def open_data():
+        sc = FieldScene([field])
+        t0 = time.perf_counter()
+        sc.open_data(0)
+        return time.perf_counter() - t0
+
+    add("anchors_rim_progress_gradient", float(np.median([open_data() for _ in range(rep)])))
+    add("compiled_query_buffers", timeit(lambda: CompiledQuery(scene, 256), repeat=rep))
+    return out
+
+
+TARGET_SINGLE_QUERY_MS = 0.3  # one point, 256 walks, one core
+
+
+def _main_like_scene(field):
+    """A FieldScene with the walker settings of the main branch before issue 16's kernel work
+    (no neighbour-list search, far-field grid from max(epsilon)): the per-call baseline."""
+    from ..fields import FieldScene
+    from ..wos import WalkOnSpheres
+
+    sc = FieldScene([field])
+    sc.wos = WalkOnSpheres(sc.scene, neighbours=0)
+    sc.wos.t_far = float(sc.wos.epsilon.max())
+    return sc
+
+
+def _query_records(name: str, P: np.ndarray, quick: bool, cached: bool = False) -> list[BenchRecord]:
+    """Workspace-frame queries at 1-3 cm from the surface, 256 walks: one point per call through
+    the compiled path (baseline: the per-call ``FieldScene.query`` path of main, in process),
+    the per-call path of this branch, a batch of 100 points, and (``cached``) the FrameGrid mode
+    with its error against 4,096 walks."""
+    from ..fields.fastquery import FrameGrid
+    from ..fields.scene import numba_threads
+
+    n = P.shape[0]
+    recs: list[BenchRecord] = []
+
+    def add(*a, **k):
+        recs.append(BenchRecord(SUITE, *a, **k))
+
+    _, field, scene = online_preprocessing_timings(P)
+    cloud = field.cloud
+    rng = np.random.default_rng(0)
+    sel = rng.choice(n, 100, replace=False)
+    X = np.ascontiguousarray(cloud.points[sel] + rng.uniform(0.01, 0.03, (100, 1)) * cloud.normals[sel])
+    cq = scene.compiled_query(256)
+    main = _main_like_scene(field)
+    main.query(X[:2], n_walks=256, rng=0)
+    scene.query(X[:2], n_walks=256, rng=0)
+    reps = 3 if quick else 10
+
+    def per_point(fn):
+        # median over repeats of the mean time per point of one pass over the 100 points
+        return timeit(lambda: [fn(i) for i in range(100)], repeat=reps) / 100
+
+    t_c = per_point(lambda i: cq.query(X[i]))
+    t_main = per_point(lambda i: main.query(X[i:i + 1], n_walks=256, rng=i))
+    t_here = per_point(lambda i: scene.query(X[i:i + 1], n_walks=256, rng=i))
+    add(f"query.compiled_1pt_256walks[{name}]", n, 1e3 * t_c, "ms per query, one core (baseline: per-call path of main)",
+        baseline=1e3 * t_main)
+    add(f"query.per_call_1pt_256walks[{name}]", n, 1e3 * t_here, "ms per query, FieldScene.query of this branch "
+        "(baseline: main)", baseline=1e3 * t_main)
+    if n == 12000:
+        add(f"query.compiled_1pt_target_ratio[{name}]", n, 1e3 * t_c / TARGET_SINGLE_QUERY_MS,
+            "x target 0.3 ms (<= 1 meets it)")
+    with numba_threads(1):
+        t_walk = per_point(lambda i: scene.wos.walk(X[i:i + 1], 256, i))
+    add(f"query.walks_only_1pt_256walks[{name}]", n, 1e3 * t_walk, "ms per query (the walks alone, one core)")
+    tb = timeit(lambda: scene.query(X, n_walks=256, rng=2), repeat=reps) / 100
+    tb_main = timeit(lambda: main.query(X, n_walks=256, rng=2), repeat=reps) / 100
+    add(f"query.batch_100pt_256walks[{name}]", n, 1e3 * tb, "ms per point, all threads (baseline: main)",
+        baseline=1e3 * tb_main)
+    w = scene.wos.walk(X, 256, 3)
+    add(f"query.moves_per_walk[{name}]", n, float(w[1].mean()), "moves (sphere steps + exterior jumps)")
+    add(f"query.fraction_escaped[{name}]", n, float(np.mean(w[0] == 2)), "fraction of walks")
+    if cached:
+        t0 = time.perf_counter()
+        grid = FrameGrid(cq, n_walks=256 if not quick else 64)
+        t_build = time.perf_counter() - t0
+        gsp = grid.spacing
+        # query points inside the band the grid answers (2-8 spacings from the surface)
+        Xg = np.ascontiguousarray(cloud.points[sel] + rng.uniform(2.5 * gsp, 7.5 * gsp, (100, 1)) * cloud.normals[sel])
+        t_g = per_point(lambda i: grid.query(Xg[i]))
+        t_live = per_point(lambda i: cq.query(Xg[i]))
+        rep = grid.error_against(Xg[: 40 if quick else 100], n_reference=1024 if quick else 4096)
+        tag = f"{name},spacing={1e3 * gsp:.2g}mm"
+        add(f"cached.query_1pt[{tag}]", n, 1e3 * t_g, "ms per query (baseline: compiled 256 walks)", baseline=1e3 * t_live)
+        add(f"cached.build[{tag}]", n, t_build, f"s for {grid.n_nodes} nodes x {grid.n_walks} walks (one core)")
+        add(f"cached.answered_fraction[{tag}]", n, float(np.mean([grid.query(x).cached for x in Xg])), "fraction")
+        ref_w = rep["n_reference_walks"]
+        add(f"cached.angle_error_median[{tag}]", n, rep["angle_median_deg"],
+            f"deg vs {ref_w} walks (baseline: live 256 walks)", baseline=rep["live_angle_median_deg"])
+        add(f"cached.angle_error_p95[{tag}]", n, rep["angle_p95_deg"], f"deg vs {ref_w} walks (baseline: live 256 walks)",
+            baseline=rep["live_angle_p95_deg"])
+        add(f"cached.smoothed_distance_error_median[{tag}]", n, rep["smoothed_distance_median_mm"],
+            f"mm vs {ref_w} walks (baseline: live 256 walks)", baseline=rep["live_smoothed_distance_median_mm"])
+        add(f"cached.smoothed_distance_error_p95[{tag}]", n, rep["smoothed_distance_p95_mm"],
+            f"mm vs {ref_w} walks (baseline: live 256 walks)", baseline=rep["live_smoothed_distance_p95_mm"])
+        add(f"cached.progress_error_p95[{tag}]", n, rep["progress_p95"], f"vs {ref_w} walks (baseline: live 256 walks)",
+            baseline=rep["live_progress_p95"])
     return recs
 
 
@@ -386,7 +562,7 @@ def _bottle_records(data_dir) -> list[BenchRecord]:
         return []
     V = np.asarray(load(f, as_cloud=True, on_duplicates="merge").points)
     P = V[np.random.default_rng(0).choice(V.shape[0], min(12000, V.shape[0]), replace=False)]
-    recs = _online_records("bottle12k", P, quick=False, updates=True)
+    recs = _online_records("bottle12k", P, quick=False, updates=False)
     cloud = PointCloud(P)
     ef = SpectralBasis(laplacian(cloud, method="fast"), 17).eigenvalues[1:]
     er = SpectralBasis(laplacian(cloud, method="robust"), 17).eigenvalues[1:]

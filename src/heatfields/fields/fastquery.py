@@ -567,8 +567,10 @@ def _grid_query(x, origin, spacing, dims, node_of, nq, nsm, npg, frame, out, box
 class CachedErrorReport(dict):
     """Errors of :meth:`FrameGrid.error_against` (a dict): ``angle_median_deg``,
     ``angle_p95_deg``, ``smoothed_distance_median_mm``, ``smoothed_distance_p95_mm``,
-    ``progress_median``, ``progress_p95``, ``n_points``, ``n_reference_walks``, and the same
-    angles for the 256-walk compiled query (``live_angle_median_deg``, ``live_angle_p95_deg``)."""
+    ``progress_median``, ``progress_p95``, ``n_points``, ``n_reference_walks``, and those of the
+    live compiled query (its ``n_walks``) for comparison: ``live_angle_median_deg``,
+    ``live_angle_p95_deg``, ``live_smoothed_distance_median_mm``, ``live_smoothed_distance_p95_mm``,
+    ``live_progress_p95``."""
 
 
 class FrameGrid:
@@ -674,7 +676,7 @@ class FrameGrid:
         ``n_walks``) for comparison (:class:`CachedErrorReport`)."""
         X = np.asarray(X, dtype=np.float64)
         ref = CompiledQuery(self.compiled.scene, n_reference, seed=seed)
-        ang, angl, dsm, dpg = [], [], [], []
+        ang, angl, dsm, dsml, dpg, dpgl = [], [], [], [], [], []
         for x in X:
             r = ref.query(x).copy()
             g = self.query(x)
@@ -685,6 +687,8 @@ class FrameGrid:
             dpg.append(abs(g.progress - r.progress))
             lv = self.compiled.query(x)
             angl.append(_angle(lv.frame, r.frame))
+            dsml.append(abs(lv.smoothed_distance - r.smoothed_distance))
+            dpgl.append(abs(lv.progress - r.progress))
         if not ang:
             raise InputError("none of the points lies in the grid's band; pass points at distances within band")
         rep = CachedErrorReport(
@@ -694,6 +698,9 @@ class FrameGrid:
             progress_median=float(np.median(dpg)), progress_p95=float(np.quantile(dpg, 0.95)),
             live_angle_median_deg=float(np.degrees(np.median(angl))),
             live_angle_p95_deg=float(np.degrees(np.quantile(angl, 0.95))),
+            live_smoothed_distance_median_mm=1e3 * float(np.median(dsml)),
+            live_smoothed_distance_p95_mm=1e3 * float(np.quantile(dsml, 0.95)),
+            live_progress_p95=float(np.quantile(dpgl, 0.95)),
             n_points=len(ang), n_reference_walks=int(n_reference))
         return rep
 
