@@ -8,6 +8,7 @@ from .baselines import (
     vector_projection_frames,
 )
 from .compare import SliceComparison, compare_on_slice
+from .fastquery import CompiledQuery, FrameGrid, OnePointResult
 from .keypoints import AutoKeypoints, Keypoints, auto_keypoints, boundary_keypoints, elongation
 from .scene import FieldQuery, FieldScene
 from .smoothness import (
@@ -27,6 +28,9 @@ __all__ = [
     "OrientationField",
     "FieldScene",
     "FieldQuery",
+    "CompiledQuery",
+    "FrameGrid",
+    "OnePointResult",
     "Keypoints",
     "AutoKeypoints",
     "auto_keypoints",

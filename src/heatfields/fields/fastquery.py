@@ -313,7 +313,9 @@ class OnePointResult:
     [m], ``progress``, ``surface_progress``, ``angular_stderr`` [rad], ``concentration``; ints
     ``n_terminated``, ``n_escaped``, ``n_capped``; bools ``inside``, ``past_rim``, ``cached``
     (answered by the :class:`FrameGrid` interpolation); ``rim_direction`` ``(3,)``;
-    ``boundary_fraction`` ``(B,)``.
+    ``boundary_fraction`` ``(B,)``. Answers interpolated by a :class:`FrameGrid` have NaN
+    ``angular_stderr`` and ``concentration`` and zero walk counts (no walks ran), and
+    ``boundary_fraction`` keeps the last live query's values.
     """
 
     __slots__ = ("frame", "_s", "rim_direction", "boundary_fraction")
