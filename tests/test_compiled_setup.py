@@ -1,0 +1,89 @@
+"""Compiled scene set-up kernels (issue 16, item 2) against their numpy twins and exact
+references: surface fits, surface anchors, the k-d forest build, the certified neighbour-list
+search, forest distances and the shared neighbour table."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from heatfields.fields.openscan import _anchors_numpy, surface_anchors
+from heatfields.geometry import PointCloud, shapes
+from heatfields.spatial import KDForest, KDTree, knn_nearest, neighbour_lists
+from heatfields.spatial.kdforest import _build_tree, _build_tree_numpy
+from heatfields.wos.surface_fit import _fit_numpy, fit_local_surfaces
+
+
+@pytest.fixture(scope="module")
+def cloud():
+    c = shapes.banana(2000, rng=1)
+    _ = c.normals
+    return c
+
+
+def test_compiled_surface_fits_equal_numpy(cloud):
+    f = fit_local_surfaces(cloud, patch=1e-3, epsilon_fit=1e-4)
+    d, i = cloud.neighbours(25)
+    g = _fit_numpy(np.asarray(cloud.points), np.asarray(cloud.normals), d, i, 1e-3, 1e-4)
+    for a in ("c0", "c1", "c2", "reach", "normals"):
+        np.testing.assert_allclose(getattr(f, a), getattr(g, a), rtol=1e-8, atol=1e-14)
+
+
+def test_compiled_surface_anchors_equal_numpy(cloud):
+    a = surface_anchors(cloud)
+    b = _anchors_numpy(cloud.points, cloud.normals, cloud.frames, cloud.knn[1])
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+    assert np.abs(a - cloud.points).max() > 0  # the anchors moved (the test can fail)
+
+
+def test_compiled_tree_build_is_a_valid_tree_with_exact_queries(cloud):
+    P = np.asarray(cloud.points)
+    box, right, start, end, perm = _build_tree(P, 16)
+    box2, _, _, _, _ = _build_tree_numpy(P, 16)
+    assert box.shape == box2.shape  # same node count (median splits of the same sizes)
+    assert np.array_equal(np.sort(perm), np.arange(P.shape[0]))
+    leaves = right < 0
+    assert np.all(end[leaves] - start[leaves] <= 16)
+    for node in np.flatnonzero(leaves)[:50]:  # every leaf's points lie in its box
+        p = P[perm[start[node]:end[node]]]
+        assert np.all(p >= box[node, :3] - 1e-15) and np.all(p <= box[node, 3:] + 1e-15)
+    fo = KDForest.build([P, P[::3] + 0.01], leafsize=16)
+    X = np.random.default_rng(0).normal(P.mean(axis=0), 0.05, (2000, 3))
+    d, i = fo.query(0, X)
+    d2, i2 = KDTree(P).query(X, k=1)
+    np.testing.assert_allclose(d, d2, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(fo.min_distance(X), np.minimum(d2, KDTree(P[::3] + 0.01).query(X, k=1)[0]),
+                               rtol=0, atol=1e-15)
+
+
+def test_certified_neighbour_search_is_exact(cloud):
+    P = np.asarray(cloud.points)
+    fo = KDForest.build([P], leafsize=32)
+    nbr, r2 = neighbour_lists(fo, [cloud.neighbours(31)])
+    rng = np.random.default_rng(2)
+    idx = rng.integers(0, P.shape[0], 3000)
+    h = cloud.h
+    X = P[idx] + rng.normal(0, 1.5 * h, (3000, 3))
+    pos = np.argsort(fo.sample)
+    d_true, i_true = KDTree(P).query(X, k=1)
+    n_cert = 0
+    for x, j0, dt, it in zip(X, pos[idx], d_true, i_true):
+        d2, j, ok = knn_nearest(fo.pts, nbr, r2, x[0], x[1], x[2], j0, np.inf)
+        if ok:
+            n_cert += 1
+            assert abs(np.sqrt(d2) - dt) < 1e-15 and fo.sample[j] == it
+    assert n_cert > 1500  # most queries within 1.5 h of their start sample are certified
+    # the gate: start points farther than sqrt(gate2) are not tried
+    _, _, ok = knn_nearest(fo.pts, nbr, r2, X[0, 0], X[0, 1], X[0, 2], pos[idx[0]], 0.0)
+    assert not ok
+
+
+def test_shared_neighbour_table_slices_equal_fresh_queries():
+    c = PointCloud(shapes.banana(1500, rng=2).points)
+    d31, i31 = c.neighbours(31)
+    d25, i25 = c.neighbours(25)
+    dq, iq = c.query(c.points, 25)
+    np.testing.assert_allclose(d25, dq, rtol=0, atol=0)
+    assert np.mean(i25 == iq) > 0.999  # ties aside
+    assert np.shares_memory(d25, d31)  # one table
+    assert not d31.flags.writeable
