@@ -416,17 +416,17 @@ def _query_records(name: str, P: np.ndarray, quick: bool, cached: bool = False) 
     add(f"query.fraction_escaped[{name}]", n, float(np.mean(w[0] == 2)), "fraction of walks")
     if cached:
         t0 = time.perf_counter()
-        grid = FrameGrid(cq, n_walks=256 if not quick else 64)
+        gsp = 4.0 * cloud.h
+        grid = FrameGrid(cq, spacing=gsp, band=(2 * gsp, 5 * gsp), n_walks=128 if not quick else 64)
         t_build = time.perf_counter() - t0
-        gsp = grid.spacing
-        # query points inside the band the grid answers (2-8 spacings from the surface)
-        Xg = np.ascontiguousarray(cloud.points[sel] + rng.uniform(2.5 * gsp, 7.5 * gsp, (100, 1)) * cloud.normals[sel])
+        # query points inside the band the grid answers (2-5 spacings from the surface)
+        Xg = np.ascontiguousarray(cloud.points[sel] + rng.uniform(2.2 * gsp, 4.8 * gsp, (100, 1)) * cloud.normals[sel])
         t_g = per_point(lambda i: grid.query(Xg[i]))
         t_live = per_point(lambda i: cq.query(Xg[i]))
         rep = grid.error_against(Xg[: 40 if quick else 100], n_reference=1024 if quick else 4096)
         tag = f"{name},spacing={1e3 * gsp:.2g}mm"
         add(f"cached.query_1pt[{tag}]", n, 1e3 * t_g, "ms per query (baseline: compiled 256 walks)", baseline=1e3 * t_live)
-        add(f"cached.build[{tag}]", n, t_build, f"s for {grid.n_nodes} nodes x {grid.n_walks} walks (one core)")
+        add(f"cached.build[{tag}]", n, t_build, f"s for {grid.n_nodes} nodes x {grid.n_walks} walks (all threads)")
         add(f"cached.answered_fraction[{tag}]", n, float(np.mean([grid.query(x).cached for x in Xg])), "fraction")
         ref_w = rep["n_reference_walks"]
         add(f"cached.angle_error_median[{tag}]", n, rep["angle_median_deg"],

@@ -45,6 +45,7 @@ TERMINATED = int(WalkStatus.TERMINATED)
 ESCAPED = int(WalkStatus.ESCAPED)
 CAPPED = int(WalkStatus.CAPPED)
 
+_NODE_BATCH = 2048  # grid nodes per FieldScene.query batch when a FrameGrid is built
 # slots of the scalar output buffer
 S_DIST, S_SMOOTH, S_PROG, S_SPROG, S_SE, S_CONC, S_NTERM, S_NESC, S_NCAP, S_INSIDE, S_PAST, S_WHICH, S_CACHED = range(13)
 N_SLOTS = 13
@@ -591,7 +592,8 @@ class FrameGrid:
         n_walks: walks per node (default the compiled query's ``n_walks``).
         seed: walk seed of the nodes.
 
-    Set-up cost: one compiled query per node (reported in :attr:`n_nodes`, :attr:`build_seconds`).
+    Set-up cost: one query per node, in batches on all numba threads (reported in
+    :attr:`n_nodes`, :attr:`build_seconds`): thousands of nodes, seconds.
     """
 
     def __init__(self, compiled: CompiledQuery, spacing: float | None = None, band: tuple | None = None,
@@ -630,20 +632,33 @@ class FrameGrid:
         q = np.zeros((self.n_nodes, 4))
         sm = np.zeros(self.n_nodes)
         pg = np.zeros(self.n_nodes)
-        node_cq = compiled if W == compiled.n_walks else CompiledQuery(
-            scene, W, min_terminated=compiled.min_terminated, seed=seed)
         ok = np.ones(self.n_nodes, dtype=bool)
         from scipy.spatial.transform import Rotation
 
-        for i in range(self.n_nodes):
+        # the nodes in batches through FieldScene.query (the parallel kernel; the same estimator),
+        # a batch with a node no walk reached node by node
+        node_cq = None
+        for c, i0 in enumerate(range(0, self.n_nodes, _NODE_BATCH)):
+            i1 = min(self.n_nodes, i0 + _NODE_BATCH)
             try:
-                r = node_cq._run_checked(X[i], seed, i * node_cq.max_walks)
+                res = scene.query(X[i0:i1], n_walks=W, rng=np.random.default_rng([seed, c]),
+                                  min_terminated=compiled.min_terminated)
             except GeometryError:
-                ok[i] = False
+                if node_cq is None:
+                    node_cq = CompiledQuery(scene, W, min_terminated=compiled.min_terminated, seed=seed)
+                for i in range(i0, i1):
+                    try:
+                        r = node_cq._run_checked(X[i], seed, i * node_cq.max_walks)
+                    except GeometryError:
+                        ok[i] = False
+                        continue
+                    q[i] = Rotation.from_matrix(r.frame).as_quat()
+                    sm[i] = r.smoothed_distance
+                    pg[i] = r.progress
                 continue
-            q[i] = Rotation.from_matrix(r.frame).as_quat()
-            sm[i] = r.smoothed_distance
-            pg[i] = r.progress
+            q[i0:i1] = Rotation.from_matrix(res.frames).as_quat()
+            sm[i0:i1] = res.smoothed_distance
+            pg[i0:i1] = res.progress
         node_of[keep] = np.where(ok, node_of[keep], -1)
         self._node_of = node_of
         self._q, self._sm, self._pg = np.ascontiguousarray(q), sm, pg
