@@ -214,8 +214,11 @@ def _capsule_traces(robot, F, links, color, name, showlegend=True):
 
 
 def _save_html(ctx: RunContext, name: str, fig) -> None:
-    html = fig.to_html(include_plotlyjs=True, full_html=True)
-    ctx.save_text(name, html)
+    """One page per figure through the shared writer: offline (no external URL), with the
+    plotly.js choice the command line set (``--plotly``; inline by default)."""
+    from ..viz.html import write_figure_page
+
+    ctx._record(write_figure_page(ctx.out_dir / name, fig, title=f"heatfields {name}"))
 
 
 def fig3_3(ctx: RunContext) -> dict:
