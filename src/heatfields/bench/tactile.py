@@ -26,10 +26,21 @@ Records (all baselines measured in this process):
   through ``threadpoolctl`` when it is installed (dense baselines change by 4x with the thread
   count on an oversubscribed machine); the record names carry ``blas=<n>``.
 
-Not here: a transcription of the authors' notebook loop (a ``notebook`` record). The notebook
-is not part of this repository; ``../shared/SPEC.md`` gives its measured numbers (275 steps/s
-and eps_l2 0.505 +- 0.052 on the 6,228-point plate, 200 eigenpairs, 500 steps), which the
-``pc_hedac_metric_500`` record can be read against, but they are not a same-run baseline.
+* ``notebook_*`` (the plate only): a numpy transcription of the authors' notebook loop
+  (:mod:`heatfields.bench._notebook`, with its defects) on the notebook's own 6,228-point
+  voxelisation of ``plate_shapes.ply`` (3 mm voxels; the same count as the notebook prints),
+  200 eigenpairs, 500 steps from each of ``n_starts`` random start points (10; quick: 3):
+
+  - ``notebook_steps_per_s``: its rate (median over the starts);
+  - ``pc_hedac_steps_per_s_vs_notebook``: PC-HEDAC's rate on the same cloud and target against it;
+  - ``notebook_eps_l2_500_own``: the notebook's residual ``|max(g - c / sum c, 0)| / |g|`` with
+    its own coverage after 500 steps (mean; ``..._std``: the standard deviation over starts) -
+    the quantity ``../shared/SPEC.md`` reports as 0.505 +- 0.052;
+  - ``eps_l2_equal_path[<method>]`` (+ ``_std``) for notebook, pc_hedac, naive and
+    strongest_naive: the same residual with one common footprint (the notebook's 7.5 mm disk,
+    deposited every 1.5 mm of arc length) after the same path length, the notebook's 500-step
+    path from the same start (its agent moves up to 6 mm per step, PC-HEDAC's ``0.5 h``, so
+    PC-HEDAC runs as many steps as it takes to travel as far).
 
 Clouds: ``plate_shapes.ply`` (7,876 points, 200 eigenpairs) and ``bun270_X.ply`` voxel-
 sub-sampled to about 8k points (largest connected piece), both from ``data_dir``; a procedural
@@ -157,6 +168,89 @@ def _hedac_records(name, pc, q, n_eigs, quick, blas: str = "blas=?") -> list[Ben
     ]
 
 
+def _run_to_length(ctrl, start: int, length: float, chunk: int, strongest: bool = False,
+                   max_steps: int = 20000) -> np.ndarray:
+    """Positions of ``ctrl`` reset to ``start`` and stepped until its path is at least ``length`` [m]."""
+    from ._notebook import path_length
+
+    ctrl.reset(start=start)
+    runs = []
+    total = 0
+    while total < max_steps:
+        if strongest:
+            pos = []
+            for _ in range(chunk):
+                ctrl.resync()
+                pos.append(ctrl.run(1).positions)
+            runs.append(np.vstack(pos))
+        else:
+            runs.append(ctrl.run(chunk).positions)
+        total += chunk
+        if path_length(np.vstack(runs)) >= length:
+            break
+    return np.vstack(runs)
+
+
+def _notebook_records(path: Path, quick: bool, blas: str) -> list[BenchRecord]:
+    """The ``notebook`` records on the notebook's own voxelisation of the plate (module docstring)."""
+    from ..diffusion.spectral import SpectralBasis
+    from ..ergodic.surface import SurfaceErgodicController
+    from ..geometry.pointcloud import PointCloud
+    from ._notebook import NotebookLoop, disk_coverage, eps_l2, notebook_cloud, path_length
+
+    P, goal = notebook_cloud(path)
+    pc = PointCloud(P)
+    n_eigs = 200
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        L = laplacian(pc)
+        basis = SpectralBasis(L, n_eigs)
+    N = pc.n_points
+    loop = NotebookLoop(P, goal, basis.eigenvalues, basis.eigenvectors, np.asarray(L.mass))
+    n_starts = 3 if quick else 10
+    n_steps = 500
+    starts = np.random.default_rng(2024).choice(np.flatnonzero(np.ones(N)), n_starts, replace=False)
+    ours = SurfaceErgodicController(pc, goal, basis=basis, start=int(starts[0]))
+    fs = ours.footprint_sigma
+    naive = SurfaceErgodicController(pc, goal, basis=basis, method="naive", footprint_sigma=fs, start=int(starts[0]))
+    strong = SurfaceErgodicController(pc, goal, basis=basis, footprint_sigma=fs, start=int(starts[0]))
+    for c in (ours, naive, strong):
+        c.run(5)
+    nb_time, nb_own = 0.0, []
+    eps: dict[str, list[float]] = {"notebook": [], "pc_hedac": [], "naive": [], "strongest_naive": []}
+    rates = []
+    for i, st in enumerate(starts):
+        traj, cov, wall = loop.run(P[st], n_steps)
+        nb_time += wall
+        nb_own.append(eps_l2(goal, cov))
+        length = path_length(np.vstack([P[st], traj]))
+        eps["notebook"].append(eps_l2(goal, disk_coverage(loop.tree, N, np.vstack([P[st], traj]), length)))
+        for name, ctrl in (("pc_hedac", ours), ("naive", naive), ("strongest_naive", strong)):
+            if name != "pc_hedac" and quick and i > 0:
+                continue  # quick: the baselines follow PC-HEDAC's path; check it from one start
+            pos = _run_to_length(ctrl, int(st), length, 250, strongest=name == "strongest_naive")
+            eps[name].append(eps_l2(goal, disk_coverage(loop.tree, N, pos, length)))
+        rates.append(_median_rate(ours, n_steps, 1))
+    rate_nb = n_starts * n_steps / nb_time
+    rate_ours = float(np.median(rates))
+    tag = f"[plate_shapes voxel 3 mm, {N} pts, {n_eigs} eigs, {n_starts} starts, {blas}]"
+    out = [
+        BenchRecord(SUITE, f"notebook_steps_per_s{tag}", N, rate_nb, "steps/s"),
+        BenchRecord(SUITE, f"pc_hedac_steps_per_s_vs_notebook{tag}", N, rate_ours, "steps/s", baseline=rate_nb,
+                    higher_is_better=True),
+        BenchRecord(SUITE, f"notebook_eps_l2_500_own{tag}", N, float(np.mean(nb_own)), "eps_l2"),
+        BenchRecord(SUITE, f"notebook_eps_l2_500_own_std{tag}", N, float(np.std(nb_own, ddof=1)), "eps_l2"),
+    ]
+    for name, vals in eps.items():
+        ref = float(np.mean(eps["notebook"]))
+        out.append(BenchRecord(SUITE, f"eps_l2_equal_path[{name}]{tag}", N, float(np.mean(vals)), "eps_l2",
+                               baseline=None if name == "notebook" else ref, higher_is_better=False))
+        if len(vals) > 1:
+            out.append(BenchRecord(SUITE, f"eps_l2_equal_path_std[{name}]{tag}", N, float(np.std(vals, ddof=1)),
+                                   "eps_l2"))
+    return out
+
+
 def _gp_records(quick: bool) -> list[BenchRecord]:
     from ..diffusion.spectral import SpectralBasis
     from ..estimation.gp import HeatKernelGP
@@ -216,6 +310,8 @@ def run(quick: bool = False, data_dir: Path | None = None) -> list[BenchRecord]:
         blas = f"blas={n_thr}" if n_thr > 0 else "blas=unpinned"
         for name, pc, q in _clouds(data_dir, quick):
             records += _hedac_records(name, pc, q, n_eigs if not quick else 100, quick, blas)
+        if data_dir is not None and (Path(data_dir) / "plate_shapes.ply").exists():
+            records += _notebook_records(Path(data_dir) / "plate_shapes.ply", quick, blas)
         records += _gp_records(quick)
     records.append(BenchRecord(SUITE, "blas_threads", 0, float(n_thr), "threads"))
     return records

@@ -120,6 +120,9 @@ class ExplorationConfig:
             metric (module docstring; the thesis's 20 s, 1e-3, 0.3).
         coverage_policy: "reset", "decay" or "keep" (module docstring); coverage_decay: the
             factor of "decay" in [0, 1).
+        source: PC-HEDAC's source term, "exp" (``q exp(-p)``, Eq. 2.27) or "residual" (the
+            normalised residual ``q / Q - p / P`` of the authors' notebook; with "keep" the
+            run's time share on a region follows the target's share, see the module docstring).
         gp_kernel: "full" (all eigenpairs, table form) or "truncated" (``n_eigs`` pairs, form
             ``gp_form``).
         noise_std: measurement noise [kPa].
@@ -148,6 +151,7 @@ class ExplorationConfig:
     plateau_max: float = 0.3
     coverage_policy: str = "decay"
     coverage_decay: float = 0.5
+    source: str = "exp"
     gp_kernel: str = "full"
     noise_std: float = 0.5
     lengthscale: float = 0.005
@@ -197,6 +201,8 @@ class ExplorationConfig:
         d = check_nonnegative(self.coverage_decay, "coverage_decay")
         if d >= 1:
             raise InputError(f"coverage_decay must lie in [0, 1), got {self.coverage_decay!r}")
+        if self.source not in ("exp", "residual"):
+            raise InputError(f"source must be 'exp' or 'residual', got {self.source!r}")
         if self.gp_kernel not in ("full", "truncated"):
             raise InputError(f"gp_kernel must be 'full' or 'truncated', got {self.gp_kernel!r}")
         check_positive(self.plateau_window, "plateau_window")
@@ -269,7 +275,7 @@ def make_controller(method: str, cloud, basis, target, cfg: ExplorationConfig, s
     common = dict(dt=cfg.dt, max_speed=cfg.max_speed, coverage_rate=cfg.coverage_rate, start=start)
     if method == "hedac":
         return SurfaceErgodicController(cloud, target, basis=basis, beta=cfg.beta, n_neighbors=cfg.n_neighbors,
-                                        footprint_sigma=cfg.footprint_sigma, **common)
+                                        footprint_sigma=cfg.footprint_sigma, source=cfg.source, **common)
     # the baselines use PC-HEDAC's footprint so that coverage and metric mean the same thing
     ref_fp = cfg.footprint_sigma
     if ref_fp is None:
