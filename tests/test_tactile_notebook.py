@@ -5,8 +5,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from heatfields.bench._notebook import (NotebookLoop, cubic_features, disk_coverage, eps_l2, notebook_cloud,
-                                        path_length, poly_gradient)
+from heatfields.bench._notebook import (
+    NotebookLoop,
+    cubic_features,
+    disk_coverage,
+    eps_l2,
+    notebook_cloud,
+    path_length,
+    poly_gradient,
+)
 
 PLATE = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "plate_shapes.ply"
 
