@@ -99,6 +99,28 @@ def test_alpha_moves_the_share_of_samples_on_the_inclusions(dimple):
         ExplorationConfig(coverage_policy="decay", coverage_decay=1.0).validate()
 
 
+def test_residual_source_with_kept_coverage_lets_alpha_act(dimple):
+    """The notebook's formulation (normalised residual source ``q/Q - p/P``, coverage kept across
+    updates) makes the run's time share follow the target's: at alpha 0 the share of samples on
+    the inclusions is about their share of the surface, and it rises at least fivefold by 0.8."""
+    cloud, truth, basis, D = dimple
+    area = float(np.mean(high_region(truth)))
+
+    def share(alpha):
+        s = []
+        for seed in range(2):
+            cfg = ExplorationConfig(alpha=alpha, dt=0.2, lengthscale=0.01, noise_std=1.0, max_time=150.0,
+                                    stop_rules=("time",), coverage_policy="keep", source="residual")
+            s.append(explore(cloud, truth, cfg, basis=basis, gp_basis=D, rng=seed).share_high)
+        return float(np.mean(s))
+
+    s0, s8 = share(0.0), share(0.8)
+    assert 0.3 * area < s0 < 3 * area, (s0, area)  # uncertainty-driven: no preference for the inclusions
+    assert s8 >= 5 * s0, (s0, s8)
+    with pytest.raises(InputError):
+        ExplorationConfig(source="squared").validate()
+
+
 def test_relative_metric_and_plateau_rule(dimple):
     cloud, truth, basis, D = dimple
     cfg = ExplorationConfig(alpha=0.3, dt=0.2, lengthscale=0.01, noise_std=1.0, max_time=200.0, stop_rules=("time",))

@@ -157,12 +157,28 @@ def _thesis41() -> dict:
     return {a: (e, r, t) for a, e, r, t in _THESIS_41}
 
 
+#: coverage policies of ``table4.1`` (option ``policy``): the library default, and the
+#: authors' notebook formulation (normalised residual source, coverage kept across updates)
+_TABLE41_POLICIES = {"decay": {}, "residual_keep": {"source": "residual", "coverage_policy": "keep"}}
+
+
 def table41(ctx: RunContext) -> dict:
     """Table 4.1: alpha sweep (ergodic metric, RMSE, convergence time, share of samples on the
-    inclusions), stop at RMSE < 2 kPa or 400 s; mean, std and 95% CI beside the thesis."""
+    inclusions), stop at RMSE < 2 kPa or 400 s; mean, std and 95% CI beside the thesis.
+
+    Options: ``runs`` (per alpha; default 4 quick, 30 full) and ``policy`` ("decay", the
+    library default, or "residual_keep", the notebook's source with coverage kept)."""
     from ..viz.figures import pyplot
 
     sc = _scale(ctx.quick)
+    runs = int(ctx.option("runs", sc["runs"]))
+    policy = str(ctx.option("policy", "decay"))
+    if policy not in _TABLE41_POLICIES:
+        from ..errors import InputError
+
+        raise InputError(f"policy must be one of {sorted(_TABLE41_POLICIES)}, got {policy!r}")
+    pkw = _TABLE41_POLICIES[policy]
+    suffix = "" if policy == "decay" else f"_{policy}"
     setup = phantom_setup("gaussian_dimple", sc["n_points"], sc["n_eigs"])
     dense = gp_basis("gaussian_dimple", sc["n_points"], sc["n_eigs"])
     alphas = [round(0.1 * i, 1) for i in range(9)]
@@ -171,16 +187,19 @@ def table41(ctx: RunContext) -> dict:
     rows = []
     th = _thesis41()
     for ia, a in enumerate(_progress(ctx, alphas, "alpha")):
-        cfg = _config(sc, alpha=a)
-        res = [_one(ctx, f"table41v2_a{a:.1f}_r{r}", cfg, setup, (41, ia, r), ref, dense) for r in range(sc["runs"])]
+        cfg = _config(sc, alpha=a, **pkw)
+        res = [_one(ctx, f"table41v2_a{a:.1f}_r{r}{suffix}", cfg, setup, (41, ia, r), ref, dense) for r in range(runs)]
         row: dict[str, Any] = dict(alpha=a, runs=len(res), converged=float(np.mean([r["stop_reason"] == "rmse" for r in res])))
-        for k, name in [("final_metric", "metric"), ("final_rmse", "rmse"), ("t_stop", "time"),
-                        ("share_high", "share"), ("final_rmse_truth", "rmse_truth")]:
+        for k, name in [("final_metric", "metric_abs"), ("final_metric_rel", "metric"), ("final_rmse", "rmse"),
+                        ("t_stop", "time"), ("share_high", "share"), ("final_rmse_truth", "rmse_truth")]:
             m, sd, lo, hi = _ci([r[k] for r in res])
             row.update({f"{name}_mean": m, f"{name}_std": sd, f"{name}_ci_low": lo, f"{name}_ci_high": hi})
         row["thesis_metric"], row["thesis_rmse"], row["thesis_time"] = th[a]
         rows.append(row)
-    lines = ["| alpha | time [s] (95% CI) | thesis time | RMSE [kPa] | thesis RMSE | ergodic metric | thesis metric "
+    # "ergodic metric" is the normalised residual |max(qbar - pbar, 0)| / |qbar| (metric_rel, the
+    # notebook's eps and the scale of the thesis's 0.09-0.15); the absolute Eq. 3.14 value is in
+    # the JSON as metric_abs
+    lines = ["| alpha | time [s] (95% CI) | thesis time | RMSE [kPa] | thesis RMSE | ergodic metric (rel.) | thesis metric "
              "| samples on inclusions | converged |",
              "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -196,7 +215,7 @@ def table41(ctx: RunContext) -> dict:
     lines.append(f"Minimum at alpha {alphas[best]:.1f} ({times[best]:.0f} s); t(alpha=0) / t_min = "
                  f"{times[0] / times[best]:.2f}; the thesis's U-shape (minimum at 0.2-0.5, ratio >= 1.5, CIs "
                  f"excluding a flat curve) is {'reproduced' if u_shape else 'NOT reproduced'} "
-                 f"({sc['runs']} runs per alpha, {'quick' if ctx.quick else 'full'} scale).")
+                 f"({runs} runs per alpha, {'quick' if ctx.quick else 'full'} scale, policy {policy}).")
     ctx.save_text("table4.1.md", "\n".join(lines) + "\n")
     ctx.save_json("table4.1.json", rows)
     plt = pyplot()
@@ -214,9 +233,9 @@ def table41(ctx: RunContext) -> dict:
         axi.set_xlabel("alpha (Eq. 4.31)")
         axi.set_ylabel(lab)
         axi.grid(alpha=0.3)
-    fig.suptitle(f"Table 4.1: alpha sweep ({sc['runs']} runs each, {'quick' if ctx.quick else 'full'} scale)")
+    fig.suptitle(f"Table 4.1: alpha sweep ({runs} runs each, {'quick' if ctx.quick else 'full'} scale, {policy})")
     ctx.save_figure("table4.1.png", fig)
-    return {"runs_per_alpha": sc["runs"], "best_alpha": alphas[best], "best_time_s": float(times[best]),
+    return {"runs_per_alpha": runs, "policy": policy, "best_alpha": alphas[best], "best_time_s": float(times[best]),
             "time_alpha0_s": float(times[0]), "time_alpha0.8_s": float(times[-1]),
             "ratio_t0_tmin": float(times[0] / times[best]), "u_shape_reproduced": u_shape,
             "share_alpha0": rows[0]["share_mean"], "share_alpha0.8": rows[-1]["share_mean"], "rows": rows}
@@ -355,7 +374,7 @@ def table42(ctx: RunContext) -> dict:
     from ..estimation.explore import leave_one_out_rmse
 
     sc = _scale(ctx.quick)
-    runs = 4 if ctx.quick else 8
+    runs = int(ctx.option("runs", 4 if ctx.quick else 8))
     t_f = 400.0 if ctx.quick else 800.0
     out, lines = {}, ["| phantom | LOO RMSE [kPa] | thesis RMSE_el [kPa] | t_stop [s] | thesis t_stop [s] | "
                       "plateau reached | RMSE vs truth at t_stop [kPa] |", "|---|---|---|---|---|---|---|"]
