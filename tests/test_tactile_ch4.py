@@ -15,6 +15,7 @@ from heatfields.estimation import (
     high_region,
     kernel_truncation_error,
     leave_one_out_rmse,
+    plateau_time,
 )
 from heatfields.geometry import shapes
 
@@ -144,6 +145,18 @@ def test_relative_metric_and_plateau_rule(dimple):
         assert r3.metric_rel[-1] < 0.3
     else:
         assert np.isnan(r3.plateau_time) and r3.t_stop == pytest.approx(200.0)
+
+
+def test_plateau_time_on_a_recorded_series():
+    """The offline rule on a series that decays to a constant: it holds at the first update whose
+    20 s window has varied by less than the tolerance while below the ceiling."""
+    t = np.arange(1, 41) * 5.0  # updates every 5 s
+    m = np.maximum(1.0 - t / 100.0, 0.2)  # falls 0.05 per update, constant 0.2 from t = 80 s
+    # window [80, 100] is the first one with no variation: it holds at t = 100 s
+    assert plateau_time(t, m, window=20.0, tol=1e-3, max_value=0.3) == pytest.approx(100.0)
+    assert np.isnan(plateau_time(t, m, window=20.0, tol=1e-3, max_value=0.1))  # never below 0.1
+    # a loose tolerance (0.2 per 20 s = the 0.05 drop per update x 4) holds once below the ceiling
+    assert plateau_time(t, m, tol=0.21, max_value=0.3) == pytest.approx(75.0)
 
 
 def test_leave_one_out_rmse_closed_form_and_loop():

@@ -14,6 +14,7 @@ from .explore import (
     high_region,
     leave_one_out_rmse,
     make_controller,
+    plateau_time,
 )
 from .gp import (
     DenseBasis,
@@ -43,4 +44,5 @@ __all__ = [
     "kernel_truncation_error",
     "high_region",
     "leave_one_out_rmse",
+    "plateau_time",
 ]

@@ -80,7 +80,8 @@ from ..operators import laplacian
 from .gp import DenseBasis, HeatKernelGP, expected_information_density, rmse
 
 __all__ = ["ExplorationConfig", "ExplorationResult", "TactileProbe", "explore", "make_controller",
-           "asymptotic_reference", "METHODS", "COVERAGE_POLICIES", "leave_one_out_rmse", "high_region"]
+           "asymptotic_reference", "METHODS", "COVERAGE_POLICIES", "leave_one_out_rmse", "high_region",
+           "plateau_time"]
 
 METHODS = ("hedac", "smc_poly", "smc_exp", "uv_smc", "bo")
 COVERAGE_POLICIES = ("reset", "decay", "keep")
@@ -335,6 +336,35 @@ def leave_one_out_rmse(final_maps, maps=None) -> np.ndarray:
     return np.sqrt(np.mean((X - ref) ** 2, axis=1))
 
 
+def _plateau_holds(times, metric_rel, window: float, tol: float, max_value: float) -> bool:
+    """The plateau condition at the last entry: over the last ``window`` seconds (at least two
+    entries, the series at least ``window`` long) the relative metric varied by less than
+    ``tol`` and its last value is below ``max_value``."""
+    t = float(times[-1])
+    if t < window - 1e-9:
+        return False
+    tt = np.asarray(times)
+    win = np.asarray(metric_rel)[tt >= t - window - 1e-9]
+    return bool(win.size >= 2 and float(win.max() - win.min()) < tol and metric_rel[-1] < max_value)
+
+
+def plateau_time(times, metric_rel, window: float = 20.0, tol: float = 1e-3, max_value: float = 0.3) -> float:
+    """First time [s] at which the plateau rule of Sec. 4.4.2 holds on a recorded relative
+    metric series (the rule :func:`explore` applies online; NaN if it never holds).
+
+    Args:
+        times: ``(m,)`` update times [s]; metric_rel: ``(m,)`` relative metric at those times.
+        window: sliding window [s] (thesis: 20); tol: largest variation over it (1e-3);
+        max_value: the metric must be below it (0.3).
+    """
+    t = as_finite_array(times, "times")
+    m = as_finite_array(metric_rel, "metric_rel", shape=t.shape)
+    for i in range(t.size):
+        if _plateau_holds(t[: i + 1], m[: i + 1], window, tol, max_value):
+            return float(t[i])
+    return float("nan")
+
+
 def explore(cloud, truth, config: ExplorationConfig | None = None, *, basis=None, rng=None, start=None,
             gp: HeatKernelGP | None = None, reference=None, gp_basis=None,
             record_maps: bool = False, on_update=None) -> ExplorationResult:
@@ -439,11 +469,9 @@ def explore(cloud, truth, config: ExplorationConfig | None = None, *, basis=None
             maps.append(mu)
         if on_update is not None:
             on_update(t, errs[-1])
-        if math.isnan(t_plateau) and t >= cfg.plateau_window - 1e-9:
-            tt = np.asarray(times)
-            win = np.asarray(rels)[tt >= t - cfg.plateau_window - 1e-9]
-            if win.size >= 2 and float(win.max() - win.min()) < cfg.plateau_tol and rels[-1] < cfg.plateau_max:
-                t_plateau = t
+        if math.isnan(t_plateau) and _plateau_holds(times, rels, cfg.plateau_window, cfg.plateau_tol,
+                                                    cfg.plateau_max):
+            t_plateau = t
         if "rmse" in cfg.stop_rules and errs[-1] < cfg.rmse_threshold:
             reason = "rmse"
             break

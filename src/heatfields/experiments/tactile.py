@@ -360,6 +360,13 @@ def fig46(ctx: RunContext) -> dict:
 _THESIS_42 = {"hemisphere": ("1.07 ± 0.17", "370 ± 23"), "gaussian_dimple": ("2.26 ± 0.38", "186 ± 42")}
 
 
+def _window_variation(times, metric_rel, window: float) -> float:
+    """Median over the second half of a run of the relative metric's range over ``window`` s."""
+    t, m = np.asarray(times, dtype=float), np.asarray(metric_rel, dtype=float)
+    out = [float(np.ptp(m[(t >= ti - window - 1e-9) & (t <= ti)])) for ti in t if ti >= max(window, t[-1] / 2)]
+    return float(np.median(out)) if out else float("nan")
+
+
 def table42(ctx: RunContext) -> dict:
     """Table 4.2 (simulated): leave-one-out reconstruction RMSE (Eq. 4.33-4.34) and stopping time
     on both phantoms.
@@ -371,19 +378,31 @@ def table42(ctx: RunContext) -> dict:
     ``RMSE_k`` compares run ``k``'s map at ``t_stop`` (its final map when the rule never held)
     with it (Eq. 4.34). The RMSE against the simulated ground truth is reported beside it.
     """
-    from ..estimation.explore import leave_one_out_rmse
+    from ..estimation.explore import leave_one_out_rmse, plateau_time
 
     sc = _scale(ctx.quick)
     runs = int(ctx.option("runs", 4 if ctx.quick else 8))
     t_f = 400.0 if ctx.quick else 800.0
-    out, lines = {}, ["| phantom | LOO RMSE [kPa] | thesis RMSE_el [kPa] | t_stop [s] | thesis t_stop [s] | "
-                      "plateau reached | RMSE vs truth at t_stop [kPa] |", "|---|---|---|---|---|---|---|"]
+    policy = str(ctx.option("policy", "decay"))
+    if policy not in _TABLE41_POLICIES:
+        from ..errors import InputError
+
+        raise InputError(f"policy must be one of {sorted(_TABLE41_POLICIES)}, got {policy!r}")
+    suffix = "" if policy == "decay" else f"_{policy}"
+    out, lines = {}, ["| phantom | LOO RMSE [kPa] (95% CI) | thesis RMSE_el [kPa] | t_stop [s] | thesis t_stop [s] | "
+                      "plateau reached | RMSE vs truth at t_stop [kPa] | final metric_rel | 20 s variation "
+                      "(2nd half, median) | reached with tol 1e-2 |", "|---|---|---|---|---|---|---|---|---|---|"]
     for ip, kind in enumerate(["hemisphere", "gaussian_dimple"]):
         setup = phantom_setup(kind, sc["n_points"], sc["n_eigs"])
         cloud, truth, _ = setup
         dense = gp_basis(kind, sc["n_points"], sc["n_eigs"])
-        cfg = _config(sc, alpha=0.6, stop_rules=("time",), max_time=t_f, reference="truth")
-        res = [_one(ctx, f"table42_{kind}_r{r}", cfg, setup, (42, ip, r), truth, dense, maps=True) for r in range(runs)]
+        cfg = _config(sc, alpha=0.6, stop_rules=("time",), max_time=t_f, reference="truth", **_TABLE41_POLICIES[policy])
+        res = [_one(ctx, f"table42_{kind}_r{r}{suffix}", cfg, setup, (42, ip, r), truth, dense, maps=True)
+               for r in range(runs)]
+        # why the rule holds or not: the metric's level and its 20 s variation late in the run
+        final_rel = [float(np.asarray(r["metric_rel"])[-1]) for r in res]
+        var20 = [_window_variation(r["times"], r["metric_rel"], cfg.plateau_window) for r in res]
+        loose = [plateau_time(r["times"], r["metric_rel"], cfg.plateau_window, 1e-2, cfg.plateau_max) for r in res]
         F = np.array([r["final_map"] for r in res])
         S = np.array([r["stop_map"] for r in res])
         loo = leave_one_out_rmse(F, S)
@@ -396,14 +415,19 @@ def table42(ctx: RunContext) -> dict:
         out[kind] = {"loo_rmse": loo.tolist(), "loo_mean": lm, "loo_std": ls, "loo_ci": [llo, lhi],
                      "t_stop": tstop.tolist(), "t_stop_mean": tm, "t_stop_std": ts, "t_stop_ci": [tlo, thi],
                      "plateau_reached": reached, "rmse_truth_mean": float(err_truth.mean()), "runs": runs,
-                     "baseline_kPa": float(truth.min()), "relative_error": lm / float(truth.min())}
+                     "baseline_kPa": float(truth.min()), "relative_error": lm / float(truth.min()),
+                     "final_metric_rel": final_rel, "window_variation_median": var20,
+                     "plateau_time_tol_1e-2": loose, "policy": policy}
         th = _THESIS_42[kind]
         lines.append(f"| {kind} | {lm:.2f} ± {ls:.2f} ({llo:.2f}-{lhi:.2f}) | {th[0]} | {tm:.0f} ± {ts:.0f} | {th[1]} | "
-                     f"{reached:.0%} | {err_truth.mean():.2f} |")
+                     f"{reached:.0%} | {err_truth.mean():.2f} | {np.median(final_rel):.3f} | {np.median(var20):.4f} | "
+                     f"{np.mean([not math.isnan(v) for v in loose]):.0%} |")
     lines.append("")
     lines.append(f"{runs} simulated runs per phantom ({'quick' if ctx.quick else 'full'} scale), explored to "
-                 f"{t_f:.0f} s; t_stop = first plateau time ({t_f:.0f} s where it never held). The thesis's numbers "
-                 "are from 8 real palpations per silicone phantom.")
+                 f"{t_f:.0f} s, policy {policy}; t_stop = first time the plateau rule held (20 s, 1e-3, 0.3 on "
+                 f"the relative metric; {t_f:.0f} s where it never held). The rule needs the relative metric below "
+                 "0.3 and steady within 1e-3 over 20 s; the last columns show its level and variation. The "
+                 "thesis's numbers are from 8 real palpations per silicone phantom.")
     ctx.save_text("table4.2.md", "\n".join(lines) + "\n")
     ctx.save_json("table4.2.json", out)
     return out
