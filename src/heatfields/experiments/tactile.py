@@ -166,8 +166,9 @@ def table41(ctx: RunContext) -> dict:
     """Table 4.1: alpha sweep (ergodic metric, RMSE, convergence time, share of samples on the
     inclusions), stop at RMSE < 2 kPa or 400 s; mean, std and 95% CI beside the thesis.
 
-    Options: ``runs`` (per alpha; default 4 quick, 30 full) and ``policy`` ("decay", the
-    library default, or "residual_keep", the notebook's source with coverage kept)."""
+    Options: ``runs`` (per alpha; default 4 quick, 30 full), ``policy`` ("decay", the
+    library default, or "residual_keep", the notebook's source with coverage kept) and
+    ``alphas`` (a subset of the nine; each alpha keeps its own seeds)."""
     from ..viz.figures import pyplot
 
     sc = _scale(ctx.quick)
@@ -181,12 +182,17 @@ def table41(ctx: RunContext) -> dict:
     suffix = "" if policy == "decay" else f"_{policy}"
     setup = phantom_setup("gaussian_dimple", sc["n_points"], sc["n_eigs"])
     dense = gp_basis("gaussian_dimple", sc["n_points"], sc["n_eigs"])
-    alphas = [round(0.1 * i, 1) for i in range(9)]
+    alphas = sorted(round(float(a), 1) for a in ctx.option("alphas", [round(0.1 * i, 1) for i in range(9)]))
+    if not alphas or alphas[0] != 0.0 or any(a not in TABLE41_ALPHAS for a in alphas):
+        from ..errors import InputError
+
+        raise InputError(f"alphas must be a subset of {TABLE41_ALPHAS} that holds 0.0, got {alphas!r}")
     cfg0 = _config(sc)
     ref = _reference(cfg0, *setup, dense)
     rows = []
     th = _thesis41()
-    for ia, a in enumerate(_progress(ctx, alphas, "alpha")):
+    for a in _progress(ctx, alphas, "alpha"):
+        ia = TABLE41_ALPHAS.index(a)  # the generator key of this alpha, whichever subset runs
         cfg = _config(sc, alpha=a, **pkw)
         res = [_one(ctx, f"table41v2_a{a:.1f}_r{r}{suffix}", cfg, setup, (41, ia, r), ref, dense) for r in range(runs)]
         row: dict[str, Any] = dict(alpha=a, runs=len(res), converged=float(np.mean([r["stop_reason"] == "rmse" for r in res])))
@@ -236,7 +242,7 @@ def table41(ctx: RunContext) -> dict:
     fig.suptitle(f"Table 4.1: alpha sweep ({runs} runs each, {'quick' if ctx.quick else 'full'} scale, {policy})")
     ctx.save_figure("table4.1.png", fig)
     return {"runs_per_alpha": runs, "policy": policy, "best_alpha": alphas[best], "best_time_s": float(times[best]),
-            "time_alpha0_s": float(times[0]), "time_alpha0.8_s": float(times[-1]),
+            "time_alpha0_s": float(times[0]), f"time_alpha{alphas[-1]}_s": float(times[-1]),
             "ratio_t0_tmin": float(times[0] / times[best]), "u_shape_reproduced": u_shape,
             "share_alpha0": rows[0]["share_mean"], "share_alpha0.8": rows[-1]["share_mean"], "rows": rows}
 
