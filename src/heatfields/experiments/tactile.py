@@ -388,7 +388,7 @@ def table42(ctx: RunContext) -> dict:
 
     sc = _scale(ctx.quick)
     runs = int(ctx.option("runs", 4 if ctx.quick else 8))
-    t_f = 400.0 if ctx.quick else 800.0
+    t_f = float(ctx.option("t_f", 400.0 if ctx.quick else 800.0))
     policy = str(ctx.option("policy", "decay"))
     if policy not in _TABLE41_POLICIES:
         from ..errors import InputError
