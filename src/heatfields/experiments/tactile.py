@@ -378,11 +378,14 @@ def table42(ctx: RunContext) -> dict:
     on both phantoms.
 
     Each run explores (alpha 0.6, the thesis's choice) well beyond convergence, to
-    ``t_f = 2 x 400 s``; the plateau time ``t_stop`` is the first update at which the plateau
-    rule (20 s, 1e-3, 0.3 on the relative metric, see :mod:`heatfields.estimation.explore`)
-    holds. The reference of run ``k`` is the mean of the other runs' final maps (Eq. 4.33), and
+    ``t_f = 2 x 400 s`` (quick: 400 s); the plateau time ``t_stop`` is the first update at
+    which the plateau rule (20 s, 1e-3, 0.3 on the relative metric, see
+    :mod:`heatfields.estimation.explore`) holds. The reference of run ``k`` is the mean of the other runs' final maps (Eq. 4.33), and
     ``RMSE_k`` compares run ``k``'s map at ``t_stop`` (its final map when the rule never held)
     with it (Eq. 4.34). The RMSE against the simulated ground truth is reported beside it.
+
+    Options: ``runs`` per phantom (4 quick, 8 full), ``t_f`` [s] and ``policy`` (as for
+    ``table4.1``).
     """
     from ..estimation.explore import leave_one_out_rmse, plateau_time
 
