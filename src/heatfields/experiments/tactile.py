@@ -244,7 +244,7 @@ def table41(ctx: RunContext) -> dict:
     return {"runs_per_alpha": runs, "policy": policy, "best_alpha": alphas[best], "best_time_s": float(times[best]),
             "time_alpha0_s": float(times[0]), f"time_alpha{alphas[-1]}_s": float(times[-1]),
             "ratio_t0_tmin": float(times[0] / times[best]), "u_shape_reproduced": u_shape,
-            "share_alpha0": rows[0]["share_mean"], "share_alpha0.8": rows[-1]["share_mean"], "rows": rows}
+            "share_alpha0": rows[0]["share_mean"], f"share_alpha{alphas[-1]}": rows[-1]["share_mean"], "rows": rows}
 
 
 # ------------------------------------------------------------------------------ fig 4.5
