@@ -366,6 +366,12 @@ def fig46(ctx: RunContext) -> dict:
 _THESIS_42 = {"hemisphere": ("1.07 ± 0.17", "370 ± 23"), "gaussian_dimple": ("2.26 ± 0.38", "186 ± 42")}
 
 
+def _median_time(times) -> str:
+    """`` (N s)``: the median of the finite times, or nothing when none is finite."""
+    t = [v for v in times if not math.isnan(v)]
+    return f" ({np.median(t):.0f} s)" if t else ""
+
+
 def _window_variation(times, metric_rel, window: float) -> float:
     """Median over the second half of a run of the relative metric's range over ``window`` s."""
     t, m = np.asarray(times, dtype=float), np.asarray(metric_rel, dtype=float)
@@ -400,7 +406,7 @@ def table42(ctx: RunContext) -> dict:
     suffix = "" if policy == "decay" else f"_{policy}"
     out, lines = {}, ["| phantom | LOO RMSE [kPa] (95% CI) | thesis RMSE_el [kPa] | t_stop [s] | thesis t_stop [s] | "
                       "plateau reached | RMSE vs truth at t_stop [kPa] | final metric_rel | 20 s variation "
-                      "(2nd half, median) | reached with tol 1e-2 |", "|---|---|---|---|---|---|---|---|---|---|"]
+                      "(2nd half, median) | reached with tol 1e-2 (median time) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for ip, kind in enumerate(["hemisphere", "gaussian_dimple"]):
         setup = phantom_setup(kind, sc["n_points"], sc["n_eigs"])
         cloud, truth, _ = setup
@@ -430,7 +436,7 @@ def table42(ctx: RunContext) -> dict:
         th = _THESIS_42[kind]
         lines.append(f"| {kind} | {lm:.2f} ± {ls:.2f} ({llo:.2f}-{lhi:.2f}) | {th[0]} | {tm:.0f} ± {ts:.0f} | {th[1]} | "
                      f"{reached:.0%} | {err_truth.mean():.2f} | {np.median(final_rel):.3f} | {np.median(var20):.4f} | "
-                     f"{np.mean([not math.isnan(v) for v in loose]):.0%} |")
+                     f"{np.mean([not math.isnan(v) for v in loose]):.0%}{_median_time(loose)} |")
     lines.append("")
     lines.append(f"{runs} simulated runs per phantom ({'quick' if ctx.quick else 'full'} scale), explored to "
                  f"{t_f:.0f} s, policy {policy}; t_stop = first time the plateau rule held (20 s, 1e-3, 0.3 on "
