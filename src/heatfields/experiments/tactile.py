@@ -249,10 +249,20 @@ def table41(ctx: RunContext) -> dict:
 
 # ------------------------------------------------------------------------------ fig 4.5
 def fig45(ctx: RunContext) -> dict:
-    """Fig. 4.5: update interval vs ergodic metric and RMSE at the end of a fixed exploration time."""
+    """Fig. 4.5: update interval vs ergodic metric and RMSE at the end of a fixed exploration time.
+
+    Options: ``runs`` per interval (default 4 quick, 30 full) and ``policy`` (as for
+    ``table4.1``)."""
     from ..viz.figures import pyplot
 
     sc = _scale(ctx.quick)
+    runs = int(ctx.option("runs", sc["runs"]))
+    policy = str(ctx.option("policy", "decay"))
+    if policy not in _TABLE41_POLICIES:
+        from ..errors import InputError
+
+        raise InputError(f"policy must be one of {sorted(_TABLE41_POLICIES)}, got {policy!r}")
+    suffix = "" if policy == "decay" else f"_{policy}"
     setup = phantom_setup("gaussian_dimple", sc["n_points"], sc["n_eigs"])
     intervals = [10, 50, 200] if ctx.quick else [1, 5, 10, 20, 50, 100, 200]
     t_end = 200.0 if ctx.quick else 300.0
@@ -262,8 +272,8 @@ def fig45(ctx: RunContext) -> dict:
     for ii, ui in enumerate(_progress(ctx, intervals, "interval")):
         steps = ui * sc["dt"]
         cfg = _config(sc, alpha=0.6, update_interval=ui, stop_rules=("time",),
-                      max_time=math.ceil(t_end / steps) * steps)
-        res = [_one(ctx, f"fig45v2_u{ui}_r{r}", cfg, setup, (45, ii, r), ref, dense) for r in range(sc["runs"])]
+                      max_time=math.ceil(t_end / steps) * steps, **_TABLE41_POLICIES[policy])
+        res = [_one(ctx, f"fig45v2_u{ui}_r{r}{suffix}", cfg, setup, (45, ii, r), ref, dense) for r in range(runs)]
         out[ui] = {"metric": [r["final_metric"] for r in res], "rmse": [r["final_rmse"] for r in res],
                    "metric_rel": [r["final_metric_rel"] for r in res]}
     plt = pyplot()
@@ -273,7 +283,7 @@ def fig45(ctx: RunContext) -> dict:
         axi.set_xlabel("update interval [samples]")
         axi.set_ylabel(lab)
         axi.grid(alpha=0.3)
-    fig.suptitle(f"Fig. 4.5: update interval (alpha 0.6, {t_end:.0f} s, {sc['runs']} runs each)")
+    fig.suptitle(f"Fig. 4.5: update interval (alpha 0.6, {t_end:.0f} s, {runs} runs each, {policy})")
     ctx.save_figure("fig4.5.png", fig)
     med = {}
     for u in intervals:
@@ -283,7 +293,7 @@ def fig45(ctx: RunContext) -> dict:
                        "metric_mean": mm, "metric_ci": [mlo, mhi], "rmse_mean": rm, "rmse_ci": [rlo, rhi]}
     ctx.save_json("fig4.5.json", {"intervals": intervals, "t_end": t_end,
                                   "results": {str(u): out[u] for u in intervals}, "medians": med})
-    return {"runs_per_interval": sc["runs"], "t_end_s": t_end, "medians": med}
+    return {"runs_per_interval": runs, "policy": policy, "t_end_s": t_end, "medians": med}
 
 
 # ------------------------------------------------------------------------------ fig 4.6
