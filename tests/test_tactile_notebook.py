@@ -87,3 +87,22 @@ def test_notebook_voxelisation_gives_the_notebooks_6228_points():
     P, goal = notebook_cloud(PLATE)
     assert P.shape == (6228, 3)  # the count the notebook prints for a 3 mm voxel
     assert 0 < goal.sum() < len(goal) and set(np.unique(goal)) <= {0.0, 1.0}
+
+
+def test_run_to_length_stops_at_the_first_chunk_past_the_length():
+    from heatfields.bench.tactile import _run_to_length
+    from heatfields.ergodic import SurfaceErgodicController
+    from heatfields.geometry import shapes
+
+    pc = shapes.hemisphere(600, rng=0)
+    q = (np.asarray(pc.points)[:, 0] > 0.02).astype(float) + 0.05
+    c = SurfaceErgodicController(pc, q, n_eigs=30, start=0)
+    step = c.agent.max_speed * c.agent.dt
+    pos = _run_to_length(c, 0, 120 * step, 50)
+    L = path_length(pos)
+    assert pos.shape[0] % 50 == 0 and L >= 120 * step
+    assert path_length(pos[:-50]) < 120 * step  # one chunk fewer would not have been enough
+    # the strongest-naive stepping (full projection every step) follows the same path
+    pos2 = _run_to_length(SurfaceErgodicController(pc, q, basis=c.basis, footprint_sigma=c.footprint_sigma, start=0),
+                          0, 120 * step, 50, strongest=True)
+    np.testing.assert_allclose(pos2, pos, atol=1e-9)
