@@ -47,8 +47,10 @@ def test_lazy_table_and_type_checking_block_agree():
             else:
                 tc[a.name] = node.module
     assert tc == hf._EXPORTS
-    eager = {"__version__", "HeatfieldsError", "InputError", "GeometryError", "SolverError", "StabilityError",
-             "FileFormatError", "MissingDependencyError", "HeatfieldsWarning"}
+    # eager: the version and every class the root imports from .errors at module level
+    eager = {"__version__"} | {a.name for n in tree.body if isinstance(n, ast.ImportFrom) and n.module == "errors"
+                               for a in n.names}
+    assert {"HeatfieldsError", "InputError", "TaskFailedError", "HeatfieldsWarning"} <= eager
     assert set(hf.__all__) == set(hf._EXPORTS) | eager
     assert len(hf.__all__) == len(set(hf.__all__))
     for name, path in hf._EXPORTS.items():
