@@ -80,7 +80,8 @@ from ..operators import laplacian
 from .gp import DenseBasis, HeatKernelGP, expected_information_density, rmse
 
 __all__ = ["ExplorationConfig", "ExplorationResult", "TactileProbe", "explore", "make_controller",
-           "asymptotic_reference", "METHODS", "COVERAGE_POLICIES", "leave_one_out_rmse", "high_region"]
+           "asymptotic_reference", "METHODS", "COVERAGE_POLICIES", "leave_one_out_rmse", "high_region",
+           "plateau_time"]
 
 METHODS = ("hedac", "smc_poly", "smc_exp", "uv_smc", "bo")
 COVERAGE_POLICIES = ("reset", "decay", "keep")
@@ -120,6 +121,9 @@ class ExplorationConfig:
             metric (module docstring; the thesis's 20 s, 1e-3, 0.3).
         coverage_policy: "reset", "decay" or "keep" (module docstring); coverage_decay: the
             factor of "decay" in [0, 1).
+        source: PC-HEDAC's source term, "exp" (``q exp(-p)``, Eq. 2.27) or "residual" (the
+            normalised residual ``q / Q - p / P`` of the authors' notebook; with "keep" the
+            run's time share on a region follows the target's share, see the module docstring).
         gp_kernel: "full" (all eigenpairs, table form) or "truncated" (``n_eigs`` pairs, form
             ``gp_form``).
         noise_std: measurement noise [kPa].
@@ -148,6 +152,7 @@ class ExplorationConfig:
     plateau_max: float = 0.3
     coverage_policy: str = "decay"
     coverage_decay: float = 0.5
+    source: str = "exp"
     gp_kernel: str = "full"
     noise_std: float = 0.5
     lengthscale: float = 0.005
@@ -197,6 +202,8 @@ class ExplorationConfig:
         d = check_nonnegative(self.coverage_decay, "coverage_decay")
         if d >= 1:
             raise InputError(f"coverage_decay must lie in [0, 1), got {self.coverage_decay!r}")
+        if self.source not in ("exp", "residual"):
+            raise InputError(f"source must be 'exp' or 'residual', got {self.source!r}")
         if self.gp_kernel not in ("full", "truncated"):
             raise InputError(f"gp_kernel must be 'full' or 'truncated', got {self.gp_kernel!r}")
         check_positive(self.plateau_window, "plateau_window")
@@ -269,7 +276,7 @@ def make_controller(method: str, cloud, basis, target, cfg: ExplorationConfig, s
     common = dict(dt=cfg.dt, max_speed=cfg.max_speed, coverage_rate=cfg.coverage_rate, start=start)
     if method == "hedac":
         return SurfaceErgodicController(cloud, target, basis=basis, beta=cfg.beta, n_neighbors=cfg.n_neighbors,
-                                        footprint_sigma=cfg.footprint_sigma, **common)
+                                        footprint_sigma=cfg.footprint_sigma, source=cfg.source, **common)
     # the baselines use PC-HEDAC's footprint so that coverage and metric mean the same thing
     ref_fp = cfg.footprint_sigma
     if ref_fp is None:
@@ -327,6 +334,35 @@ def leave_one_out_rmse(final_maps, maps=None) -> np.ndarray:
     K = Q.shape[0]
     ref = (Q.sum(axis=0)[None, :] - Q) / (K - 1)
     return np.sqrt(np.mean((X - ref) ** 2, axis=1))
+
+
+def _plateau_holds(times, metric_rel, window: float, tol: float, max_value: float) -> bool:
+    """The plateau condition at the last entry: over the last ``window`` seconds (at least two
+    entries, the series at least ``window`` long) the relative metric varied by less than
+    ``tol`` and its last value is below ``max_value``."""
+    t = float(times[-1])
+    if t < window - 1e-9:
+        return False
+    tt = np.asarray(times)
+    win = np.asarray(metric_rel)[tt >= t - window - 1e-9]
+    return bool(win.size >= 2 and float(win.max() - win.min()) < tol and metric_rel[-1] < max_value)
+
+
+def plateau_time(times, metric_rel, window: float = 20.0, tol: float = 1e-3, max_value: float = 0.3) -> float:
+    """First time [s] at which the plateau rule of Sec. 4.4.2 holds on a recorded relative
+    metric series (the rule :func:`explore` applies online; NaN if it never holds).
+
+    Args:
+        times: ``(m,)`` update times [s]; metric_rel: ``(m,)`` relative metric at those times.
+        window: sliding window [s] (thesis: 20); tol: largest variation over it (1e-3);
+        max_value: the metric must be below it (0.3).
+    """
+    t = as_finite_array(times, "times")
+    m = as_finite_array(metric_rel, "metric_rel", shape=t.shape)
+    for i in range(t.size):
+        if _plateau_holds(t[: i + 1], m[: i + 1], window, tol, max_value):
+            return float(t[i])
+    return float("nan")
 
 
 def explore(cloud, truth, config: ExplorationConfig | None = None, *, basis=None, rng=None, start=None,
@@ -433,11 +469,9 @@ def explore(cloud, truth, config: ExplorationConfig | None = None, *, basis=None
             maps.append(mu)
         if on_update is not None:
             on_update(t, errs[-1])
-        if math.isnan(t_plateau) and t >= cfg.plateau_window - 1e-9:
-            tt = np.asarray(times)
-            win = np.asarray(rels)[tt >= t - cfg.plateau_window - 1e-9]
-            if win.size >= 2 and float(win.max() - win.min()) < cfg.plateau_tol and rels[-1] < cfg.plateau_max:
-                t_plateau = t
+        if math.isnan(t_plateau) and _plateau_holds(times, rels, cfg.plateau_window, cfg.plateau_tol,
+                                                    cfg.plateau_max):
+            t_plateau = t
         if "rmse" in cfg.stop_rules and errs[-1] < cfg.rmse_threshold:
             reason = "rmse"
             break

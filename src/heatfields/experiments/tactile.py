@@ -157,30 +157,55 @@ def _thesis41() -> dict:
     return {a: (e, r, t) for a, e, r, t in _THESIS_41}
 
 
+#: coverage policies of ``table4.1`` (option ``policy``): the library default, and the
+#: authors' notebook formulation (normalised residual source, coverage kept across updates)
+_TABLE41_POLICIES = {"decay": {}, "residual_keep": {"source": "residual", "coverage_policy": "keep"}}
+
+
 def table41(ctx: RunContext) -> dict:
     """Table 4.1: alpha sweep (ergodic metric, RMSE, convergence time, share of samples on the
-    inclusions), stop at RMSE < 2 kPa or 400 s; mean, std and 95% CI beside the thesis."""
+    inclusions), stop at RMSE < 2 kPa or 400 s; mean, std and 95% CI beside the thesis.
+
+    Options: ``runs`` (per alpha; default 4 quick, 30 full), ``policy`` ("decay", the
+    library default, or "residual_keep", the notebook's source with coverage kept) and
+    ``alphas`` (a subset of the nine; each alpha keeps its own seeds)."""
     from ..viz.figures import pyplot
 
     sc = _scale(ctx.quick)
+    runs = int(ctx.option("runs", sc["runs"]))
+    policy = str(ctx.option("policy", "decay"))
+    if policy not in _TABLE41_POLICIES:
+        from ..errors import InputError
+
+        raise InputError(f"policy must be one of {sorted(_TABLE41_POLICIES)}, got {policy!r}")
+    pkw = _TABLE41_POLICIES[policy]
+    suffix = "" if policy == "decay" else f"_{policy}"
     setup = phantom_setup("gaussian_dimple", sc["n_points"], sc["n_eigs"])
     dense = gp_basis("gaussian_dimple", sc["n_points"], sc["n_eigs"])
-    alphas = [round(0.1 * i, 1) for i in range(9)]
+    alphas = sorted(round(float(a), 1) for a in ctx.option("alphas", [round(0.1 * i, 1) for i in range(9)]))
+    if not alphas or alphas[0] != 0.0 or any(a not in TABLE41_ALPHAS for a in alphas):
+        from ..errors import InputError
+
+        raise InputError(f"alphas must be a subset of {TABLE41_ALPHAS} that holds 0.0, got {alphas!r}")
     cfg0 = _config(sc)
     ref = _reference(cfg0, *setup, dense)
     rows = []
     th = _thesis41()
-    for ia, a in enumerate(_progress(ctx, alphas, "alpha")):
-        cfg = _config(sc, alpha=a)
-        res = [_one(ctx, f"table41v2_a{a:.1f}_r{r}", cfg, setup, (41, ia, r), ref, dense) for r in range(sc["runs"])]
+    for a in _progress(ctx, alphas, "alpha"):
+        ia = TABLE41_ALPHAS.index(a)  # the generator key of this alpha, whichever subset runs
+        cfg = _config(sc, alpha=a, **pkw)
+        res = [_one(ctx, f"table41v2_a{a:.1f}_r{r}{suffix}", cfg, setup, (41, ia, r), ref, dense) for r in range(runs)]
         row: dict[str, Any] = dict(alpha=a, runs=len(res), converged=float(np.mean([r["stop_reason"] == "rmse" for r in res])))
-        for k, name in [("final_metric", "metric"), ("final_rmse", "rmse"), ("t_stop", "time"),
-                        ("share_high", "share"), ("final_rmse_truth", "rmse_truth")]:
+        for k, name in [("final_metric", "metric_abs"), ("final_metric_rel", "metric"), ("final_rmse", "rmse"),
+                        ("t_stop", "time"), ("share_high", "share"), ("final_rmse_truth", "rmse_truth")]:
             m, sd, lo, hi = _ci([r[k] for r in res])
             row.update({f"{name}_mean": m, f"{name}_std": sd, f"{name}_ci_low": lo, f"{name}_ci_high": hi})
         row["thesis_metric"], row["thesis_rmse"], row["thesis_time"] = th[a]
         rows.append(row)
-    lines = ["| alpha | time [s] (95% CI) | thesis time | RMSE [kPa] | thesis RMSE | ergodic metric | thesis metric "
+    # "ergodic metric" is the normalised residual |max(qbar - pbar, 0)| / |qbar| (metric_rel, the
+    # notebook's eps and the scale of the thesis's 0.09-0.15); the absolute Eq. 3.14 value is in
+    # the JSON as metric_abs
+    lines = ["| alpha | time [s] (95% CI) | thesis time | RMSE [kPa] | thesis RMSE | ergodic metric (rel.) | thesis metric "
              "| samples on inclusions | converged |",
              "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -196,7 +221,7 @@ def table41(ctx: RunContext) -> dict:
     lines.append(f"Minimum at alpha {alphas[best]:.1f} ({times[best]:.0f} s); t(alpha=0) / t_min = "
                  f"{times[0] / times[best]:.2f}; the thesis's U-shape (minimum at 0.2-0.5, ratio >= 1.5, CIs "
                  f"excluding a flat curve) is {'reproduced' if u_shape else 'NOT reproduced'} "
-                 f"({sc['runs']} runs per alpha, {'quick' if ctx.quick else 'full'} scale).")
+                 f"({runs} runs per alpha, {'quick' if ctx.quick else 'full'} scale, policy {policy}).")
     ctx.save_text("table4.1.md", "\n".join(lines) + "\n")
     ctx.save_json("table4.1.json", rows)
     plt = pyplot()
@@ -214,20 +239,30 @@ def table41(ctx: RunContext) -> dict:
         axi.set_xlabel("alpha (Eq. 4.31)")
         axi.set_ylabel(lab)
         axi.grid(alpha=0.3)
-    fig.suptitle(f"Table 4.1: alpha sweep ({sc['runs']} runs each, {'quick' if ctx.quick else 'full'} scale)")
+    fig.suptitle(f"Table 4.1: alpha sweep ({runs} runs each, {'quick' if ctx.quick else 'full'} scale, {policy})")
     ctx.save_figure("table4.1.png", fig)
-    return {"runs_per_alpha": sc["runs"], "best_alpha": alphas[best], "best_time_s": float(times[best]),
-            "time_alpha0_s": float(times[0]), "time_alpha0.8_s": float(times[-1]),
+    return {"runs_per_alpha": runs, "policy": policy, "best_alpha": alphas[best], "best_time_s": float(times[best]),
+            "time_alpha0_s": float(times[0]), f"time_alpha{alphas[-1]}_s": float(times[-1]),
             "ratio_t0_tmin": float(times[0] / times[best]), "u_shape_reproduced": u_shape,
-            "share_alpha0": rows[0]["share_mean"], "share_alpha0.8": rows[-1]["share_mean"], "rows": rows}
+            "share_alpha0": rows[0]["share_mean"], f"share_alpha{alphas[-1]}": rows[-1]["share_mean"], "rows": rows}
 
 
 # ------------------------------------------------------------------------------ fig 4.5
 def fig45(ctx: RunContext) -> dict:
-    """Fig. 4.5: update interval vs ergodic metric and RMSE at the end of a fixed exploration time."""
+    """Fig. 4.5: update interval vs ergodic metric and RMSE at the end of a fixed exploration time.
+
+    Options: ``runs`` per interval (default 4 quick, 30 full) and ``policy`` (as for
+    ``table4.1``)."""
     from ..viz.figures import pyplot
 
     sc = _scale(ctx.quick)
+    runs = int(ctx.option("runs", sc["runs"]))
+    policy = str(ctx.option("policy", "decay"))
+    if policy not in _TABLE41_POLICIES:
+        from ..errors import InputError
+
+        raise InputError(f"policy must be one of {sorted(_TABLE41_POLICIES)}, got {policy!r}")
+    suffix = "" if policy == "decay" else f"_{policy}"
     setup = phantom_setup("gaussian_dimple", sc["n_points"], sc["n_eigs"])
     intervals = [10, 50, 200] if ctx.quick else [1, 5, 10, 20, 50, 100, 200]
     t_end = 200.0 if ctx.quick else 300.0
@@ -237,8 +272,8 @@ def fig45(ctx: RunContext) -> dict:
     for ii, ui in enumerate(_progress(ctx, intervals, "interval")):
         steps = ui * sc["dt"]
         cfg = _config(sc, alpha=0.6, update_interval=ui, stop_rules=("time",),
-                      max_time=math.ceil(t_end / steps) * steps)
-        res = [_one(ctx, f"fig45v2_u{ui}_r{r}", cfg, setup, (45, ii, r), ref, dense) for r in range(sc["runs"])]
+                      max_time=math.ceil(t_end / steps) * steps, **_TABLE41_POLICIES[policy])
+        res = [_one(ctx, f"fig45v2_u{ui}_r{r}{suffix}", cfg, setup, (45, ii, r), ref, dense) for r in range(runs)]
         out[ui] = {"metric": [r["final_metric"] for r in res], "rmse": [r["final_rmse"] for r in res],
                    "metric_rel": [r["final_metric_rel"] for r in res]}
     plt = pyplot()
@@ -248,7 +283,7 @@ def fig45(ctx: RunContext) -> dict:
         axi.set_xlabel("update interval [samples]")
         axi.set_ylabel(lab)
         axi.grid(alpha=0.3)
-    fig.suptitle(f"Fig. 4.5: update interval (alpha 0.6, {t_end:.0f} s, {sc['runs']} runs each)")
+    fig.suptitle(f"Fig. 4.5: update interval (alpha 0.6, {t_end:.0f} s, {runs} runs each, {policy})")
     ctx.save_figure("fig4.5.png", fig)
     med = {}
     for u in intervals:
@@ -258,7 +293,7 @@ def fig45(ctx: RunContext) -> dict:
                        "metric_mean": mm, "metric_ci": [mlo, mhi], "rmse_mean": rm, "rmse_ci": [rlo, rhi]}
     ctx.save_json("fig4.5.json", {"intervals": intervals, "t_end": t_end,
                                   "results": {str(u): out[u] for u in intervals}, "medians": med})
-    return {"runs_per_interval": sc["runs"], "t_end_s": t_end, "medians": med}
+    return {"runs_per_interval": runs, "policy": policy, "t_end_s": t_end, "medians": med}
 
 
 # ------------------------------------------------------------------------------ fig 4.6
@@ -341,30 +376,58 @@ def fig46(ctx: RunContext) -> dict:
 _THESIS_42 = {"hemisphere": ("1.07 ± 0.17", "370 ± 23"), "gaussian_dimple": ("2.26 ± 0.38", "186 ± 42")}
 
 
+def _median_time(times) -> str:
+    """`` (N s)``: the median of the finite times, or nothing when none is finite."""
+    t = [v for v in times if not math.isnan(v)]
+    return f" ({np.median(t):.0f} s)" if t else ""
+
+
+def _window_variation(times, metric_rel, window: float) -> float:
+    """Median over the second half of a run of the relative metric's range over ``window`` s."""
+    t, m = np.asarray(times, dtype=float), np.asarray(metric_rel, dtype=float)
+    out = [float(np.ptp(m[(t >= ti - window - 1e-9) & (t <= ti)])) for ti in t if ti >= max(window, t[-1] / 2)]
+    return float(np.median(out)) if out else float("nan")
+
+
 def table42(ctx: RunContext) -> dict:
     """Table 4.2 (simulated): leave-one-out reconstruction RMSE (Eq. 4.33-4.34) and stopping time
     on both phantoms.
 
     Each run explores (alpha 0.6, the thesis's choice) well beyond convergence, to
-    ``t_f = 2 x 400 s``; the plateau time ``t_stop`` is the first update at which the plateau
-    rule (20 s, 1e-3, 0.3 on the relative metric, see :mod:`heatfields.estimation.explore`)
-    holds. The reference of run ``k`` is the mean of the other runs' final maps (Eq. 4.33), and
+    ``t_f = 2 x 400 s`` (quick: 400 s); the plateau time ``t_stop`` is the first update at
+    which the plateau rule (20 s, 1e-3, 0.3 on the relative metric, see
+    :mod:`heatfields.estimation.explore`) holds. The reference of run ``k`` is the mean of the other runs' final maps (Eq. 4.33), and
     ``RMSE_k`` compares run ``k``'s map at ``t_stop`` (its final map when the rule never held)
     with it (Eq. 4.34). The RMSE against the simulated ground truth is reported beside it.
+
+    Options: ``runs`` per phantom (4 quick, 8 full), ``t_f`` [s] and ``policy`` (as for
+    ``table4.1``).
     """
-    from ..estimation.explore import leave_one_out_rmse
+    from ..estimation.explore import leave_one_out_rmse, plateau_time
 
     sc = _scale(ctx.quick)
-    runs = 4 if ctx.quick else 8
-    t_f = 400.0 if ctx.quick else 800.0
-    out, lines = {}, ["| phantom | LOO RMSE [kPa] | thesis RMSE_el [kPa] | t_stop [s] | thesis t_stop [s] | "
-                      "plateau reached | RMSE vs truth at t_stop [kPa] |", "|---|---|---|---|---|---|---|"]
+    runs = int(ctx.option("runs", 4 if ctx.quick else 8))
+    t_f = float(ctx.option("t_f", 400.0 if ctx.quick else 800.0))
+    policy = str(ctx.option("policy", "decay"))
+    if policy not in _TABLE41_POLICIES:
+        from ..errors import InputError
+
+        raise InputError(f"policy must be one of {sorted(_TABLE41_POLICIES)}, got {policy!r}")
+    suffix = "" if policy == "decay" else f"_{policy}"
+    out, lines = {}, ["| phantom | LOO RMSE [kPa] (95% CI) | thesis RMSE_el [kPa] | t_stop [s] | thesis t_stop [s] | "
+                      "plateau reached | RMSE vs truth at t_stop [kPa] | final metric_rel | 20 s variation "
+                      "(2nd half, median) | reached with tol 1e-2 (median time) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for ip, kind in enumerate(["hemisphere", "gaussian_dimple"]):
         setup = phantom_setup(kind, sc["n_points"], sc["n_eigs"])
         cloud, truth, _ = setup
         dense = gp_basis(kind, sc["n_points"], sc["n_eigs"])
-        cfg = _config(sc, alpha=0.6, stop_rules=("time",), max_time=t_f, reference="truth")
-        res = [_one(ctx, f"table42_{kind}_r{r}", cfg, setup, (42, ip, r), truth, dense, maps=True) for r in range(runs)]
+        cfg = _config(sc, alpha=0.6, stop_rules=("time",), max_time=t_f, reference="truth", **_TABLE41_POLICIES[policy])
+        res = [_one(ctx, f"table42_{kind}_r{r}{suffix}", cfg, setup, (42, ip, r), truth, dense, maps=True)
+               for r in range(runs)]
+        # why the rule holds or not: the metric's level and its 20 s variation late in the run
+        final_rel = [float(np.asarray(r["metric_rel"])[-1]) for r in res]
+        var20 = [_window_variation(r["times"], r["metric_rel"], cfg.plateau_window) for r in res]
+        loose = [plateau_time(r["times"], r["metric_rel"], cfg.plateau_window, 1e-2, cfg.plateau_max) for r in res]
         F = np.array([r["final_map"] for r in res])
         S = np.array([r["stop_map"] for r in res])
         loo = leave_one_out_rmse(F, S)
@@ -377,14 +440,19 @@ def table42(ctx: RunContext) -> dict:
         out[kind] = {"loo_rmse": loo.tolist(), "loo_mean": lm, "loo_std": ls, "loo_ci": [llo, lhi],
                      "t_stop": tstop.tolist(), "t_stop_mean": tm, "t_stop_std": ts, "t_stop_ci": [tlo, thi],
                      "plateau_reached": reached, "rmse_truth_mean": float(err_truth.mean()), "runs": runs,
-                     "baseline_kPa": float(truth.min()), "relative_error": lm / float(truth.min())}
+                     "baseline_kPa": float(truth.min()), "relative_error": lm / float(truth.min()),
+                     "final_metric_rel": final_rel, "window_variation_median": var20,
+                     "plateau_time_tol_1e-2": loose, "policy": policy}
         th = _THESIS_42[kind]
         lines.append(f"| {kind} | {lm:.2f} ± {ls:.2f} ({llo:.2f}-{lhi:.2f}) | {th[0]} | {tm:.0f} ± {ts:.0f} | {th[1]} | "
-                     f"{reached:.0%} | {err_truth.mean():.2f} |")
+                     f"{reached:.0%} | {err_truth.mean():.2f} | {np.median(final_rel):.3f} | {np.median(var20):.4f} | "
+                     f"{np.mean([not math.isnan(v) for v in loose]):.0%}{_median_time(loose)} |")
     lines.append("")
     lines.append(f"{runs} simulated runs per phantom ({'quick' if ctx.quick else 'full'} scale), explored to "
-                 f"{t_f:.0f} s; t_stop = first plateau time ({t_f:.0f} s where it never held). The thesis's numbers "
-                 "are from 8 real palpations per silicone phantom.")
+                 f"{t_f:.0f} s, policy {policy}; t_stop = first time the plateau rule held (20 s, 1e-3, 0.3 on "
+                 f"the relative metric; {t_f:.0f} s where it never held). The rule needs the relative metric below "
+                 "0.3 and steady within 1e-3 over 20 s; the last columns show its level and variation. The "
+                 "thesis's numbers are from 8 real palpations per silicone phantom.")
     ctx.save_text("table4.2.md", "\n".join(lines) + "\n")
     ctx.save_json("table4.2.json", out)
     return out
