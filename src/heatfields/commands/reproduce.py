@@ -1,4 +1,4 @@
-"""``heatfields reproduce NAME [--quick] [--out DIR] [--seed S] [--sim kinematic|mujoco] [--workers N [--scheduler ADDR]]``.
+"""``heatfields reproduce NAME [--quick] [--out DIR] [--seed S] [--sim kinematic|mujoco] [--option KEY=VALUE ...] [--workers N [--scheduler ADDR]]``.
 
 With ``--workers`` (or ``--scheduler``) an experiment that defines a sweep runs through
 :mod:`heatfields.sweep`: one record per unit under ``OUT/NAME/records``, resumable, with
@@ -26,8 +26,28 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sim", choices=["kinematic", "mujoco"], default=None,
                    help="contact model of the insertion experiment fig5.10 (default kinematic; mujoco needs "
                         "pip install 'heatfields[sim]')")
+    p.add_argument("--option", dest="options", action="append", type=_option, default=None, metavar="KEY=VALUE",
+                   help="experiment-specific setting, repeatable; VALUE is read as JSON when it parses (numbers, "
+                        "lists such as [0,0.2,0.4], true/false), else as text; e.g. table4.1 takes runs=30, "
+                        "policy=residual_keep, alphas=[0,0.2]; an option the experiment does not read is an error")
     # a reproduction resumes its folder (ctx.cached results), so it is written in place, not atomically
     p.set_defaults(func=_run, run_folder=_run_name, run_folder_mode="resume", run_folder_parent=True)
+
+
+def _option(text: str) -> tuple[str, object]:
+    import json
+
+    key, sep, value = str(text).partition("=")
+    key = key.strip()
+    if not sep or not key.isidentifier():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE with KEY a name, got {text!r}")
+    try:
+        parsed = json.loads(value)
+    except ValueError:
+        parsed = value
+    if isinstance(parsed, float) and parsed != parsed or parsed in (float("inf"), float("-inf")):
+        raise argparse.ArgumentTypeError(f"{key}: expected a finite value, got {value!r}")
+    return key, parsed
 
 
 def _run_name(args) -> str | None:
@@ -65,11 +85,14 @@ def _run(args) -> int:
             raise InputError("--seed does not apply to a sweep (its seeds are the sweep's units); leave it out")
         if args.sim is not None:
             raise InputError("--sim applies to reproduce fig5.10 without --workers/--scheduler/--retries")
+        if args.options:
+            raise InputError("--option applies to a single reproduction, not to a sweep (--workers/--scheduler/"
+                             "--retries); leave it out")
         spec = builtin_spec(args.name, quick=args.quick)
         return run_and_report(spec, Path(args.out) / args.name, args)
     summary = run_experiment(args.name, args.out, quick=args.quick, seed=args.seed,
                              progress=progress_enabled() and not args.quiet,
-                             options={"sim": args.sim})
+                             options={"sim": args.sim, **dict(args.options or [])})
     print(f"{args.name}: wrote {Path(args.out) / args.name} ({len(summary['files'])} files)")
     for k, v in summary.items():
         if k not in ("files", "experiment") and isinstance(v, (int, float, str, bool)):

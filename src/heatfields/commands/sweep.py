@@ -22,7 +22,7 @@ def add_execution_args(p: argparse.ArgumentParser, workers_default: int | None) 
                    help="address of a running Dask scheduler (e.g. tcp://host:8786) instead of a local cluster")
     p.add_argument("--retries", type=nonneg_int, default=None, metavar="K",
                    help="extra attempts for a unit that raises")
-    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress or information lines on stderr")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
