@@ -1,7 +1,5 @@
 """``python -m heatfields ...`` is the same as the ``heatfields`` command."""
 
-import sys
+from .cli import run
 
-from .cli import main
-
-sys.exit(main())
+run()

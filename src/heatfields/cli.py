@@ -37,7 +37,7 @@ from typing import Any
 from ._version import __version__
 from .errors import HeatfieldsError
 
-__all__ = ["build_parser", "main", "strip_rst", "HelpFormatter", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_BUG",
+__all__ = ["build_parser", "main", "run", "strip_rst", "HelpFormatter", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_BUG",
            "EXIT_INTERRUPTED", "EXIT_TERMINATED"]
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_BUG, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 3, 130, 143
@@ -183,6 +183,27 @@ def _translate(msg: str, p: argparse.ArgumentParser | None) -> str:
 
     # a Python argument name at the start of a phrase such as "n_points must be ..."
     return re.sub(r"\b([a-z]+(?:_[a-z]+)+)\b(?= (?:must|should|is|has|cannot)\b)", repl, msg)
+
+
+def run() -> None:
+    """Entry point of the ``heatfields`` script and ``python -m heatfields``: :func:`main`, then
+    exit with its status. An interrupted command exits through ``os._exit`` (after flushing
+    stdout and stderr): CPython remembers a ``KeyboardInterrupt`` raised inside C-API-run code
+    (some imports) even when it was handled, and would otherwise end the process by re-raising
+    SIGINT on itself (status -2 instead of 130 as seen from ``subprocess``)."""
+    try:
+        code = main()
+    except KeyboardInterrupt:  # a Ctrl-C before or after a command's own handling
+        print("heatfields: interrupted", file=sys.stderr)
+        code = EXIT_INTERRUPTED
+    if code in (EXIT_INTERRUPTED, EXIT_TERMINATED):
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(code)
+    sys.exit(code)
 
 
 def main(argv: list[str] | None = None) -> int:
