@@ -121,11 +121,11 @@ def test_bad_out_is_refused_before_any_computation(cmd, kind, tmp_path, capsys):
     if kind == "run folder is a file":  # a file where the run folder would go
         name = SUBS[cmd].get_default("run_folder")(build_parser().parse_args([cmd, *map(str, REQUIRED[cmd])]))
         (tmp_path / name).write_text("x")
-    t0 = time.perf_counter()
     code, _, err = run([cmd, *REQUIRED[cmd], "--out", out], capsys)
     assert code == 2 and "--out" in err and "Traceback" not in err, err
     assert len(_error_lines(err)) == 1, err
-    assert time.perf_counter() - t0 < 20  # refused up front (cover/explore used to compute first)
+    # refused up front (cover/explore used to compute first): not one stage line was printed
+    assert not [ln for ln in err.splitlines() if ln.lstrip().startswith("[")], err
 
 
 @pytest.mark.parametrize("cmd", sorted(SUBS))

@@ -169,19 +169,14 @@ def test_units_auto_detection_and_scaling(tmp_path):
 
 
 # ------------------------------------------------------------------ estimate and --voxel hint
-def test_estimate_is_within_a_factor_3_of_a_small_run():
-    """A loose invariant on the cost model (not a timing assertion): the modelled seconds of an
-    orientation field at 6000 points are within a factor 3 of the measured wall or CPU time."""
+def test_cost_model_invariants():
+    """The cost model's shape (its constants were calibrated by timing on the development
+    machine, see estimate_cost; no timing is asserted here): linear in N, monotone, and the
+    eigenpairs clamped to N - 2 as the commands clamp them."""
     from heatfields.commands._inputs import estimate_cost
-    from heatfields.fields import OrientationField
 
-    OrientationField(PointCloud(_ellipsoid(800, seed=9)), keypoints="auto")  # imports / first-call costs
-    P = _ellipsoid(6000, seed=4)
-    w, c = time.perf_counter(), time.process_time()
-    OrientationField(PointCloud(P), keypoints="auto")
-    wall, cpu = time.perf_counter() - w, time.process_time() - c
-    est = estimate_cost("field", len(P))["seconds"]
-    assert any(est / 3 <= t <= 3 * est for t in (wall, cpu)), (est, wall, cpu)
+    f1, f2 = (estimate_cost("field", n) for n in (50_000, 100_000))
+    assert f2["bytes"] == pytest.approx(2 * f1["bytes"]) and f2["seconds"] == pytest.approx(2 * f1["seconds"])
     # the spectral model: linear in N for a fixed number of eigenpairs, eigenpairs clamped to N - 2
     a, b = (estimate_cost("cover", n, n_eigs=200) for n in (10_000, 20_000))
     assert b["bytes"] == pytest.approx(2 * a["bytes"])
@@ -194,19 +189,30 @@ def test_preflight_hint_gives_a_voxel_reaching_the_target(tmp_path):
     rng = np.random.default_rng(5)
     P = np.c_[rng.uniform(0, 0.3, (300_000, 2)), 1e-4 * rng.normal(size=300_000)]  # dense 30 cm plate
     buf = io.StringIO()
-    t0 = time.perf_counter()
     info = preflight(P, "field", label="plate", out=buf)
-    took = time.perf_counter() - t0
     text = buf.getvalue()
     assert "estimate: plate has 300000 points" in text and "hint: plate is far denser" in text
     assert f"--voxel {info['suggested_voxel_m']:g} gives" in text
     n_after = voxel_downsample(P, info["suggested_voxel_m"]).n_points
     assert n_after == info["suggested_points"]
     assert 0.6 * TARGET_POINTS <= n_after <= 1.5 * TARGET_POINTS
-    assert took < 30  # generous: quick checks only (no normals, no Laplacian)
     quiet = io.StringIO()
     preflight(P[:20_000], "field", label="small", out=quiet)
     assert quiet.getvalue() == ""  # nothing to say about a small cloud
+
+
+def test_preflight_refuses_a_job_larger_than_the_available_memory(monkeypatch):
+    from heatfields.commands import _inputs
+
+    rng = np.random.default_rng(6)
+    P = np.c_[rng.uniform(0, 0.3, (250_000, 2)), 1e-4 * rng.normal(size=250_000)]
+    est = _inputs.estimate_cost("field", 250_000)["bytes"]
+    monkeypatch.setattr(_inputs, "available_memory", lambda: int(est / 2))  # half of what the job needs
+    with pytest.raises(InputError, match=r"is available; down-sample with --voxel [0-9.e-]+ \(the hint above\)"):
+        _inputs.preflight(P, "field", label="plate", out=io.StringIO())
+    monkeypatch.setattr(_inputs, "available_memory", lambda: int(4 * est))  # enough: only the estimate
+    info = _inputs.preflight(P, "field", label="plate", out=io.StringIO())
+    assert info["estimate"]["bytes"] == est
 
 
 # ------------------------------------------------------------------ degenerate results

@@ -141,7 +141,30 @@ def preflight(points: np.ndarray, command: str, *, voxel: float | None = None, n
               f"{_fmt_s(est2['seconds'])})", file=out, flush=True)
         info["suggested_voxel_m"] = size
         info["suggested_points"] = n_after
+    avail = available_memory()
+    if avail is not None and est["bytes"] > MEMORY_FRACTION * avail:
+        fix = (f"--voxel {info['suggested_voxel_m']:g} (the hint above)" if "suggested_voxel_m" in info
+               else "a larger --voxel SIZE" if voxel is not None else "--voxel SIZE")
+        raise InputError(f"{label}: {command} would need about {_fmt_bytes(est['bytes'])} of memory and "
+                         f"{_fmt_bytes(avail)} is available; down-sample with {fix}")
     return info
+
+
+#: a job estimated above this share of the available memory is refused before it starts
+MEMORY_FRACTION = 0.8
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new job (``MemAvailable`` of ``/proc/meminfo``; None
+    where that is not readable, and then no memory check is made)."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
 
 
 def load_input(path, args, command: str, *, n_eigs: int | None = None, **cloud_kwargs):
