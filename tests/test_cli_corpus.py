@@ -183,6 +183,7 @@ CASES = [
     (["reproduce", "table4.1", "--option", "runs"], 2, "--option: expected KEY=VALUE with KEY a name"),
     (["reproduce", "table4.1", "--option", "2x=3"], 2, "--option: expected KEY=VALUE with KEY a name"),
     (["reproduce", "table4.1", "--option", "runs=NaN"], 2, "runs: expected a finite value"),
+    (["reproduce", "table4.2", "--quick", "--option", "runs=1"], 2, "--option runs: expected an integer >= 2, got 1"),
     (["reproduce", "fig3.3", "--option", "runs=2", "--workers", "1"], 2, "--option applies to a single reproduction"),
     (["demo", "--seed", "-1"], 2, "--seed: expected an integer >= 0"),
     (["demo", "--seed", "99999999999999999999999"], 2, "--seed: expected an integer >= 0 (at most"),

@@ -61,6 +61,14 @@ class RunContext:
         self._read.add(key)
         return self.options.get(key, default)
 
+    def int_option(self, key: str, default: int, minimum: int = 1) -> int:
+        """An integer option (``--option key=N``) checked against ``minimum``; an
+        :class:`InputError` names the option otherwise."""
+        v = self.option(key, default)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or int(v) != v or int(v) < minimum:
+            raise InputError(f"--option {key}: expected an integer >= {minimum}, got {v!r}")
+        return int(v)
+
     def rng(self, *keys: int) -> np.random.Generator:
         """Independent generator for the sub-run identified by integer ``keys``."""
         return np.random.default_rng(np.random.SeedSequence([self.seed, *[int(k) for k in keys]]))

@@ -172,7 +172,7 @@ def table41(ctx: RunContext) -> dict:
     from ..viz.figures import pyplot
 
     sc = _scale(ctx.quick)
-    runs = int(ctx.option("runs", sc["runs"]))
+    runs = ctx.int_option("runs", sc["runs"], minimum=2)  # CIs need two runs
     policy = str(ctx.option("policy", "decay"))
     if policy not in _TABLE41_POLICIES:
         from ..errors import InputError
@@ -256,7 +256,7 @@ def fig45(ctx: RunContext) -> dict:
     from ..viz.figures import pyplot
 
     sc = _scale(ctx.quick)
-    runs = int(ctx.option("runs", sc["runs"]))
+    runs = ctx.int_option("runs", sc["runs"], minimum=2)  # CIs need two runs
     policy = str(ctx.option("policy", "decay"))
     if policy not in _TABLE41_POLICIES:
         from ..errors import InputError
@@ -406,7 +406,7 @@ def table42(ctx: RunContext) -> dict:
     from ..estimation.explore import leave_one_out_rmse, plateau_time
 
     sc = _scale(ctx.quick)
-    runs = int(ctx.option("runs", 4 if ctx.quick else 8))
+    runs = ctx.int_option("runs", 4 if ctx.quick else 8, minimum=2)  # mean +- std over runs
     t_f = float(ctx.option("t_f", 400.0 if ctx.quick else 800.0))
     policy = str(ctx.option("policy", "decay"))
     if policy not in _TABLE41_POLICIES:
