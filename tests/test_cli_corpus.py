@@ -516,3 +516,13 @@ def test_clamped_eigenpairs_are_a_warning_in_stderr_and_run_json(files, tmp_path
     m = json.loads((tmp_path / "o" / "bowl" / "run.json").read_text())
     assert any(w["category"] == "ClampedParameterWarning" for w in m["warnings"])
     assert json.loads((tmp_path / "o" / "bowl" / "summary.json").read_text())["n_eigs"] == 78
+
+
+def test_library_messages_name_what_the_command_line_can_change(files, tmp_path, capsys):
+    tiny = tmp_path / "tiny.xyz"
+    tiny.write_text("0 0 0\n1 0 0\n0 1 0\n")
+    code, _, err = run(["field", "--cloud", tiny, "--out", tmp_path / "a", "-q"], capsys)
+    assert code == 2 and "give a cloud with more points" in err and "smaller k" not in err, err
+    code, _, err = run(["cover", "--cloud", files / "banana.ply", "--target", files / "banana.ply", "--out",
+                        tmp_path / "b", "-q"], capsys)
+    assert code == 2 and "--target" in err and "not a .npy array file" in err and "allow_pickle" not in err, err

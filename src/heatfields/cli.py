@@ -171,6 +171,9 @@ def _translate(msg: str, p: argparse.ArgumentParser | None) -> str:
     else:
         msg = re.sub(r"[Pp]ass on_duplicates='merge' to merge them", "merge or remove them in the file", msg)
 
+    # the neighbourhood size k is an API argument with no flag: on the command line only the cloud can change
+    msg = re.sub(r"; pass a smaller k or more points", "; give a cloud with more points", msg)
+
     def pass_kw(m):
         flag = "--" + m.group(1).replace("_", "-")
         return f" (or pass {flag} ...)" if flag in flags.values() else ""

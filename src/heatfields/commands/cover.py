@@ -123,9 +123,11 @@ def run_cover(cloud_path, *, steps: int = 2000, out_dir="heatfields-out/cover", 
                          "is 10 points)")
     if target is not None:
         try:
-            q = np.load(Path(target))
+            q = np.load(Path(target), allow_pickle=False)
         except (OSError, ValueError) as exc:
-            raise FileFormatError(f"cannot read the target {target}: {exc}") from None
+            why = ("it is not a .npy array file (write one with numpy.save)" if "pickle" in str(exc)
+                   or Path(target).suffix.lower() != ".npy" else str(exc))
+            raise FileFormatError(f"--target {target}: cannot read the target: {why}") from None
         q = np.asarray(q, dtype=np.float64).ravel()
         rows = cloud.file_rows
         if rows is not None and q.size > int(np.max(rows)) and q.size != N:
