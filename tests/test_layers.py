@@ -19,7 +19,7 @@ SRC = ROOT / "src" / "heatfields"
 
 # rank: a package imports only packages of strictly lower rank, the base layer (rank 0) and itself.
 LAYERS = {
-    "errors": 0, "_validation": 0, "_numba": 0, "_io": 0, "_progress": 0, "_version": 0,
+    "errors": 0, "_validation": 0, "_numba": 0, "_smallmat": 0, "_io": 0, "_progress": 0, "_version": 0,
     "spatial": 1, "lie": 1,
     "geometry": 2,
     "operators": 3,

@@ -34,6 +34,7 @@ import warnings
 import numpy as np
 
 from .._numba import njit
+from .._smallmat import jacobi_eigen_inplace
 from .._validation import check_int, check_positive
 from ..errors import GeometryError, HeatfieldsWarning, InputError
 from ..spatial import kd_nearest
@@ -62,42 +63,7 @@ def _jacobi4_top(S, V):
     """Largest eigenvalue of the symmetric 4 x 4 ``S`` (overwritten) and its unit eigenvector
     in ``V[:, k]`` (``V`` 4 x 4 scratch, overwritten): cyclic Jacobi rotations to machine
     precision; returns ``(lambda_max, k)``."""
-    for i in range(4):
-        for j in range(4):
-            V[i, j] = 1.0 if i == j else 0.0
-    for _sweep in range(50):
-        off = 0.0
-        diag = 0.0
-        for p in range(4):
-            diag += S[p, p] * S[p, p]
-            for q in range(p + 1, 4):
-                off += S[p, q] * S[p, q]
-        if off <= 1e-30 * diag or off == 0.0:
-            break
-        for p in range(3):
-            for q in range(p + 1, 4):
-                apq = S[p, q]
-                if apq == 0.0:
-                    continue
-                theta = (S[q, q] - S[p, p]) / (2.0 * apq)
-                t = (1.0 if theta >= 0.0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
-                c = 1.0 / np.sqrt(t * t + 1.0)
-                s = t * c
-                for k in range(4):  # columns p, q of S
-                    skp = S[k, p]
-                    skq = S[k, q]
-                    S[k, p] = c * skp - s * skq
-                    S[k, q] = s * skp + c * skq
-                for k in range(4):  # rows p, q
-                    spk = S[p, k]
-                    sqk = S[q, k]
-                    S[p, k] = c * spk - s * sqk
-                    S[q, k] = s * spk + c * sqk
-                for k in range(4):
-                    vkp = V[k, p]
-                    vkq = V[k, q]
-                    V[k, p] = c * vkp - s * vkq
-                    V[k, q] = s * vkp + c * vkq
+    jacobi_eigen_inplace(S, V, True, 50, 1e-30)
     best = 0
     for k in range(1, 4):
         if S[k, k] > S[best, best]:

@@ -38,6 +38,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._numba import HAVE_NUMBA, njit, prange
+from .._smallmat import cholesky_solve_inplace, jacobi_eigen_inplace
 from ..operators import surface_gradient_operator
 
 __all__ = ["rim_directions", "surface_anchors", "open_signed_distance", "extrapolated_progress", "progress_gradient"]
@@ -96,34 +97,7 @@ def _sym_eig_range(G, A):
     for i in range(n):
         for j in range(n):
             A[i, j] = G[i, j]
-    for _sweep in range(60):
-        off = 0.0
-        dg = 0.0
-        for p in range(n):
-            dg += A[p, p] * A[p, p]
-            for q in range(p + 1, n):
-                off += A[p, q] * A[p, q]
-        if off <= 1e-28 * dg:
-            break
-        for p in range(n - 1):
-            for q in range(p + 1, n):
-                apq = A[p, q]
-                if apq == 0.0:
-                    continue
-                th = (A[q, q] - A[p, p]) / (2.0 * apq)
-                t = (1.0 if th >= 0.0 else -1.0) / (abs(th) + np.sqrt(th * th + 1.0))
-                c = 1.0 / np.sqrt(t * t + 1.0)
-                s = t * c
-                for k in range(n):
-                    akp = A[k, p]
-                    akq = A[k, q]
-                    A[k, p] = c * akp - s * akq
-                    A[k, q] = s * akp + c * akq
-                for k in range(n):
-                    apk = A[p, k]
-                    aqk = A[q, k]
-                    A[p, k] = c * apk - s * aqk
-                    A[q, k] = s * apk + c * aqk
+    jacobi_eigen_inplace(A, A, False, 60, 1e-28)
     lo = np.inf
     hi = 0.0
     for i in range(n):
@@ -137,26 +111,7 @@ def _sym_eig_range(G, A):
 def _cholesky_first(G, r):
     """First component of the solution of ``G c = r`` (``G`` symmetric positive definite; both
     overwritten) by Cholesky."""
-    n = G.shape[0]
-    for a in range(n):
-        for b in range(a + 1):
-            acc = G[a, b]
-            for c in range(b):
-                acc -= G[a, c] * G[b, c]
-            if a == b:
-                G[a, a] = np.sqrt(acc) if acc > 0.0 else 1e-300
-            else:
-                G[a, b] = acc / G[b, b]
-    for a in range(n):
-        acc = r[a]
-        for c in range(a):
-            acc -= G[a, c] * r[c]
-        r[a] = acc / G[a, a]
-    for a in range(n - 1, -1, -1):
-        acc = r[a]
-        for c in range(a + 1, n):
-            acc -= G[c, a] * r[c]
-        r[a] = acc / G[a, a]
+    cholesky_solve_inplace(G, r)
     return r[0]
 
 

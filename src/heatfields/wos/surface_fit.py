@@ -37,6 +37,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._numba import HAVE_NUMBA, njit, prange
+from .._smallmat import cholesky_solve_inplace
 
 __all__ = ["SurfaceFit", "fit_local_surfaces"]
 
@@ -171,26 +172,9 @@ def _fit_rows_nb(P, n, idx, reach, c0, grad, kappa):
                 r[a] += row[a] * h
                 for b in range(a + 1):
                     G[a, b] += row[a] * row[b]
-        for a in range(6):  # Cholesky of G + 1e-10 I (lower triangle), in place
+        for a in range(6):  # G + 1e-10 I, solved by Cholesky (lower triangle) in place
             G[a, a] += 1e-10
-            for b in range(a + 1):
-                acc = G[a, b]
-                for c in range(b):
-                    acc -= G[a, c] * G[b, c]
-                if a == b:
-                    G[a, a] = np.sqrt(acc) if acc > 0.0 else 1e-300
-                else:
-                    G[a, b] = acc / G[b, b]
-        for a in range(6):  # forward then backward substitution
-            acc = r[a]
-            for c in range(a):
-                acc -= G[a, c] * r[c]
-            r[a] = acc / G[a, a]
-        for a in range(5, -1, -1):
-            acc = r[a]
-            for c in range(a + 1, 6):
-                acc -= G[c, a] * r[c]
-            r[a] = acc / G[a, a]
+        cholesky_solve_inplace(G, r)
         mres = 0.0
         for t in range(k):
             x, y = xs[t], ys[t]
