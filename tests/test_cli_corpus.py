@@ -420,14 +420,15 @@ def _wait_for(cond, timeout=120.0):
     return False
 
 
-def test_sigint_exits_130_without_traceback_or_partial_folder(tmp_path):
+@pytest.mark.parametrize("sig, status, word", [(signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "terminated")])
+def test_signal_exits_with_its_status_and_leaves_no_partial_folder(tmp_path, sig, status, word):
     out = tmp_path / "o"
     p = _cli("explore", "--points", "300", "--eigs", "30", "--max-time", "100000", "--rmse", "0", "--out", out)
     assert _wait_for(lambda: any(out.glob(f"{STAGING_PREFIX}*")) or p.poll() is not None)
     time.sleep(1.0)
-    p.send_signal(signal.SIGINT)
+    p.send_signal(sig)
     _, err = p.communicate(timeout=120)
-    assert p.returncode == 130 and "interrupted" in err and "Traceback" not in err, err
+    assert p.returncode == status and word in err and "Traceback" not in err, err
     assert not out.exists() or list(out.iterdir()) == []  # no partial run folder, no staging folder
 
 
@@ -480,17 +481,6 @@ def test_strip_rst_and_help_of_the_top_level(capsys):
     assert strip_rst(":class:`~heatfields.fields.OrientationField`") == "heatfields.fields.OrientationField"
     assert main(["--help"]) == 0
     assert "Exit status: 0 success" in capsys.readouterr().out
-
-
-def test_sigterm_exits_143_and_leaves_no_partial_folder(tmp_path):
-    out = tmp_path / "o"
-    p = _cli("explore", "--points", "300", "--eigs", "30", "--max-time", "100000", "--rmse", "0", "--out", out)
-    assert _wait_for(lambda: any(out.glob(f"{STAGING_PREFIX}*")) or p.poll() is not None)
-    time.sleep(1.0)
-    p.send_signal(signal.SIGTERM)
-    _, err = p.communicate(timeout=120)
-    assert p.returncode == 143 and "terminated" in err and "Traceback" not in err, err
-    assert not out.exists() or list(out.iterdir()) == []
 
 
 def test_unwritable_out_is_refused(monkeypatch, tmp_path, capsys):
