@@ -23,7 +23,7 @@ import numpy as np
 from .._validation import as_rng, check_positive
 from ..errors import FileFormatError, InputError
 from ..geometry.primitives import Capsule
-from ..spatial import KDTree
+from .shapes import thin_to_spacing
 
 __all__ = ["resolve_mesh_path", "load_mesh", "bounding_capsule", "mesh_capsules", "mesh_poisson_disk_sample", "area_uniform_points"]
 
@@ -209,13 +209,4 @@ def mesh_poisson_disk_sample(mesh, spacing: float, rng=None, oversample: int = 3
     area = float(0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1).sum())
     n = int(min(max(oversample * area / spacing**2, 8), max_candidates))
     P, _ = area_uniform_points(V, F, n, rng)  # already in random order
-    tree = KDTree(P)
-    neighbours = tree.query_ball(P, spacing * (1 - 1e-12))
-    removed = np.zeros(len(P), dtype=bool)
-    keep = []
-    for i in range(len(P)):
-        if removed[i]:
-            continue
-        keep.append(i)
-        removed[neighbours[i]] = True
-    return P[np.asarray(keep, dtype=np.int64)]
+    return thin_to_spacing(P, spacing)

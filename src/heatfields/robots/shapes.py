@@ -52,8 +52,13 @@ def poisson_disk_sample(capsules, spacing: float, rng=None, oversample: int = 30
                 continue
             inside |= c.signed_distance(P) < -1e-9
         P = P[~inside]
-    order = rng.permutation(len(P))
-    P = P[order]
+    return thin_to_spacing(P[rng.permutation(len(P))], spacing)
+
+
+def thin_to_spacing(P: np.ndarray, spacing: float) -> np.ndarray:
+    """Sample elimination: visit the candidates ``P`` in their order (give them in random order)
+    and keep one unless a kept point lies within ``spacing``; the kept points are pairwise at
+    least ``spacing`` apart and every candidate is within ``spacing`` of one."""
     tree = KDTree(P)
     removed = np.zeros(len(P), dtype=bool)
     keep = []
