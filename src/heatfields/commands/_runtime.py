@@ -115,15 +115,7 @@ class RunFolder:
         root, flag = self.root, self.flag
         if root.exists() and not root.is_dir():
             raise InputError(f"{flag} {root}: is an existing file, not a folder; give a folder path")
-        probe = root
-        while not probe.exists():
-            if probe.parent == probe:
-                break
-            probe = probe.parent
-        if probe.exists() and not probe.is_dir():
-            raise InputError(f"{flag} {root}: {probe} is a file, so no folder can be made under it")
-        if probe.exists() and not os.access(probe, os.W_OK | os.X_OK):
-            raise InputError(f"{flag} {root}: {probe} is not writable; give a folder you can write to")
+        _check_writable_under(root, root, flag, "folder", "; give a folder you can write to")
         if self.final.exists() and not self.final.is_dir():
             raise InputError(f"{flag} {root}: {self.final} is an existing file where the run folder would go")
 
@@ -326,18 +318,24 @@ class Captured:
         self._cm.__exit__(*exc)
 
 
+def _check_writable_under(start: Path, shown: Path, flag: str, what: str, advice: str) -> None:
+    """InputError naming ``flag`` and ``shown`` when the nearest existing ancestor of ``start``
+    (itself included) is a file, or a folder this process cannot write into."""
+    probe = start
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        raise InputError(f"{flag} {shown}: {probe} is a file, so no {what} can be made under it")
+    if probe.exists() and not os.access(probe, os.W_OK | os.X_OK):
+        raise InputError(f"{flag} {shown}: {probe} is not writable{advice}")
+
+
 def check_output_file(path, flag: str) -> None:
     """InputError naming ``flag`` when ``path`` cannot be written as a file (a folder, under a
     file, in a folder that is not writable); checked before any computation."""
     p = Path(path)
     if p.is_dir():
         raise InputError(f"{flag} {p}: is a folder; give a file name")
-    probe = p.parent
-    while not probe.exists():
-        if probe.parent == probe:
-            break
-        probe = probe.parent
-    if probe.exists() and not probe.is_dir():
-        raise InputError(f"{flag} {p}: {probe} is a file, so no file can be made under it")
-    if probe.exists() and not os.access(probe, os.W_OK | os.X_OK):
-        raise InputError(f"{flag} {p}: {probe} is not writable")
+    _check_writable_under(p.parent, p, flag, "file", "")
