@@ -88,14 +88,10 @@ def load_cloud(args, command: str = "field"):
     return cloud
 
 
-#: (category name, message) of every warning :class:`_printed_warnings` printed in this process,
-#: for a run manifest to record (the command line may clear it per run)
-PRINTED_WARNINGS: list[tuple[str, str]] = []
-
-
 class _printed_warnings:
-    """Catch HeatfieldsWarnings of a block and print each as one 'warning:' line on stderr
-    (also appended to :data:`PRINTED_WARNINGS`)."""
+    """Catch HeatfieldsWarnings of a block and print each as one 'warning:' line on stderr;
+    inside the command line's recorder (``_runtime.Captured``) they are passed on to it, which
+    prints them and records them in run.json."""
 
     def __enter__(self):
         import warnings
@@ -118,7 +114,6 @@ class _printed_warnings:
         for w in self.caught:
             if issubclass(w.category, HeatfieldsWarning) and not capturing():
                 print(f"warning: {w.message}", file=sys.stderr)
-                PRINTED_WARNINGS.append((w.category.__name__, str(w.message)))
             else:
                 warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
         return False
