@@ -67,14 +67,9 @@ def load_cloud(args, command: str = "field"):
     """``--cloud`` with ``--viewpoint``, ``--merge-duplicates``, ``--units``, ``--voxel``: the
     cost estimate first, then the cloud and its normals (stages timestamped on stderr)."""
     from .._progress import stage
-    from ..errors import HeatfieldsError
-    from ..geometry.io import as_path, check_regular_file
     from ._inputs import load_input
 
-    try:
-        check_regular_file(as_path(args.cloud, "--cloud"))
-    except HeatfieldsError as exc:
-        raise InputError(f"--cloud {args.cloud}: {str(exc).split(': ', 1)[-1]}") from None
+    # --cloud was checked by type when parsed (commands._args.input_file), and load() checks again
     kw = {}
     vp = parse_vector(args.viewpoint, "--viewpoint")
     if vp is not None:
