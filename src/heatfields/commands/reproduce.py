@@ -36,6 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _option(text: str) -> tuple[str, object]:
     import json
+    import math
 
     key, sep, value = str(text).partition("=")
     key = key.strip()
@@ -45,7 +46,7 @@ def _option(text: str) -> tuple[str, object]:
         parsed = json.loads(value)
     except ValueError:
         parsed = value
-    if isinstance(parsed, float) and parsed != parsed or parsed in (float("inf"), float("-inf")):
+    if isinstance(parsed, float) and not math.isfinite(parsed):
         raise argparse.ArgumentTypeError(f"{key}: expected a finite value, got {value!r}")
     return key, parsed
 
