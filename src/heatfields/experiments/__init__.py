@@ -97,6 +97,13 @@ class RunContext:
     def save_figure(self, name: str, fig) -> Path:
         return self._record(save_figure(fig, self.out_dir / name))
 
+    def save_page(self, name: str, fig) -> Path:
+        """One offline page showing the plotly figure ``fig``, through the shared page writer
+        (the plotly.js choice the command line set with ``--plotly``; inline by default)."""
+        from ..viz.html import write_figure_page
+
+        return self._record(write_figure_page(self.out_dir / name, fig, title=f"heatfields {name}"))
+
     def _record(self, p: Path) -> Path:
         self.files.append(p.name)
         return p

@@ -213,14 +213,6 @@ def _capsule_traces(robot, F, links, color, name, showlegend=True):
     return go.Scatter3d(x=xs, y=ys, z=zs, mode="lines", line=dict(color=color, width=10), name=name, showlegend=showlegend)
 
 
-def _save_html(ctx: RunContext, name: str, fig) -> None:
-    """One page per figure through the shared writer: offline (no external URL), with the
-    plotly.js choice the command line set (``--plotly``; inline by default)."""
-    from ..viz.html import write_figure_page
-
-    ctx._record(write_figure_page(ctx.out_dir / name, fig, title=f"heatfields {name}"))
-
-
 def fig3_3(ctx: RunContext) -> dict:
     """Planar 3-link arm: SMC vs passive vs active/stationary vs active/non-stationary (Fig. 3.2-3.3)."""
     import matplotlib
@@ -313,7 +305,7 @@ def fig3_3(ctx: RunContext) -> dict:
         figh.add_trace(_capsule_traces(robot, Fs[-1], robot.chain.link_names[1:], colors[m], f"{LABELS[m]} final arm"))
     figh.update_layout(title="Fig. 3.2/3.3: planar arm on the fine target (z axis = normalised time)",
                        scene=dict(aspectmode="manual", aspectratio=dict(x=1, y=1, z=0.6)))
-    _save_html(ctx, "fig3_3_view.html", figh)
+    ctx.save_page("fig3_3_view.html", figh)
     summary["n_configs"] = cfg.n_configs
     return summary
 
@@ -481,7 +473,7 @@ def _franka_html(ctx, name, robot, grid, qs, coverage, title, extra=()):
     for tr in extra:
         fig.add_trace(tr)
     fig.update_layout(title=title, scene=dict(aspectmode="data"))
-    _save_html(ctx, name, fig)
+    ctx.save_page(name, fig)
 
 
 # ------------------------------------------------------------------------------- Fig. 3.5
