@@ -59,6 +59,21 @@ def local_delaunay_fans(points, normals, nbr_idx, centres=None):
     )
 
 
+@njit(inline="always")
+def _hull_push(H, h, floor, s, hx, hy):
+    """One step of Andrew's monotone chain: pop from the chain ``H[:h]`` (never below ``floor``
+    entries) while its last two points and point ``s`` do not turn counter-clockwise, then push
+    ``s``; returns the new length."""
+    while h >= floor:
+        o, a = H[h - 2], H[h - 1]
+        cr = (hx[a] - hx[o]) * (hy[s] - hy[o]) - (hy[a] - hy[o]) * (hx[s] - hx[o])
+        if cr <= 0.0:
+            h -= 1
+        else:
+            break
+    H[h] = s
+    return h + 1
+
 @njit(parallel=True)
 def fans_kernel(points, normals, nbr_idx, centres):
     """Compiled body of :func:`local_delaunay_fans` (all arguments required, contiguous)."""
@@ -142,26 +157,10 @@ def fans_kernel(points, normals, nbr_idx, centres):
         H = np.empty(2 * P, dtype=np.int64)
         h = 0
         for s in range(P):
-            while h >= 2:
-                o, a = H[h - 2], H[h - 1]
-                cr = (hx[a] - hx[o]) * (hy[s] - hy[o]) - (hy[a] - hy[o]) * (hx[s] - hx[o])
-                if cr <= 0.0:
-                    h -= 1
-                else:
-                    break
-            H[h] = s
-            h += 1
+            h = _hull_push(H, h, 2, s, hx, hy)
         lower = h + 1
         for s in range(P - 2, -1, -1):
-            while h >= lower:
-                o, a = H[h - 2], H[h - 1]
-                cr = (hx[a] - hx[o]) * (hy[s] - hy[o]) - (hy[a] - hy[o]) * (hx[s] - hx[o])
-                if cr <= 0.0:
-                    h -= 1
-                else:
-                    break
-            H[h] = s
-            h += 1
+            h = _hull_push(H, h, lower, s, hx, hy)
         # H[0..h-1] closes on itself (H[h-1] == H[0]); edges not touching the origin are fan triangles
         f = 0
         for e in range(h - 1):
