@@ -74,6 +74,7 @@ def _hull_push(H, h, floor, s, hx, hy):
     H[h] = s
     return h + 1
 
+
 @njit(parallel=True)
 def fans_kernel(points, normals, nbr_idx, centres):
     """Compiled body of :func:`local_delaunay_fans` (all arguments required, contiguous)."""
