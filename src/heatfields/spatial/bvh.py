@@ -281,6 +281,28 @@ def _box_d2s(lo, hi, n, x0, x1, x2):
 
 
 @njit(inline="always")
+def _push_children(stack, sp, l, r, dl, dr, best2):
+    """Push the children ``l``, ``r`` (squared box distances ``dl``, ``dr``) that can still hold
+    a point closer than ``best2``, the farther one first so that the nearer is visited first;
+    returns the new stack size."""
+    if dl <= dr:
+        if dr < best2:
+            stack[sp] = r
+            sp += 1
+        if dl < best2:
+            stack[sp] = l
+            sp += 1
+    else:
+        if dl < best2:
+            stack[sp] = l
+            sp += 1
+        if dr < best2:
+            stack[sp] = r
+            sp += 1
+    return sp
+
+
+@njit(inline="always")
 def bvh_nearest_d2(x0, x1, x2, root, m_T, m_degen, m_lo, m_hi, m_left, m_right, m_start, m_count, stack):
     """Exact squared distance [m^2] from (x0, x1, x2) to the triangles of the BVH whose root is
     node ``root``, for compiled callers (the Walk-on-Spheres kernel): the traversal of
@@ -305,20 +327,7 @@ def bvh_nearest_d2(x0, x1, x2, root, m_T, m_degen, m_lo, m_hi, m_left, m_right, 
             rgt = m_right[nd]
             dl = _box_d2s(m_lo, m_hi, lft, x0, x1, x2)
             dr = _box_d2s(m_lo, m_hi, rgt, x0, x1, x2)
-            if dl <= dr:
-                if dr < best2:
-                    stack[sp] = rgt
-                    sp += 1
-                if dl < best2:
-                    stack[sp] = lft
-                    sp += 1
-            else:
-                if dl < best2:
-                    stack[sp] = lft
-                    sp += 1
-                if dr < best2:
-                    stack[sp] = rgt
-                    sp += 1
+            sp = _push_children(stack, sp, lft, rgt, dl, dr, best2)
     return best2
 
 
@@ -351,20 +360,7 @@ def _bvh_closest(q, T, degen, order, bmin, bmax, left, right, start, count):  # 
                 l, r = left[nd], right[nd]
                 dl = _box_d2(p, bmin[l], bmax[l])
                 dr = _box_d2(p, bmin[r], bmax[r])
-                if dl <= dr:  # push the farther child first so the nearer one is visited first
-                    if dr < best2:
-                        stack[sp] = r
-                        sp += 1
-                    if dl < best2:
-                        stack[sp] = l
-                        sp += 1
-                else:
-                    if dl < best2:
-                        stack[sp] = l
-                        sp += 1
-                    if dr < best2:
-                        stack[sp] = r
-                        sp += 1
+                sp = _push_children(stack, sp, l, r, dl, dr, best2)
         out_p[i, 0], out_p[i, 1], out_p[i, 2] = bx, by, bz
         out_d[i] = np.sqrt(best2)
         out_f[i] = order[bk]
