@@ -155,13 +155,15 @@ class _SphereField:
         return 0.5 * (1.0 + g), self.alpha * g  # progress, rotation angle about z (first order in alpha)
 
 
-def test_cached_grid_error_bound_on_a_sphere_with_closed_form():
+@pytest.mark.parametrize("lazy", [False, True])
+def test_cached_grid_error_bound_on_a_sphere_with_closed_form(lazy):
     f = _SphereField()
     scene = FieldScene([f])
     cq = scene.compiled_query(256)
     spacing = 0.02
-    grid = FrameGrid(cq, spacing=spacing, band=(0.04, 0.06), n_walks=128, seed=3)
+    grid = FrameGrid(cq, spacing=spacing, band=(0.04, 0.06), n_walks=128, seed=3, lazy=lazy)
     assert grid.n_nodes > 100
+    assert grid.n_evaluated == (0 if lazy else grid.n_nodes)
     rng = np.random.default_rng(4)
     d = rng.normal(size=(150, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
@@ -201,3 +203,101 @@ def test_cached_grid_error_report(banana):
     assert 0 <= rep["angle_median_deg"] <= rep["angle_p95_deg"] < 30
     with pytest.raises(InputError, match="band"):
         grid.error_against(P[:1] * 0 + field.cloud.points.mean(axis=0) + 0.5)
+
+
+def _trilinear_reference(grid, x, node_values):
+    """The grid's answer at ``x`` re-derived from independently evaluated corner nodes:
+    hemisphere-aligned, weighted quaternion sum, normalised; weighted progress."""
+    f = (x - grid._origin) / grid.spacing
+    i = np.floor(f).astype(int)
+    t = f - i
+    n1, n2 = grid._dims[1], grid._dims[2]
+    q = np.zeros(4)
+    pg = 0.0
+    q_ref = None
+    for a in (0, 1):
+        for b in (0, 1):
+            for c in (0, 1):
+                k = grid._node_of[((i[0] + a) * n1 + (i[1] + b)) * n2 + (i[2] + c)]
+                w = (t[0] if a else 1 - t[0]) * (t[1] if b else 1 - t[1]) * (t[2] if c else 1 - t[2])
+                qk, pk = node_values(k)
+                q_ref = qk if q_ref is None else q_ref
+                q += (w if qk @ q_ref >= 0 else -w) * qk
+                pg += w * pk
+    return Rotation.from_quat(q / np.linalg.norm(q)).as_matrix(), pg
+
+
+def test_lazy_grid_evaluates_only_the_cells_it_is_asked_and_in_any_order(banana):
+    field, scene, _ = banana
+    cq = scene.compiled_query(64)
+    spacing = 0.006
+    rng = np.random.default_rng(5)
+    i = rng.choice(field.n_points, 6, replace=False)
+    P = field.cloud.points[i] + rng.uniform(0.013, 0.018, (6, 1)) * field.cloud.normals[i]
+    g1 = FrameGrid(cq, spacing=spacing, band=(0.012, 0.02), n_walks=48, seed=9, lazy=True)
+    assert g1.n_evaluated == 0 and g1.evaluate_seconds == 0.0
+    first = g1.query(P[0])
+    assert first.cached
+    n1 = g1.n_evaluated
+    assert 1 <= n1 <= 8
+    frame0 = first.frame.copy()
+    # a second point in the same cell evaluates nothing more
+    cell = np.floor((P[0] - g1._origin) / spacing)
+    x_same = g1._origin + (cell + 0.5) * spacing
+    assert g1.query(x_same).cached and g1.n_evaluated == n1
+    answers1 = {j: g1.query(P[j]).copy() for j in range(6)}
+    assert np.allclose(answers1[0].frame, frame0, atol=1e-13)
+    # another lazy grid asked in the reverse order gives the same answers (node values do
+    # not depend on which query evaluated them)
+    g2 = FrameGrid(cq, spacing=spacing, band=(0.012, 0.02), n_walks=48, seed=9, lazy=True)
+    for j in reversed(range(6)):
+        r2 = g2.query(P[j])
+        assert r2.cached == answers1[j].cached
+        assert np.allclose(r2.frame, answers1[j].frame, atol=1e-12)
+        assert r2.progress == pytest.approx(answers1[j].progress, abs=1e-12)
+    # the answers re-derived from corner nodes evaluated by an independent compiled query
+    ref = CompiledQuery(scene, 48, seed=0)
+
+    def node_values(k):
+        r = ref._run_checked(g1._X[k], 9, int(k) * ref.max_walks)
+        return Rotation.from_matrix(r.frame).as_quat(), r.progress
+
+    for j in range(6):
+        if not answers1[j].cached:
+            continue
+        R, pg = _trilinear_reference(g1, P[j], node_values)
+        assert np.allclose(answers1[j].frame, R, atol=1e-10)
+        assert answers1[j].progress == pytest.approx(pg, abs=1e-10)
+    # fill() evaluates the rest: every band node that some walk reached
+    g1.fill()
+    assert g1.n_evaluated == int((g1._node_of[g1._cell_of] >= 0).sum())
+    assert g1.n_evaluated > n1
+    with pytest.raises(InputError, match="lazy"):
+        FrameGrid(cq, spacing=spacing, band=(0.012, 0.02), lazy="yes")
+
+
+def test_lazy_grid_prefetch_keeps_the_answer_and_bounds_the_work_per_query(banana):
+    field, scene, _ = banana
+    cq = scene.compiled_query(64)
+    spacing = 0.006
+    rng = np.random.default_rng(6)
+    j = rng.choice(field.n_points, 4, replace=False)
+    P = field.cloud.points[j] + 0.015 * field.cloud.normals[j]
+    plain = FrameGrid(cq, spacing=spacing, band=(0.012, 0.02), n_walks=32, seed=4, lazy=True)
+    pre = FrameGrid(cq, spacing=spacing, band=(0.012, 0.02), n_walks=32, seed=4, lazy=True, prefetch=3)
+    for x in P:
+        before = pre.n_evaluated
+        a = plain.query(x).copy()
+        b = pre.query(x)
+        # the answer is the plain lazy grid's (prefetched nodes restored the result buffers)
+        assert b.cached == a.cached
+        assert np.allclose(b.frame, a.frame, atol=1e-12) and b.progress == pytest.approx(a.progress, abs=1e-12)
+        assert b.distance == pytest.approx(a.distance, abs=1e-15)
+        # at most its cell's 8 corners plus `prefetch` neighbours per query
+        assert pre.n_evaluated - before <= 8 + 3
+        again = pre.n_evaluated
+        pre.query(x)
+        assert pre.n_evaluated - again <= 3
+    assert pre.n_evaluated > plain.n_evaluated
+    with pytest.raises(InputError, match="prefetch"):
+        FrameGrid(cq, spacing=spacing, band=(0.012, 0.02), lazy=True, prefetch=-1)

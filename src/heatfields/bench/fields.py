@@ -439,6 +439,76 @@ def _query_records(name: str, P: np.ndarray, quick: bool, cached: bool = False) 
             f"mm vs {ref_w} walks (baseline: live 256 walks)", baseline=rep["live_smoothed_distance_p95_mm"])
         add(f"cached.progress_error_p95[{tag}]", n, rep["progress_p95"], f"vs {ref_w} walks (baseline: live 256 walks)",
             baseline=rep["live_progress_p95"])
+        recs += _lazy_path_records(tag, cq, gsp, quick, t_live)
+    return recs
+
+
+def surface_path(cloud, offset: float, step: float, n_steps: int, seed: int = 0) -> np.ndarray:
+    """A control-loop trajectory ``(n_steps, 3)``: a point sliding at a constant ``offset`` [m]
+    off the surface, ``step`` [m] per control tick, in a slowly turning tangent direction
+    (each position projected on the tangent plane of its nearest sample, then offset along
+    that sample's normal)."""
+    rng = np.random.default_rng(seed)
+    P, N = cloud.points, cloud.normals
+    j = int(rng.integers(P.shape[0]))
+    p = P[j].copy()
+    u = np.cross(N[j], rng.normal(size=3))
+    out = np.empty((n_steps, 3))
+    for t in range(n_steps):
+        j = int(cloud.tree.query(p)[1])
+        nj = N[j]
+        p = p - ((p - P[j]) @ nj) * nj
+        u = u - (u @ nj) * nj + 0.02 * np.cross(nj, u)  # tangent, turning slowly
+        u /= np.linalg.norm(u)
+        out[t] = p + offset * nj
+        p = p + step * u
+    return out
+
+
+def _lazy_path_records(tag: str, cq, spacing: float, quick: bool, t_live: float) -> list[BenchRecord]:
+    """The lazy FrameGrid on a control-loop path 3.5 spacings off the surface, 0.2 mm per tick
+    (0.2 m/s at 1 kHz), without and with prefetch (one node per tick): per-tick latency (mean,
+    median, 99th percentile, the first tick, the worst later tick: those evaluate new nodes),
+    the fraction of ticks over 1 ms, nodes evaluated, and its build (node classification)."""
+    from ..fields.fastquery import FrameGrid
+
+    cloud = cq.scene.fields[0].cloud
+    n = cloud.n_points
+    X = surface_path(cloud, 3.5 * spacing, 2e-4, 400 if quick else 3000)
+    length = float(np.linalg.norm(np.diff(X, axis=0), axis=1).sum())
+    recs = []
+    for prefetch in (0, 1):
+        t0 = time.perf_counter()
+        grid = FrameGrid(cq, spacing=spacing, band=(2 * spacing, 5 * spacing), n_walks=128 if not quick else 64,
+                         lazy=True, prefetch=prefetch)
+        t_build = time.perf_counter() - t0
+        lat = np.empty(X.shape[0])
+        hits = 0
+        for i, x in enumerate(X):
+            t1 = time.perf_counter()
+            r = grid.query(x)
+            lat[i] = time.perf_counter() - t1
+            hits += bool(r.cached)
+        key = f"{tag},prefetch={prefetch}"
+        recs += [
+            BenchRecord(SUITE, f"cached.lazy_build[{key}]", n, 1e3 * t_build,
+                        f"ms: node classification, {grid.n_nodes} band nodes, none evaluated"),
+            BenchRecord(SUITE, f"cached.lazy_path_mean[{key}]", n, 1e3 * float(lat.mean()),
+                        f"ms per tick over {X.shape[0]} ticks ({1e3 * length:.0f} mm path, 0.2 mm/tick, 3.5 spacings "
+                        "off the surface; baseline: compiled 256 walks)", baseline=1e3 * t_live),
+            BenchRecord(SUITE, f"cached.lazy_path_median[{key}]", n, 1e3 * float(np.median(lat)), "ms per tick"),
+            BenchRecord(SUITE, f"cached.lazy_path_p99[{key}]", n, 1e3 * float(np.quantile(lat, 0.99)), "ms per tick"),
+            BenchRecord(SUITE, f"cached.lazy_path_first[{key}]", n, 1e3 * float(lat[0]),
+                        "ms, the first tick (evaluates its cell's 8 nodes)"),
+            BenchRecord(SUITE, f"cached.lazy_path_max_after_first[{key}]", n, 1e3 * float(lat[1:].max()),
+                        "ms per tick (the ticks that evaluate nodes)"),
+            BenchRecord(SUITE, f"cached.lazy_path_over_1ms[{key}]", n, float(np.mean(lat > 1e-3)),
+                        "fraction of ticks over 1 ms (a 1 kHz loop's budget)"),
+            BenchRecord(SUITE, f"cached.lazy_path_nodes[{key}]", n, float(grid.n_evaluated),
+                        f"nodes evaluated of {grid.n_nodes} ({grid.n_walks} walks each)"),
+            BenchRecord(SUITE, f"cached.lazy_path_cached_fraction[{key}]", n, hits / X.shape[0],
+                        "fraction of ticks answered from the grid"),
+        ]
     return recs
 
 

@@ -29,6 +29,7 @@ primitive); other scenes raise :class:`~heatfields.errors.InputError` and keep u
 
 from __future__ import annotations
 
+import math
 import warnings
 
 import numpy as np
@@ -455,13 +456,14 @@ class CompiledQuery:
 
 
 @njit
-def _grid_query(x, origin, spacing, dims, node_of, nq, nsm, npg, frame, out, box, right, start, end, roots, pts,
-                sample, off, anchors, normals, rim, hs, points, grad, progress, has_prog, stack_n, stack_d,
+def _grid_query(x, origin, spacing, dims, node_of, done, nq, nsm, npg, frame, out, box, right, start, end, roots,
+                pts, sample, off, anchors, normals, rim, hs, points, grad, progress, has_prog, stack_n, stack_d,
                 rim_out):
     """Trilinear interpolation at ``x`` from the band nodes (``node_of`` maps grid cells to rows
     of ``nq`` (quaternions), ``nsm`` (smoothed distance), ``npg`` (progress); -1 = no node),
     plus the exact nearest-sample quantities. Returns 1 when answered, 0 when a corner is
-    missing (outside the band)."""
+    missing (outside the band), 2 when a corner is a band node not evaluated yet
+    (``done[k] == 0``, the lazy mode)."""
     f0 = (x[0] - origin[0]) / spacing
     f1 = (x[1] - origin[1]) / spacing
     f2 = (x[2] - origin[2]) / spacing
@@ -482,6 +484,7 @@ def _grid_query(x, origin, spacing, dims, node_of, nq, nsm, npg, frame, out, box
     sm = 0.0
     pg = 0.0
     r0 = -1
+    pending = False
     for a in range(2):
         wa = t0 if a == 1 else 1.0 - t0
         for b in range(2):
@@ -491,6 +494,8 @@ def _grid_query(x, origin, spacing, dims, node_of, nq, nsm, npg, frame, out, box
                 k = node_of[((i0 + a) * dims[1] + (i1 + b)) * dims[2] + (i2 + c)]
                 if k < 0:
                     return 0
+                if done[k] == 0:
+                    pending = True
                 if r0 < 0:
                     r0 = k
                 w = wa * wb * wc
@@ -505,6 +510,8 @@ def _grid_query(x, origin, spacing, dims, node_of, nq, nsm, npg, frame, out, box
                 ww = abs(w)
                 sm += ww * nsm[k]
                 pg += ww * npg[k]
+    if pending:
+        return 2
     nrm = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
     _quat_to_frame(q0 / nrm, q1 / nrm, q2 / nrm, q3 / nrm, frame)
     sd, wb_, wg, past = _nearest_open(x[0], x[1], x[2], box, right, start, end, roots, pts, sample, off, anchors,
@@ -557,13 +564,25 @@ class FrameGrid:
             answered from the grid (no cell straddles a surface).
         n_walks: walks per node (default the compiled query's ``n_walks``).
         seed: walk seed of the nodes.
+        lazy: evaluate a node only when a query first needs it (a cache of walk results around
+            where the robot has been) instead of all of them now. A query in a cell with
+            unevaluated corners evaluates them (up to 8 compiled queries of ``n_walks``, node
+            ``k`` with walk ids ``k * max_walks ...`` of ``seed``, so the values do not depend on
+            the order of the queries), then interpolates; later queries in the cell cost
+            microseconds. :meth:`fill` evaluates the rest.
+        prefetch: lazy mode: nodes of the surrounding 4 x 4 x 4 block (the cells next to the
+            query's) evaluated per query after answering it, nearest first, so a path that
+            moves on finds its next cells ready and no single tick pays for 8 nodes (the block
+            is listed when the query enters a new cell). 0: no prefetch.
 
-    Set-up cost: one query per node, in batches on all numba threads (reported in
-    :attr:`n_nodes`, :attr:`build_seconds`): thousands of nodes, seconds.
+    Set-up cost: eager, one query per node, in batches on all numba threads (reported in
+    :attr:`n_nodes`, :attr:`build_seconds`): thousands of nodes, seconds. Lazy: the node
+    classification only (milliseconds), and :attr:`evaluate_seconds` accumulates the node
+    evaluations done by queries.
     """
 
     def __init__(self, compiled: CompiledQuery, spacing: float | None = None, band: tuple | None = None,
-                 n_walks: int | None = None, seed: int = 1):
+                 n_walks: int | None = None, seed: int = 1, lazy: bool = False, prefetch: int = 0):
         import time
 
         t0 = time.perf_counter()
@@ -574,7 +593,14 @@ class FrameGrid:
         lo, hi = (2.0 * self.spacing, 8.0 * self.spacing) if band is None else (float(band[0]), float(band[1]))
         if not (0.0 <= lo < hi):
             raise InputError(f"band must be (d_min, d_max) with 0 <= d_min < d_max [m], got {band!r}")
+        if not isinstance(lazy, (bool, np.bool_)):
+            raise InputError(f"lazy must be True or False, got {lazy!r}")
         self.band = (lo, hi)
+        self.lazy = bool(lazy)
+        self.prefetch = check_int(prefetch, "prefetch", minimum=0)
+        self._last_cell: tuple | None = None
+        self._pending: list[int] = []
+        self.seed = check_int(seed, "seed", minimum=0, maximum=2**63 - 1)
         W = compiled.n_walks if n_walks is None else check_int(n_walks, "n_walks", minimum=1)
         pts_all = np.concatenate([f.cloud.points for f in scene.fields])
         g = self.spacing
@@ -593,65 +619,161 @@ class FrameGrid:
         keep = (sd > max(lo - slack, 0.25 * g)) & (sd < hi + slack)
         node_of = np.full(nodes.shape[0], -1, dtype=np.int64)
         node_of[keep] = np.arange(int(keep.sum()))
-        X = nodes[keep]
-        self.n_nodes = int(X.shape[0])
-        q = np.zeros((self.n_nodes, 4))
-        sm = np.zeros(self.n_nodes)
-        pg = np.zeros(self.n_nodes)
-        ok = np.ones(self.n_nodes, dtype=bool)
-        from scipy.spatial.transform import Rotation
-
-        # the nodes in batches through FieldScene.query (the parallel kernel; the same estimator),
-        # a batch with a node no walk reached node by node
-        node_cq = None
-        for c, i0 in enumerate(range(0, self.n_nodes, _NODE_BATCH)):
-            i1 = min(self.n_nodes, i0 + _NODE_BATCH)
-            try:
-                res = scene.query(X[i0:i1], n_walks=W, rng=np.random.default_rng([seed, c]),
-                                  min_terminated=compiled.min_terminated)
-            except GeometryError:
-                if node_cq is None:
-                    node_cq = CompiledQuery(scene, W, min_terminated=compiled.min_terminated, seed=seed)
-                for i in range(i0, i1):
-                    try:
-                        r = node_cq._run_checked(X[i], seed, i * node_cq.max_walks)
-                    except GeometryError:
-                        ok[i] = False
-                        continue
-                    q[i] = Rotation.from_matrix(r.frame).as_quat()
-                    sm[i] = r.smoothed_distance
-                    pg[i] = r.progress
-                continue
-            q[i0:i1] = Rotation.from_matrix(res.frames).as_quat()
-            sm[i0:i1] = res.smoothed_distance
-            pg[i0:i1] = res.progress
-        node_of[keep] = np.where(ok, node_of[keep], -1)
+        self._X = np.ascontiguousarray(nodes[keep])
+        self._cell_of = np.flatnonzero(keep)
+        self.n_nodes = int(self._X.shape[0])
+        self._q = np.zeros((self.n_nodes, 4))
+        self._sm = np.zeros(self.n_nodes)
+        self._pg = np.zeros(self.n_nodes)
+        self._done = np.zeros(self.n_nodes, dtype=np.uint8)
         self._node_of = node_of
-        self._q, self._sm, self._pg = np.ascontiguousarray(q), sm, pg
         self._origin = np.ascontiguousarray(origin, dtype=np.float64)
         self._dims = dims.astype(np.int64)
         self.n_walks = W
-        self.build_seconds = time.perf_counter() - t0
+        self._node_cq: CompiledQuery | None = None
+        self.evaluate_seconds = 0.0
         cq = compiled
         self.result = OnePointResult(cq._frame, cq._out, cq._rim, cq._frac)
-        self._probe = np.zeros(3)
+        self._interp(self._origin - self.spacing)  # compile (or load) the interpolation now: outside, answers 0
+        if self.lazy:
+            self._node_query()  # built now (its buffers and the kernel run), not at the first query
+        else:
+            self._fill_batches()
+        self.build_seconds = time.perf_counter() - t0
 
-    def query(self, x, seed: int | None = None) -> OnePointResult:
-        """One point ``x`` ``(3,)`` [m]: interpolated from the grid when its cell has all 8 nodes
-        (``result.cached`` True), else the compiled walks (``seed`` as in
-        :meth:`CompiledQuery.query`). Buffers are shared with the compiled query."""
-        xa = np.asarray(x, dtype=np.float64)
-        if xa.shape != (3,):
-            raise InputError(f"FrameGrid.query takes one point of shape (3,), got shape {xa.shape}")
+    @property
+    def n_evaluated(self) -> int:
+        """Band nodes evaluated so far (all of them unless ``lazy``)."""
+        return int(self._done.sum())
+
+    def _node_query(self) -> CompiledQuery:
+        cq = self.compiled
+        if self._node_cq is None:
+            self._node_cq = cq if self.n_walks == cq.n_walks else CompiledQuery(
+                cq.scene, self.n_walks, min_terminated=cq.min_terminated, seed=self.seed)
+        return self._node_cq
+
+    def _set_node(self, k: int, r: OnePointResult) -> None:
+        from scipy.spatial.transform import Rotation
+
+        self._q[k] = Rotation.from_matrix(r.frame).as_quat()
+        self._sm[k] = r.smoothed_distance
+        self._pg[k] = r.progress
+        self._done[k] = 1
+
+    def _drop_node(self, k: int) -> None:
+        """A node no walk reached: its cells are answered by the live walks."""
+        self._node_of[self._cell_of[k]] = -1
+
+    def _evaluate(self, ks) -> None:
+        """Evaluate band nodes ``ks`` one by one with the compiled walks (node ``k``: walk ids
+        ``k * max_walks ...`` of :attr:`seed`)."""
+        import time
+
+        t0 = time.perf_counter()
+        ncq = self._node_query()
+        for k in ks:
+            k = int(k)
+            try:
+                r = ncq._run_checked(self._X[k], self.seed, k * ncq.max_walks)
+            except GeometryError:
+                self._drop_node(k)
+                continue
+            self._set_node(k, r)
+        self.evaluate_seconds += time.perf_counter() - t0
+
+    def _fill_batches(self) -> None:
+        """Evaluate every remaining node in batches through FieldScene.query (the parallel kernel;
+        the same estimator), a batch with a node no walk reached node by node."""
+        import time
+
+        from scipy.spatial.transform import Rotation
+
+        t0 = time.perf_counter()
+        scene = self.compiled.scene
+        todo = np.flatnonzero(self._done == 0)
+        for c, i0 in enumerate(range(0, todo.size, _NODE_BATCH)):
+            ks = todo[i0:i0 + _NODE_BATCH]
+            try:
+                res = scene.query(self._X[ks], n_walks=self.n_walks, rng=np.random.default_rng([self.seed, c]),
+                                  min_terminated=self.compiled.min_terminated)
+            except GeometryError:
+                self._evaluate(ks)
+                continue
+            self._q[ks] = Rotation.from_matrix(res.frames).as_quat()
+            self._sm[ks] = res.smoothed_distance
+            self._pg[ks] = res.progress
+            self._done[ks] = 1
+        self.evaluate_seconds += time.perf_counter() - t0
+
+    def fill(self) -> FrameGrid:
+        """Evaluate every band node not evaluated yet, in batches on all numba threads (the
+        eager build's walk stream, not the per-node one of lazy queries); returns ``self``."""
+        self._fill_batches()
+        return self
+
+    def _interp(self, xa: np.ndarray) -> int:
         cq = self.compiled
         k = cq._kargs
         d = cq._data
-        hit = _grid_query(xa, self._origin, self.spacing, self._dims, self._node_of, self._q, self._sm, self._pg,
-                          cq._frame, cq._out, k[0], k[1], k[2], k[3], k[4], k[5], k[6], d[0], d[4], d[3], d[5],
-                          d[9], d[2], d[6], d[7], d[8], cq._scratch[0], cq._scratch[1], cq._rim)
-        if hit:
+        return _grid_query(xa, self._origin, self.spacing, self._dims, self._node_of, self._done, self._q, self._sm,
+                           self._pg, cq._frame, cq._out, k[0], k[1], k[2], k[3], k[4], k[5], k[6], d[0], d[4], d[3],
+                           d[5], d[9], d[2], d[6], d[7], d[8], cq._scratch[0], cq._scratch[1], cq._rim)
+
+    def _cell_nodes(self, xa: np.ndarray) -> np.ndarray:
+        """Band-node rows of the 8 corners of the cell of ``xa`` (inside the grid, all corners
+        band nodes: what :func:`_grid_query` checked before answering 2)."""
+        i = np.floor((xa - self._origin) / self.spacing).astype(np.int64)
+        n1, n2 = int(self._dims[1]), int(self._dims[2])
+        cells = [((i[0] + a) * n1 + (i[1] + b)) * n2 + (i[2] + c) for a in (0, 1) for b in (0, 1) for c in (0, 1)]
+        return self._node_of[cells]
+
+    def query(self, x, seed: int | None = None) -> OnePointResult:
+        """One point ``x`` ``(3,)`` [m]: interpolated from the grid when its cell has all 8 nodes
+        (``result.cached`` True; in the lazy mode, corners not evaluated yet are evaluated
+        first), else the compiled walks (``seed`` as in :meth:`CompiledQuery.query`). Buffers
+        are shared with the compiled query."""
+        xa = np.asarray(x, dtype=np.float64)
+        if xa.shape != (3,):
+            raise InputError(f"FrameGrid.query takes one point of shape (3,), got shape {xa.shape}")
+        hit = self._interp(xa)
+        if hit == 2:
+            ks = self._cell_nodes(xa)
+            self._evaluate(ks[self._done[ks] == 0])
+            hit = self._interp(xa)
+        if self.prefetch and self.lazy:
+            self._prefetch(xa)
+        if hit == 1:
             return self.result
-        return cq.query(xa, seed=seed)
+        return self.compiled.query(xa, seed=seed)
+
+    def _prefetch(self, xa: np.ndarray) -> None:
+        """Evaluate up to :attr:`prefetch` nodes of the 4 x 4 x 4 block around the cell of
+        ``xa`` (listed, nearest first, when ``xa`` enters a new cell). The answer of this query
+        is already in the result buffers: save and restore them around the evaluations."""
+        g = self.spacing
+        o = self._origin
+        cell = (math.floor((xa[0] - o[0]) / g), math.floor((xa[1] - o[1]) / g), math.floor((xa[2] - o[2]) / g))
+        if cell != self._last_cell:
+            self._last_cell = cell
+            dims = self._dims
+            ax = [np.arange(max(c - 1, 0), min(c + 3, int(dims[i]))) for i, c in enumerate(cell)]
+            I0, I1, I2 = np.meshgrid(*ax, indexing="ij")
+            ks = self._node_of[((I0 * dims[1] + I1) * dims[2] + I2).ravel()]
+            ks = ks[ks >= 0]
+            ks = ks[self._done[ks] == 0]
+            order = np.argsort(np.einsum("ij,ij->i", self._X[ks] - xa, self._X[ks] - xa))
+            self._pending = ks[order].tolist()
+        todo: list[int] = []
+        while self._pending and len(todo) < self.prefetch:
+            k = self._pending.pop(0)
+            if self._done[k] == 0 and self._node_of[self._cell_of[k]] >= 0:
+                todo.append(k)
+        if todo:
+            r = self.result
+            saved = (r.frame.copy(), r._s.copy(), r.rim_direction.copy(), r.boundary_fraction.copy())
+            self._evaluate(todo)
+            r.frame[...], r._s[...], r.rim_direction[...], r.boundary_fraction[...] = saved
 
     def error_against(self, X, n_reference: int = 4096, seed: int = 7) -> CachedErrorReport:
         """Errors of the grid answers at points ``X`` ``(M, 3)`` (those in the band) against
