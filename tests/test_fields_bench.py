@@ -53,4 +53,22 @@ def test_bench_fields_query_records():
             "cached.query_1pt", "cached.angle_error_p95", "cached.build"} <= set(by)
     assert by["query.compiled_1pt_256walks"].baseline is not None  # the per-call path of main, in process
     assert by["cached.answered_fraction"].value > 0.9  # the query points lie in the grid's band
+    assert {"cached.lazy_build", "cached.lazy_path_mean", "cached.lazy_path_p99", "cached.lazy_path_nodes"} <= set(by)
+    # the path stays in the band (3.5 spacings off, band 2-5 spacings): the grid answers it
+    assert all(r.value > 0.95 for r in recs if r.name.startswith("cached.lazy_path_cached_fraction"))
     assert all(np.isfinite(r.value) for r in recs)
+
+
+def test_surface_path_keeps_its_offset_and_step():
+    import numpy as np
+
+    from heatfields.bench.fields import surface_path
+    from heatfields.geometry import shapes
+
+    cloud = shapes.banana(3000)
+    X = surface_path(cloud, 0.02, 2e-4, 200, seed=1)
+    d, j = cloud.tree.query(X)
+    # the offset along a sample's normal from a point of its tangent plane within a few spacings
+    assert np.all(d <= np.hypot(0.02, 3 * cloud.h)) and np.median(d) > 0.019
+    steps = np.linalg.norm(np.diff(X, axis=0), axis=1)
+    assert np.median(steps) == pytest.approx(2e-4, rel=0.05)

@@ -620,7 +620,8 @@ def _geodesic_records(quick: bool) -> list[BenchRecord]:
 
 def _bottle_records(data_dir) -> list[BenchRecord]:
     """The issue's scene: a 12,000-point sub-sample of ``bottle.obj`` (skipped when absent):
-    the online path and the fast-vs-robust spectrum on a real, irregularly sampled scan."""
+    the online path, the one-point and batch queries, and the fast-vs-robust spectrum on a
+    real, irregularly sampled scan."""
     from pathlib import Path
 
     from ..diffusion.spectral import SpectralBasis
@@ -633,6 +634,7 @@ def _bottle_records(data_dir) -> list[BenchRecord]:
     V = np.asarray(load(f, as_cloud=True, on_duplicates="merge").points)
     P = V[np.random.default_rng(0).choice(V.shape[0], min(12000, V.shape[0]), replace=False)]
     recs = _online_records("bottle12k", P, quick=False, updates=False)
+    recs += _query_records("bottle12k", P, quick=False)
     cloud = PointCloud(P)
     ef = SpectralBasis(laplacian(cloud, method="fast"), 17).eigenvalues[1:]
     er = SpectralBasis(laplacian(cloud, method="robust"), 17).eigenvalues[1:]
