@@ -165,19 +165,23 @@ def fit_step(y0, y1, y2, j, d, d2, r, f_pts, f_fit, patch, fine):
 @njit(inline="always")
 def query_scene(y0, y1, y2, warm, stack_n, stack_d,
                 f_box, f_right, f_start, f_end, f_roots, f_pts, f_sample, c_eps, c_delta,
-                p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh, knn, m_stack):
-    """Exact closest-point queries of every boundary at (y0, y1, y2).
+                p_code, p_params, p_eps, f_fit, c_patch, c_fine, k_nbr, k_r2):
+    """Exact closest-point queries of the clouds and primitives at (y0, y1, y2) (meshes:
+    :func:`mesh_query`).
 
-    Returns ``(safe radius, terminating boundary or -1, its nearest sample or -1)``; ``warm``
-    (per cloud, positions in ``f_pts``) is read as the warm start and updated. Clouds with
-    ``c_patch > 0`` use their local surface fits ``f_fit`` near the samples (:func:`fit_step`).
+    Returns ``(safe radius, terminating boundary or -1, its nearest sample or -1, its
+    termination distance)``; ``warm`` (per cloud, positions in ``f_pts``) is read as the warm
+    start and updated. Clouds with ``c_patch > 0`` use their local surface fits ``f_fit`` near
+    the samples (:func:`fit_step`). Array arguments only, no tuples: unpacking a tuple of
+    arrays inside an inlined helper costs a reference-count increment and decrement per array
+    and call (atomic operations), measured 1.5 us per walk on a 12k cloud for the ten mesh
+    arrays alone.
     """
     rmin = np.inf
     best = np.inf
     tb = -1
     tidx = -1
     n_cl = f_roots.shape[0]
-    k_nbr, k_r2 = knn
     use_knn = k_nbr.shape[0] > 0
     for b in range(n_cl):
         ok = False
@@ -207,14 +211,21 @@ def query_scene(y0, y1, y2, warm, stack_n, stack_d,
             tidx = -1
         if d < rmin:
             rmin = d
-    n_p = p_code.shape[0]
+    return rmin, tb, tidx, best
+
+
+@njit(_nrt=False)
+def mesh_query(y0, y1, y2, mesh, m_stack, tb0, rmin, best, tb, tidx):
+    """The meshes' part of :func:`query_scene` (exact distances to their triangles; boundary
+    indices from ``tb0``), continuing its ``(rmin, best, tb, tidx)``. Not inlined: called only
+    for scenes with meshes, whose BVH queries cost far more than the call."""
     m_roots, m_T, m_degen, m_lo, m_hi, m_left, m_right, m_start, m_count, m_eps = mesh
-    for k in range(m_roots.shape[0]):  # meshes: exact distances to their triangles
+    for k in range(m_roots.shape[0]):
         d = np.sqrt(bvh_nearest_d2(y0, y1, y2, m_roots[k], m_T, m_degen, m_lo, m_hi, m_left, m_right, m_start,
                                 m_count, m_stack))
         if d < m_eps[k] and d < best:
             best = d
-            tb = n_cl + n_p + k
+            tb = tb0 + k
             tidx = -1
         if d < rmin:
             rmin = d
@@ -245,7 +256,7 @@ def walk_scratch(n_clouds: int) -> tuple:
             np.empty(nc1, dtype=np.int64), np.empty(nc1, dtype=np.int64))
 
 
-@njit
+@njit(_nrt=False)
 def walk_range(w0, w1, x0, n_walks, seed, gid0, nc1,
                f_box, f_right, f_start, f_end, f_roots, f_pts, f_sample, c_eps, c_delta,
                p_code, p_params, p_eps, f_fit, c_patch, c_fine, mesh, knn, use_grid, G, go, gs, gn, t_far, bounded,
@@ -256,6 +267,9 @@ def walk_range(w0, w1, x0, n_walks, seed, gid0, nc1,
     (:func:`walk_scratch`): no allocation. Everything on the per-step path is inlined: calls
     with many array arguments cost tens of nanoseconds each."""
     stack_n, stack_d, m_stack, warm, c_warm = scratch
+    k_nbr, k_r2 = knn  # unpacked once, outside the loop (see query_scene)
+    has_mesh = mesh[0].shape[0] > 0
+    n_cl_p = f_roots.shape[0] + p_code.shape[0]
     # the first step is the same for every walker of a query: computed by the first walker of
     # the query in this range and reused by the others (same call site, so one inlined copy)
     cq = -1
@@ -318,9 +332,11 @@ def walk_range(w0, w1, x0, n_walks, seed, gid0, nc1,
                     tb = -1
                     tidx = -1
                 else:
-                    rmin, tb, tidx = query_scene(y0, y1, y2, warm, stack_n, stack_d, f_box, f_right, f_start,
-                                                 f_end, f_roots, f_pts, f_sample, c_eps, c_delta, p_code, p_params,
-                                                 p_eps, f_fit, c_patch, c_fine, mesh, knn, m_stack)
+                    rmin, tb, tidx, best = query_scene(y0, y1, y2, warm, stack_n, stack_d, f_box, f_right,
+                                                       f_start, f_end, f_roots, f_pts, f_sample, c_eps, c_delta,
+                                                       p_code, p_params, p_eps, f_fit, c_patch, c_fine, k_nbr, k_r2)
+                    if has_mesh:
+                        rmin, tb, tidx = mesh_query(y0, y1, y2, mesh, m_stack, n_cl_p, rmin, best, tb, tidx)
                 if s == 0:
                     cq = q
                     c_r = rmin
