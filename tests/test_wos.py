@@ -272,6 +272,31 @@ def test_numba_kernel_matches_numpy_path():
 
 
 @needs_numba
+def test_numba_kernel_matches_numpy_path_with_mesh():
+    """Cloud, box and triangle mesh in one scene: the meshes' out-of-line query
+    (``mesh_query``, boundary indices after the clouds and primitives) traces the walks of the
+    numpy path, and walks end on every boundary."""
+    trimesh = pytest.importorskip("trimesh")
+    from heatfields.geometry.mesh import Mesh
+
+    ico = trimesh.creation.icosphere(subdivisions=2, radius=0.3)
+    mesh = Mesh(np.asarray(ico.vertices) + [0.0, 0.9, 0.0], np.asarray(ico.faces))
+    P = fibonacci_sphere(2000, 0.4)
+    f = lambda y: y[:, 0] - y[:, 2]  # noqa: E731
+    scene = (Scene().add(PointCloud(P, normals=P / 0.4), f(P)).add(Box((0.0, -0.9, 0.0), (0.2, 0.1, 0.3)), f)
+             .add(mesh, f(mesh.vertices)))
+    rng = np.random.default_rng(31)
+    X = rng.normal(size=(12, 3)) * 0.8
+    X = X[(np.linalg.norm(X, axis=1) > 0.5) & (np.linalg.norm(X - [0.0, 0.9, 0.0], axis=1) > 0.35)]
+    a = WalkOnSpheres(scene, backend="numba", grid_max=24).estimate(X, 64, rng=6, return_walks=True)
+    b = WalkOnSpheres(scene, backend="numpy", grid_max=24).estimate(X, 64, rng=6, return_walks=True)
+    for k in ("status", "steps", "boundary", "sample"):
+        assert np.mean(a.walks[k] == b.walks[k]) >= 0.999, k
+    np.testing.assert_allclose(a.value, b.value, atol=1e-9)
+    assert {0, 1, 2} <= set(np.unique(a.walks["boundary"]).tolist())
+
+
+@needs_numba
 def test_compiled_primitive_distances_match_primitives():
     from heatfields.wos._kernels import prim_distance
 

@@ -11,7 +11,12 @@ The arithmetic mirrors :mod:`heatfields.wos._numpy_path` operation for operation
 draw their uniforms from :mod:`heatfields.wos._rng`, so the two paths trace the same walks
 (tested walk for walk). The per-step helpers are inlined at numba-IR level
 (``inline="always"``): a call with a dozen array arguments costs tens of nanoseconds, as
-much as a whole step of an analytic scene (measured: 215 -> 69 ns per step).
+much as a whole step of an analytic scene (measured: 215 -> 69 ns per step). The walk loop
+(:func:`walk_range`) is compiled without numba's reference counting (``_nrt=False``; it
+allocates nothing): each inlined helper otherwise increments and decrements the count of
+every array argument per call, atomic operations that cost 3.4 us of 7.5 us per walk on a
+12k-point cloud (single-query walks 2.0 -> 1.07 ms at 256 walks). Meshes are queried out of
+line (:func:`mesh_query`): their BVH searches cost far more than the call.
 """
 
 from __future__ import annotations
