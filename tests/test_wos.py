@@ -297,6 +297,36 @@ def test_numba_kernel_matches_numpy_path_with_mesh():
 
 
 @needs_numba
+def test_far_field_grid_bound_is_a_valid_step_radius():
+    """At random points of the ball (cloud with its covering radius, and a box): the grid bound
+    (compiled and numpy twins, equal) never exceeds the exact safe radius ``min_b (d_b -
+    delta_b)``, so a grid move is a sphere inside the safe region, and it is within one cell
+    diagonal of it (1-Lipschitz: the nearest corner loses at most twice its distance)."""
+    from heatfields.wos._kernels import grid_bound
+    from heatfields.wos._numpy_path import grid_bound_np
+
+    P = fibonacci_sphere(2500, 0.4) * [1.0, 0.7, 1.3]
+    scene = Scene().add(PointCloud(P), P[:, 0]).add(Box((0.0, 0.9, 0.0), (0.2, 0.1, 0.3)), 1.0)
+    solver = WalkOnSpheres(scene, backend="numba", grid_max=32)
+    use, G, go, gs, gn = solver._grid_args()
+    assert use and solver.covering_radius[0] > 0
+    rng = np.random.default_rng(33)
+    Y = solver.center + directions(4000, rng) * solver.radius * rng.uniform(0.0, 1.0, (4000, 1)) ** (1 / 3)
+    safe = np.min([f(Y)[0] - dl for f, dl in zip(solver._dist_fns(), solver.covering_radius)], axis=0)
+    b_np = grid_bound_np(G, go, gs, gn, Y)
+    b_nb = np.array([grid_bound(G, go, gs, gn, *y) for y in Y])
+    np.testing.assert_array_equal(b_nb, b_np)
+    ok = np.isfinite(b_np)
+    assert ok.mean() > 0.9
+    assert np.all(b_np[ok] <= safe[ok] + 1e-12)
+    # every corner of the cell is a grid node inside the ball's cube (finite) where ok
+    assert np.all(b_np[ok] >= safe[ok] - np.sqrt(3.0) * gs - 1e-12)
+    # far from the boundaries the bound is a grid move (>= t_far) for most points
+    far = safe > solver.t_far + np.sqrt(3.0) * gs
+    assert np.all(b_np[far & ok] >= solver.t_far)
+
+
+@needs_numba
 def test_compiled_primitive_distances_match_primitives():
     from heatfields.wos._kernels import prim_distance
 
