@@ -190,11 +190,11 @@ def query_scene(y0, y1, y2, warm, stack_n, stack_d,
     use_knn = k_nbr.shape[0] > 0
     for b in range(n_cl):
         ok = False
-        if use_knn and warm[b] >= 0:  # certified search in the warm sample's neighbour list
-            d2, j, ok = knn_nearest(f_pts, k_nbr, k_r2, y0, y1, y2, warm[b], c_eps[b] * c_eps[b])
-        if not ok:
-            d2, j = kd_nearest(f_box, f_right, f_start, f_end, f_roots[b], f_pts, y0, y1, y2, warm[b], stack_n,
-                               stack_d)
+        j = warm[b]
+        if use_knn and j >= 0:  # certified search in the warm sample's neighbour list
+            d2, j, ok = knn_nearest(f_pts, k_nbr, k_r2, y0, y1, y2, j, c_eps[b] * c_eps[b])
+        if not ok:  # the k-d search, warm-started from the lists' best point when they were tried
+            d2, j = kd_nearest(f_box, f_right, f_start, f_end, f_roots[b], f_pts, y0, y1, y2, j, stack_n, stack_d)
         warm[b] = j
         d = np.sqrt(d2)
         r = d - c_delta[b]
