@@ -272,6 +272,61 @@ def test_numba_kernel_matches_numpy_path():
 
 
 @needs_numba
+def test_numba_kernel_matches_numpy_path_with_mesh():
+    """Cloud, box and triangle mesh in one scene: the meshes' out-of-line query
+    (``mesh_query``, boundary indices after the clouds and primitives) traces the walks of the
+    numpy path, and walks end on every boundary."""
+    trimesh = pytest.importorskip("trimesh")
+    from heatfields.geometry.mesh import Mesh
+
+    ico = trimesh.creation.icosphere(subdivisions=2, radius=0.3)
+    mesh = Mesh(np.asarray(ico.vertices) + [0.0, 0.9, 0.0], np.asarray(ico.faces))
+    P = fibonacci_sphere(2000, 0.4)
+    f = lambda y: y[:, 0] - y[:, 2]  # noqa: E731
+    scene = (Scene().add(PointCloud(P, normals=P / 0.4), f(P)).add(Box((0.0, -0.9, 0.0), (0.2, 0.1, 0.3)), f)
+             .add(mesh, f(mesh.vertices)))
+    rng = np.random.default_rng(31)
+    X = rng.normal(size=(12, 3)) * 0.8
+    X = X[(np.linalg.norm(X, axis=1) > 0.5) & (np.linalg.norm(X - [0.0, 0.9, 0.0], axis=1) > 0.35)]
+    a = WalkOnSpheres(scene, backend="numba", grid_max=24).estimate(X, 64, rng=6, return_walks=True)
+    b = WalkOnSpheres(scene, backend="numpy", grid_max=24).estimate(X, 64, rng=6, return_walks=True)
+    for k in ("status", "steps", "boundary", "sample"):
+        assert np.mean(a.walks[k] == b.walks[k]) >= 0.999, k
+    np.testing.assert_allclose(a.value, b.value, atol=1e-9)
+    assert {0, 1, 2} <= set(np.unique(a.walks["boundary"]).tolist())
+
+
+@needs_numba
+def test_far_field_grid_bound_is_a_valid_step_radius():
+    """At random points of the ball (cloud with its covering radius, and a box): the grid bound
+    (compiled and numpy twins, equal) never exceeds the exact safe radius ``min_b (d_b -
+    delta_b)``, so a grid move is a sphere inside the safe region, and it is within one cell
+    diagonal of it (1-Lipschitz: the nearest corner loses at most twice its distance)."""
+    from heatfields.wos._kernels import grid_bound
+    from heatfields.wos._numpy_path import grid_bound_np
+
+    P = fibonacci_sphere(2500, 0.4) * [1.0, 0.7, 1.3]
+    scene = Scene().add(PointCloud(P), P[:, 0]).add(Box((0.0, 0.9, 0.0), (0.2, 0.1, 0.3)), 1.0)
+    solver = WalkOnSpheres(scene, backend="numba", grid_max=32)
+    use, G, go, gs, gn = solver._grid_args()
+    assert use and solver.covering_radius[0] > 0
+    rng = np.random.default_rng(33)
+    Y = solver.center + directions(4000, rng) * solver.radius * rng.uniform(0.0, 1.0, (4000, 1)) ** (1 / 3)
+    safe = np.min([f(Y)[0] - dl for f, dl in zip(solver._dist_fns(), solver.covering_radius)], axis=0)
+    b_np = grid_bound_np(G, go, gs, gn, Y)
+    b_nb = np.array([grid_bound(G, go, gs, gn, *y) for y in Y])
+    np.testing.assert_array_equal(b_nb, b_np)
+    ok = np.isfinite(b_np)
+    assert ok.mean() > 0.9
+    assert np.all(b_np[ok] <= safe[ok] + 1e-12)
+    # every corner of the cell is a grid node inside the ball's cube (finite) where ok
+    assert np.all(b_np[ok] >= safe[ok] - np.sqrt(3.0) * gs - 1e-12)
+    # far from the boundaries the bound is a grid move (>= t_far) for most points
+    far = safe > solver.t_far + np.sqrt(3.0) * gs
+    assert np.all(b_np[far & ok] >= solver.t_far)
+
+
+@needs_numba
 def test_compiled_primitive_distances_match_primitives():
     from heatfields.wos._kernels import prim_distance
 
