@@ -238,3 +238,88 @@ def test_camera_side_is_rigid_invariant(bowl_scans):
     a = PointCloud(pts)
     b = PointCloud(pts @ R.T + [1.0, -2.0, 0.5])
     np.testing.assert_allclose(b.normals, a.normals @ R.T, atol=1e-8)
+
+
+# ---------------------------------------------------------------------------- closed-surface certificate
+def _capped_sphere(n: int = 3000, radius: float = 0.1, cap: float = 0.8) -> np.ndarray:
+    """A sphere with the cap z > cap R removed: open, yet no outside camera sees one side of it."""
+    S = sphere_samples(n, radius)
+    return S[S[:, 2] < cap * radius] + [0.2, -0.1, 0.05]
+
+
+def _consistent_piece(P: np.ndarray):
+    from heatfields.geometry.pointcloud import _mst_signs, pca_normals
+
+    idx = PointCloud(P).knn[1]
+    n0 = pca_normals(P, idx)
+    sign, _, _ = _mst_signs(n0, idx)
+    return n0 * sign[:, None]
+
+
+def _programmes_only(monkeypatch):
+    """camera_side without the certificate: the linear programmes decide every piece (the old path)."""
+    from heatfields.geometry import viewpoint
+
+    monkeypatch.setattr(viewpoint, "_back_facing_bound", lambda *a, **k: 0.0)
+
+
+def test_closed_certificate_decides_like_the_programmes(monkeypatch, bowl_scans, plate_scans):
+    """The octree certificate only ever short-cuts to the decision the programmes reach: a capped
+    sphere (closed rule, both signs), deep bowls (visibility) and a plate (ambiguous), where it
+    must leave the decision to the programmes."""
+    pieces = [(_capped_sphere(), None), (_capped_sphere(cap=0.3), None)]
+    pieces += [(pts, None) for _, pts in bowl_scans[:1]] + [(pts, None) for _, pts in plate_scans[:1]]
+    fast = []
+    for P, _ in pieces:
+        N = _consistent_piece(P)
+        fast.append([camera_side(P, s * N) for s in (1, -1)])
+    assert fast[0][0].rule == "closed" and fast[0][1].rule == "closed"
+    assert fast[2][0].rule == "visibility" and fast[3][0].rule == "convex side"
+    _programmes_only(monkeypatch)
+    for (P, _), got in zip(pieces, fast):
+        N = _consistent_piece(P)
+        for s, d in zip((1, -1), got):
+            ref = camera_side(P, s * N)
+            assert (d.sign, d.rule, d.ambiguous) == (ref.sign, ref.rule, ref.ambiguous)
+
+
+def test_closed_certificate_bounds_every_admissible_camera():
+    """The certified fraction is a lower bound of the back-facing fraction from any camera the
+    programmes may return: in the 20-diameter box and in front of one of the planes (sampled)."""
+    from heatfields.geometry.viewpoint import STANDOFF, _back_facing_bound, _directions
+
+    P = _capped_sphere()
+    N = _consistent_piece(P)
+    diam = float(np.linalg.norm(P.max(axis=0) - P.min(axis=0)))
+    rng = np.random.default_rng(3)
+    for s in (1, -1):
+        lb = _back_facing_bound(P, s * N, diam, 0.05)
+        assert lb > 0.05
+        W = np.array(_directions((s * N).mean(axis=0)))
+        h = (P @ W.T).min(axis=0) - STANDOFF * diam
+        # cameras: random in the box, and just in front of the planes (the closest to the scan)
+        C = P.mean(axis=0) + rng.uniform(-20 * diam, 20 * diam, (20000, 3))
+        X = P.mean(axis=0) + rng.normal(scale=diam, size=(20000, 3))
+        t = rng.integers(0, W.shape[0], 20000)
+        depth = np.einsum("ij,ij->i", X, W[t]) - h[t] + rng.uniform(0.0, diam, 20000)
+        C = np.vstack([C, X - depth[:, None] * W[t]])
+        adm = ((C @ W.T) <= h).any(axis=1) & (np.abs(C - P.mean(axis=0)) <= 20 * diam).all(axis=1)
+        assert adm.sum() > 5000
+        frac = np.mean(((s * N) @ C[adm].T - np.einsum("ij,ij->i", s * N, P)[:, None]) < -1e-9 * diam, axis=0)
+        assert frac.min() >= lb
+
+
+def test_closed_certificate_on_the_bottle_scan(shared_data, monkeypatch):
+    """The issue's scene: the bottle has a few open-boundary points, so its piece goes to the
+    camera-side rule; the certificate decides it (closed, outward) as the programmes do, and the
+    cloud's normals are the same either way."""
+    f = shared_data / "bottle.obj"
+    if not f.exists():
+        pytest.skip("bottle.obj not in ../shared/data")
+    V = np.asarray(load(f, as_cloud=True, on_duplicates="merge").points)
+    P = V[np.random.default_rng(0).choice(V.shape[0], 12000, replace=False)]
+    fast = PointCloud(P).normals
+    _programmes_only(monkeypatch)
+    ref = PointCloud(P)
+    np.testing.assert_array_equal(fast, ref.normals)
+    assert ref.normals_report["detail"].endswith("closed")

@@ -116,6 +116,59 @@ def _least_violation(P: np.ndarray, N: np.ndarray, diam: float) -> tuple[float, 
     return float(np.mean(np.einsum("ij,ij->i", N, cam - P) < -1e-9 * diam)), cam
 
 
+_CERT_DEPTH = 12  # octree levels of the closed-surface certificate (cells down to 40 diameters / 2**12)
+_CERT_CELLS = 4096  # cells per level before the certificate gives up (the programmes decide then)
+
+
+def _back_facing_bound(P: np.ndarray, N: np.ndarray, diam: float, bad: float) -> float:
+    """A lower bound on the fraction of the points ``P`` (normals ``N``) back-facing from any
+    camera that :func:`_least_violation` could return, or 0.0 when it cannot show one above
+    ``bad`` (the cost is then a few vectorised passes, and the programmes decide).
+
+    The cameras of :func:`_least_violation` lie in the box ``|C - c0|_inf <= 20 diam`` and in
+    front of one of its planes ``w . C <= min_i w . p_i - STANDOFF diam``. The box is split as
+    an octree; a cube of centre ``c`` and half-width ``r`` is dropped when it misses every
+    plane's half-space (``w . c - r |w|_1 > h_w``), and a point is back-facing from all of it
+    when ``n . (c - p) + r |n|_1 < -1e-9 diam`` (the largest value of ``n . (C - p)`` over the
+    cube). A cube where at least a ``bad`` fraction is certified keeps its count; the others
+    are split. Every cube is grown by ``1e-4 diam`` against the programmes' feasibility
+    tolerance. The minimum count over the kept cubes bounds the fraction from below for
+    every admissible camera, hence for the best one: when it exceeds ``bad`` the side is
+    ruled out exactly as :func:`camera_side` would rule it out from the programmes."""
+    m = P.shape[0]
+    need = int(np.floor(bad * m)) + 1  # counts whose fraction exceeds ``bad``
+    while need / m <= bad:
+        need += 1
+    W = np.array(_directions(N.mean(axis=0)))
+    h = (P @ W.T).min(axis=0) - STANDOFF * diam
+    w1 = np.abs(W).sum(axis=1)
+    b = np.einsum("ij,ij->i", N, P)
+    n1 = np.abs(N).sum(axis=1)
+    grow = 1e-4 * diam
+    thr = -1e-9 * diam
+    centres = P.mean(axis=0)[None, :]
+    r = 20.0 * diam
+    best = m
+    offsets = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=np.float64)
+    for _ in range(_CERT_DEPTH):
+        re = r + grow
+        centres = centres[((centres @ W.T) - re * w1 <= h + grow).any(axis=1)]
+        if centres.shape[0] == 0:
+            return best / m
+        cnt = np.count_nonzero(centres @ N.T + (re * n1 - b) < thr, axis=1)
+        ok = cnt >= need
+        if ok.any():
+            best = min(best, int(cnt[ok].min()))
+        rest = centres[~ok]
+        if rest.shape[0] == 0:
+            return best / m
+        if 8 * rest.shape[0] > _CERT_CELLS:
+            return 0.0
+        r *= 0.5
+        centres = (rest[:, None, :] + r * offsets[None, :, :]).reshape(-1, 3)
+    return 0.0
+
+
 def camera_side(points: np.ndarray, normals: np.ndarray, *, feasible: float = FEASIBLE) -> SideDecision:
     """Choose the global sign of one consistently oriented piece (module doc, rules 2-4).
 
@@ -133,12 +186,17 @@ def camera_side(points: np.ndarray, normals: np.ndarray, *, feasible: float = FE
         return SideDecision(outward, "closed", False, (np.nan, np.nan), None)
     sel = np.linspace(0, P.shape[0] - 1, min(P.shape[0], _MAX_POINTS)).astype(np.int64)
     Ps, Ns = P[sel], N[sel]
+    bad = 5 * feasible
+    lb_keep = _back_facing_bound(Ps, Ns, diam, bad)
+    lb_flip = _back_facing_bound(Ps, -Ns, diam, bad) if lb_keep > bad else 0.0
+    if lb_keep > bad and lb_flip > bad:  # rule 3 proved for every admissible camera: no programme needed
+        return SideDecision(outward, "closed", False, (lb_keep, lb_flip), None)
     v_keep, cam_keep = _least_violation(Ps, Ns, diam)
     v_flip, cam_flip = _least_violation(Ps, -Ns, diam)
     ok_keep, ok_flip = v_keep < feasible, v_flip < feasible
     # a side is ruled out only with a clear margin (5x the threshold), so that noisy normals at
     # grazing angles cannot tip a height field over to one side
-    bad_keep, bad_flip = v_keep > 5 * feasible, v_flip > 5 * feasible
+    bad_keep, bad_flip = v_keep > bad, v_flip > bad
     if ok_keep and bad_flip:
         return SideDecision(1, "visibility", False, (v_keep, v_flip), cam_keep)
     if ok_flip and bad_keep:
