@@ -22,7 +22,9 @@ def test_backward_euler_matches_dense_solve(small_cloud):
     rng = np.random.default_rng(0)
     u0 = rng.standard_normal((small_cloud.n_points, 3))
     ref = np.linalg.solve(M + tau * C, M @ u0)
-    for backend in ("cholespy", "superlu"):
+    from heatfields.diffusion.factor import qdldl_available
+
+    for backend in ("cholespy", "superlu") + (("qdldl",) if qdldl_available() else ()):
         out = hf.HeatSolver(L, tau, backend=backend).solve(u0)
         np.testing.assert_allclose(out, ref, rtol=1e-9, atol=1e-12)
 
@@ -176,3 +178,22 @@ def test_parallel_transport_on_sphere_along_meridians():
     assert np.median(cos_err) > np.cos(np.radians(2.0))
     assert np.min(cos_err) > np.cos(np.radians(10.0))
     assert np.max(np.abs(np.einsum("ij,ij->i", v, c.normals))) < 1e-12
+
+
+def test_qdldl_backend_solves_like_superlu_and_rejects_singular_matrices(small_cloud):
+    """The online path's factorisation (QDLDL): one and several right-hand sides agree with
+    SuperLU, and an indefinite matrix (a negative shift past the smallest eigenvalue) raises."""
+    from heatfields.diffusion.factor import SPDFactor, qdldl_available
+    from heatfields.errors import SolverError
+
+    if not qdldl_available():
+        pytest.skip("qdldl not installed")
+    L = hf.laplacian(small_cloud)
+    A = (L.M + 0.05 * L.C).tocsr()
+    b = np.random.default_rng(1).standard_normal((small_cloud.n_points, 3))
+    q, s = SPDFactor(A, backend="qdldl"), SPDFactor(A, backend="superlu")
+    np.testing.assert_allclose(q.solve(b), s.solve(b), rtol=1e-10, atol=1e-13)
+    np.testing.assert_allclose(q.solve(b[:, 1]), s.solve(b[:, 1]), rtol=1e-10, atol=1e-13)
+    np.testing.assert_allclose(A @ q.solve(b), b, rtol=1e-9, atol=1e-11)
+    with pytest.raises(SolverError, match="qdldl"):
+        SPDFactor((L.C - 0.01 * L.M).tocsr(), backend="qdldl")

@@ -7,6 +7,7 @@ import warnings
 
 import numpy as np
 
+from ..diffusion.factor import qdldl_available
 from ..experiments.timing import banana_points, preprocessing_timings
 from ..operators import laplacian
 from . import BenchRecord, timeit
@@ -194,11 +195,12 @@ def run(quick: bool = False, data_dir=None) -> list[BenchRecord]:
 TARGET_ONLINE_PREPROCESSING_MS = 300.0  # points -> surface frames + ready WoS scene at 12k
 
 
-# The online path factorises with SuperLU-COLAMD: measured at 12k points (banana, M + tau C),
-# cholespy factorises in 51.7 ms and solves in 0.4 ms, SuperLU in 39.9 ms and 1.2-1.8 ms;
-# preprocessing solves 3-4 times, so SuperLU is ~8 ms faster there. cholespy stays the library
-# default (repeated solves: spectral bases, incremental updates, geodesics).
-ONLINE_FACTOR_BACKEND = "superlu"
+# The online path factorises with QDLDL (LDL^T, AMD ordering) when installed: measured at 12k
+# points (banana, M + tau C), it factorises in 18.7 ms and solves a column in 0.4 ms, against
+# SuperLU-COLAMD 41.8 ms and 2.3 ms and cholespy 56 ms and 0.4 ms; preprocessing solves 3-4
+# times. cholespy stays the library default (repeated solves: spectral bases, incremental
+# updates, geodesics). Without qdldl, SuperLU (the previous online choice).
+ONLINE_FACTOR_BACKEND = "qdldl" if qdldl_available() else "superlu"
 
 
 def online_preprocessing_timings(P: np.ndarray, method: str = "fast", keypoints="auto", beta: float = 1000.0,
@@ -291,8 +293,12 @@ def _online_records(name: str, P: np.ndarray, quick: bool, updates: bool = True)
     A = (L.M + 1000.0 * L.h**2 * L.C).tocsr()
     t_chol = timeit(lambda: SPDFactor(A, backend="cholespy"), repeat=rep + 1)
     t_lu = timeit(lambda: SPDFactor(A, backend="superlu"), repeat=rep + 1)
-    add(f"factorisation.superlu[{name}]", n, 1e3 * t_lu, "ms factorise, SuperLU COLAMD: the online path's "
-        "(baseline: cholespy, the library default)", baseline=1e3 * t_chol)
+    add(f"factorisation.superlu[{name}]", n, 1e3 * t_lu, "ms factorise, SuperLU COLAMD: the online path's without "
+        "qdldl (baseline: cholespy, the library default)", baseline=1e3 * t_chol)
+    if qdldl_available():
+        add(f"factorisation.qdldl[{name}]", n, 1e3 * timeit(lambda: SPDFactor(A, backend="qdldl"), repeat=rep + 1),
+            "ms factorise, QDLDL (AMD): the online path's (baseline: cholespy, the library default)",
+            baseline=1e3 * t_chol)
     b3 = np.ones((A.shape[0], 3))
     Fc, Fl = SPDFactor(A, backend="cholespy"), SPDFactor(A, backend="superlu")
     add(f"factorisation.solve3_superlu[{name}]", n, 1e3 * timeit(lambda: Fl.solve(b3), repeat=rep + 2),

@@ -68,7 +68,8 @@ class HeatSolver:
         tau: total diffusion time [m^2]; exactly one of ``tau`` and ``beta`` is given.
         beta: diffusion time relative to the spacing, ``tau = beta * h**2``.
         n_steps: implicit sub-steps (more steps approach the exact heat semigroup).
-        backend: "cholespy", "cholmod" or "superlu" (default: fastest installed).
+        backend: "cholespy", "cholmod", "superlu" or "qdldl" (default: fastest installed solver
+            for repeated solves, see :mod:`heatfields.diffusion.factor`).
 
     Example:
         >>> import heatfields as hf, numpy as np               # doctest: +SKIP
