@@ -98,3 +98,49 @@ def test_nearest_queries():
     d, idx = c.nearest(P[[3, 7]] * 1.1)
     np.testing.assert_array_equal(idx, [3, 7])
     np.testing.assert_allclose(d, 0.1, rtol=1e-12)
+
+
+def _orientation_clouds():
+    g = np.linspace(0.0, 1.0, 30)
+    X, Y = np.meshgrid(g, g)
+    grid = np.c_[X.ravel(), Y.ravel(), np.zeros(X.size)]  # exact ties in every weight and distance
+    two = np.vstack([fibonacci_sphere(1500), fibonacci_sphere(800) * 0.5 + [5.0, 0.0, 0.0]])
+    noise = np.random.default_rng(1).normal(size=(2500, 3))  # no surface: many near-ties, mixed signs
+    return {"sphere": fibonacci_sphere(3000), "square": jittered_square(50), "grid": grid, "two pieces": two,
+            "noise": noise}
+
+
+@pytest.mark.parametrize("name", list(_orientation_clouds()))
+def test_compiled_orientation_equals_the_scipy_path(name):
+    """The compiled covariances and spanning-tree signs are the numpy/scipy path's exactly: the
+    same tree (Kruskal in scipy's (w, i, j) order, ties included), signs and piece labels."""
+    from heatfields._numba import HAVE_NUMBA
+    from heatfields.geometry._orient import covariances_kernel
+    from heatfields.geometry.pointcloud import _covariances_numpy, _mst_signs, _mst_signs_scipy, pca_normals
+
+    if not HAVE_NUMBA:
+        pytest.skip("numba disabled: the compiled path is the scipy one")
+    P = _orientation_clouds()[name]
+    idx = hf.PointCloud(P).knn[1]
+    np.testing.assert_allclose(covariances_kernel(P, idx), _covariances_numpy(P, idx), rtol=1e-12, atol=1e-15)
+    n0 = pca_normals(P, idx)
+    s1, l1, c1 = _mst_signs(n0, idx)
+    s0, l0, c0 = _mst_signs_scipy(n0, idx)
+    assert c1 == c0 and (c0 == 2) == (name == "two pieces")
+    np.testing.assert_array_equal(l1, l0)
+    np.testing.assert_array_equal(s1, s0)
+
+
+def test_compiled_orientation_equals_the_scipy_path_on_the_bottle(shared_data):
+    """The issue's scene (12k points of bottle.obj): the same spanning-tree signs and labels."""
+    from heatfields.geometry.pointcloud import _mst_signs, _mst_signs_scipy, pca_normals
+
+    f = shared_data / "bottle.obj"
+    if not f.exists():
+        pytest.skip("bottle.obj not in ../shared/data")
+    V = np.asarray(hf.geometry.load(f, as_cloud=True, on_duplicates="merge").points)
+    P = V[np.random.default_rng(0).choice(V.shape[0], 12000, replace=False)]
+    idx = hf.PointCloud(P).knn[1]
+    n0 = pca_normals(P, idx)
+    for a, b in zip(_mst_signs(n0, idx), _mst_signs_scipy(n0, idx)):
+        np.testing.assert_array_equal(a, b)

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from .._numba import HAVE_NUMBA
 from .._validation import as_finite_array, as_index_array, as_points, check_int
 from ..errors import GeometryError, HeatfieldsWarning, InputError, RenamedArgumentError
 from ..spatial import KDTree
@@ -25,11 +26,22 @@ __all__ = ["PointCloud", "pca_normals", "orient_normals", "oriented_normals_with
 def pca_normals(points: np.ndarray, nbr_idx: np.ndarray) -> np.ndarray:
     """Unoriented unit normals ``(N, 3)``: smallest-eigenvalue eigenvector of the covariance
     of each point's neighbourhood ``points[nbr_idx[i]]`` (``nbr_idx`` of shape ``(N, k)``)."""
-    nb = points[nbr_idx]  # (N, k, 3)
-    centred = nb - nb.mean(axis=1, keepdims=True)
-    cov = np.einsum("nki,nkj->nij", centred, centred)
+    if HAVE_NUMBA:
+        from ._orient import covariances_kernel
+
+        cov = covariances_kernel(np.ascontiguousarray(points, dtype=np.float64),
+                                 np.ascontiguousarray(nbr_idx, dtype=np.int64))
+    else:
+        cov = _covariances_numpy(points, nbr_idx)
     _, vecs = np.linalg.eigh(cov)  # ascending eigenvalues, batched
     return np.ascontiguousarray(vecs[:, :, 0])
+
+
+def _covariances_numpy(points: np.ndarray, nbr_idx: np.ndarray) -> np.ndarray:
+    """The numpy twin of :func:`._orient.covariances_kernel`."""
+    nb = points[nbr_idx]  # (N, k, 3)
+    centred = nb - nb.mean(axis=1, keepdims=True)
+    return np.einsum("nki,nkj->nij", centred, centred)
 
 
 def orient_normals(
@@ -68,7 +80,22 @@ def orient_normals(
 
 def _mst_signs(n: np.ndarray, nbr_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
     """Relative signs ``(N,)`` that make ``n`` consistent along a minimum spanning tree of the
-    k-NN graph (weights ``1 - |n_i . n_j|``), the tree's piece labels ``(N,)`` and count."""
+    k-NN graph (weights ``1 - |n_i . n_j|``), the tree's piece labels ``(N,)`` and count.
+    Compiled (:mod:`._orient`: the same tree, signs and labels as :func:`_mst_signs_scipy`)."""
+    if not HAVE_NUMBA:
+        return _mst_signs_scipy(n, nbr_idx)
+    from ._orient import knn_edges, mst_signs_kernel
+
+    n = np.ascontiguousarray(n, dtype=np.float64)
+    ei, ej = knn_edges(np.ascontiguousarray(nbr_idx, dtype=np.int64))
+    w = 1.0 - np.abs(np.einsum("ij,ij->i", n[ei], n[ej])) + 1e-9
+    order = np.argsort(w).astype(np.int64)  # ties are put in scipy's order by the kernel
+    sign, labels, n_comp = mst_signs_kernel(n, ei, ej, w, order, n.shape[0])
+    return sign, labels.astype(np.int32), int(n_comp)
+
+
+def _mst_signs_scipy(n: np.ndarray, nbr_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """:func:`_mst_signs` through scipy's minimum spanning tree and breadth-first order."""
     N, k = nbr_idx.shape
     rows = np.repeat(np.arange(N), k)
     cols = nbr_idx.ravel()
