@@ -128,3 +128,30 @@ def test_face_gradient_divergence_is_adjoint_of_the_fast_laplacian():
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
     expect = np.array([1.0, 0.0, 0.0]) - nrm[:, :1] * nrm
     np.testing.assert_allclose(g, expect, atol=1e-9)
+
+
+@pytest.mark.parametrize("mollify", [1e-5, 0.0, 1e-2])
+def test_compiled_soup_assembly_equals_the_scipy_assembly(mollify):
+    """The compiled assembly of the triangle soup (direct CSR) against the numpy/scipy twin:
+    the same canonical pattern, mass and entries equal up to rounding (the order of summing
+    duplicates, the mean edge length of the mollification); with repeated faces, a zero-area face and an unused point."""
+    from heatfields._numba import HAVE_NUMBA
+    from heatfields.operators.fastlaplacian import _triangle_soup_laplacian_numpy
+
+    if not HAVE_NUMBA:
+        pytest.skip("numba disabled: the compiled path is the numpy one")
+    P = _random_sphere(500, seed=4)
+    cloud = hf.PointCloud(P)
+    T = fan_triangles(P, cloud.normals, cloud.query(P, 31)[1])
+    T = np.vstack([T, T[:7], [[2, 3, 4]]])  # duplicate faces
+    if mollify == 0.0:  # a zero-area face (mollified, it would get cotangents ~1/delta: rounding x 1e6)
+        T = np.vstack([T, [[0, 1, 1]]])
+    Pu = np.vstack([P, [[3.0, 3.0, 3.0]]])  # a point in no face: its diagonal entry is stored (0)
+    C1, m1 = triangle_soup_laplacian(Pu, T, mollify)
+    C0, m0 = _triangle_soup_laplacian_numpy(Pu, T, mollify)
+    C0.sort_indices()
+    np.testing.assert_array_equal(C1.indptr, C0.indptr)
+    np.testing.assert_array_equal(C1.indices, C0.indices)
+    np.testing.assert_allclose(C1.data, C0.data, rtol=1e-12, atol=1e-12 * np.abs(C0.data).max())
+    np.testing.assert_allclose(m1, m0, rtol=1e-13)
+    np.testing.assert_allclose(C1 @ np.ones(Pu.shape[0]), 0.0, atol=1e-12 * np.abs(C0.data).max())

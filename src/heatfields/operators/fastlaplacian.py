@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .._numba import njit, prange
+from .._numba import HAVE_NUMBA, njit, prange
 
 __all__ = ["local_delaunay_fans", "fans_kernel", "fan_triangles", "triangle_soup_laplacian", "pointcloud_fans", "FaceGradient"]
 
@@ -198,7 +198,134 @@ def fan_triangles(points: np.ndarray, normals: np.ndarray, nbr_idx: np.ndarray, 
 def triangle_soup_laplacian(points: np.ndarray, T: np.ndarray, mollify_factor: float = 1e-5, cover: float = 3.0):
     """Cotangent weak Laplacian ``C`` (PSD) and lumped mass diagonal ``m`` of a triangle soup
     ``T`` ``(F, 3)`` over ``points`` ``(N, 3)``, from mollified edge lengths, both divided by
-    ``cover`` (3 for the triple cover of the fans). Returns ``(C csr, m (N,))``."""
+    ``cover`` (3 for the triple cover of the fans). Returns ``(C csr, m (N,))``: canonical CSR
+    (sorted columns, duplicates summed, every diagonal entry stored). Compiled
+    (:func:`soup_laplacian_kernel`; :func:`_triangle_soup_laplacian_numpy` is its twin, equal up
+    to the order in which duplicate entries are summed)."""
+    if not HAVE_NUMBA:
+        return _triangle_soup_laplacian_numpy(points, T, mollify_factor, cover)
+    P = np.ascontiguousarray(points, dtype=np.float64)
+    N = P.shape[0]
+    indptr, indices, data, m = soup_laplacian_kernel(P, np.ascontiguousarray(T, dtype=np.int64).reshape(-1, 3),
+                                                     float(mollify_factor), float(cover))
+    C = sp.csr_matrix((data, indices, indptr), shape=(N, N))
+    C.has_sorted_indices = True
+    C.has_canonical_format = True
+    return C, m
+
+
+@njit
+def soup_laplacian_kernel(points, T, mollify_factor, cover):
+    """Compiled :func:`triangle_soup_laplacian`: ``(indptr, indices, data, m)`` of ``C``.
+
+    The lengths, mollification, Heron areas and cotangents of the numpy twin, then the CSR
+    built directly: entries counted and placed per row, duplicates merged through a column
+    map, each row's columns sorted."""
+    N = points.shape[0]
+    F = T.shape[0]
+    la = np.empty(F)
+    lb = np.empty(F)
+    lc = np.empty(F)
+    tot = 0.0
+    for f in range(F):
+        i, j, k = T[f, 0], T[f, 1], T[f, 2]
+        a = 0.0
+        b = 0.0
+        c = 0.0
+        for d in range(3):
+            x = points[k, d] - points[j, d]
+            a += x * x
+            y = points[i, d] - points[k, d]
+            b += y * y
+            z = points[j, d] - points[i, d]
+            c += z * z
+        la[f] = np.sqrt(a)
+        lb[f] = np.sqrt(b)
+        lc[f] = np.sqrt(c)
+        tot += la[f] + lb[f] + lc[f]
+    if mollify_factor > 0 and F > 0:
+        delta = mollify_factor * tot / (3 * F)
+        eps = 0.0
+        for f in range(F):
+            a, b, c = la[f], lb[f], lc[f]
+            g = min(min(a + b - c, b + c - a), c + a - b)
+            eps = max(eps, delta - g)
+        for f in range(F):
+            la[f] += eps
+            lb[f] += eps
+            lc[f] += eps
+    w = 0.5 / cover
+    off = np.empty((F, 3))  # -w cot at corners i, j, k: entries (j,k), (k,i), (i,j) and transposes
+    m = np.zeros(N)
+    deg = np.zeros(N + 1, dtype=np.int64)
+    for f in range(F):
+        a2, b2, c2 = la[f] * la[f], lb[f] * lb[f], lc[f] * lc[f]
+        s16 = 2 * (a2 * b2 + b2 * c2 + c2 * a2) - (a2 * a2 + b2 * b2 + c2 * c2)
+        area = 0.25 * np.sqrt(max(s16, 0.0))
+        inv = 1.0 / max(4.0 * area, 1e-300) if area > 0 else 0.0
+        off[f, 0] = -w * ((b2 + c2 - a2) * inv)
+        off[f, 1] = -w * ((c2 + a2 - b2) * inv)
+        off[f, 2] = -w * ((a2 + b2 - c2) * inv)
+        ma = area / (3.0 * cover)
+        for v in range(3):
+            m[T[f, v]] += ma
+            deg[T[f, v] + 1] += 2
+    for v in range(N):
+        deg[v + 1] += deg[v] + 1  # + the diagonal
+    # raw entries per row (row v gets two entries per face corner at v: the two other corners)
+    fill = deg[:N].copy()
+    rc = np.empty(deg[N], dtype=np.int64)
+    rv = np.empty(deg[N])
+    for f in range(F):
+        i, j, k = T[f, 0], T[f, 1], T[f, 2]
+        for (r, c, x) in ((j, k, off[f, 0]), (k, i, off[f, 1]), (i, j, off[f, 2]),
+                          (k, j, off[f, 0]), (i, k, off[f, 1]), (j, i, off[f, 2])):
+            rc[fill[r]] = c
+            rv[fill[r]] = x
+            fill[r] += 1
+    pos = np.full(N, -1, dtype=np.int64)
+    indptr = np.zeros(N + 1, dtype=np.int64)
+    indices = np.empty(deg[N], dtype=np.int32)
+    data = np.empty(deg[N])
+    out = 0
+    for v in range(N):
+        start = out
+        dsum = 0.0
+        # the diagonal first, so the row map holds it
+        pos[v] = out
+        indices[out] = v
+        data[out] = 0.0
+        out += 1
+        for q in range(deg[v], fill[v]):
+            c = rc[q]
+            dsum -= rv[q]
+            if pos[c] < 0:
+                pos[c] = out
+                indices[out] = c
+                data[out] = rv[q]
+                out += 1
+            else:
+                data[pos[c]] += rv[q]
+        data[pos[v]] += dsum
+        for q in range(start, out):
+            pos[indices[q]] = -1
+        # insertion sort of the row by column
+        for q in range(start + 1, out):
+            cq, xq = indices[q], data[q]
+            t = q - 1
+            while t >= start and indices[t] > cq:
+                indices[t + 1] = indices[t]
+                data[t + 1] = data[t]
+                t -= 1
+            indices[t + 1] = cq
+            data[t + 1] = xq
+        indptr[v + 1] = out
+    return indptr, indices[:out].copy(), data[:out].copy(), m
+
+
+def _triangle_soup_laplacian_numpy(points: np.ndarray, T: np.ndarray, mollify_factor: float = 1e-5,
+                                   cover: float = 3.0):
+    """The numpy twin of :func:`triangle_soup_laplacian` (scipy assembly)."""
     N = points.shape[0]
     i, j, k = T[:, 0], T[:, 1], T[:, 2]
     # edge lengths opposite each corner: a = |jk| (opposite i), b = |ki|, c = |ij|
