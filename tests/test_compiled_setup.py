@@ -36,6 +36,35 @@ def test_compiled_surface_anchors_equal_numpy(cloud):
     assert np.abs(a - cloud.points).max() > 0  # the anchors moved (the test can fail)
 
 
+def test_anchor_condition_bounds_decide_like_the_eigenvalues():
+    """The Cholesky bounds of the anchors' condition test: where they decide (+1 / -1), the
+    decision is the eigenvalues' (cond_2 < 1e10); undecided (0) only near the threshold or for
+    matrices that are not numerically positive definite. 6 x 6 SPD matrices with condition
+    numbers 1e2 .. 1e16 and rank-deficient ones."""
+    from heatfields._numba import njit
+    from heatfields.fields.openscan import _cond_decision
+
+    decide = njit(lambda G, A: _cond_decision(G, A))
+    rng = np.random.default_rng(5)
+    seen = set()
+    for c in np.r_[10.0 ** rng.uniform(2, 16, 300), 10.0 ** rng.uniform(9.5, 10.5, 300)]:
+        Q = np.linalg.qr(rng.normal(size=(6, 6)))[0]
+        lam = np.exp(rng.uniform(0, np.log(c), 6))
+        lam[0], lam[1] = 1.0, c  # condition number c
+        G = (Q * lam) @ Q.T
+        G = 0.5 * (G + G.T) * 10.0 ** rng.uniform(-6, 6)
+        d = decide(G, np.empty((6, 6)))
+        seen.add(d)
+        if d != 0:
+            assert (d > 0) == (c < 1e10), c
+        else:
+            assert 1e10 / 6**1.5 * 0.99 < c < 1e10 * 6**1.5 * 1.01 or c > 1e13, c  # the bounds are n^1.5 apart
+    assert seen == {-1, 0, 1}
+    x = rng.normal(size=20)
+    R = np.stack([np.ones(20), x, 2 * x, x * x, x, x], axis=1)  # rank 3
+    assert decide(R.T @ R, np.empty((6, 6))) in (0, -1)
+
+
 def test_compiled_tree_build_is_a_valid_tree_with_exact_queries(cloud):
     P = np.asarray(cloud.points)
     box, right, start, end, perm = _build_tree(P, 16)

@@ -107,6 +107,59 @@ def _sym_eig_range(G, A):
     return lo, hi
 
 
+_COND_MAX = 1e10  # the anchors' quadric fit is kept when cond_2(G) < _COND_MAX
+
+
+@njit(inline="always")
+def _cond_decision(G, A):
+    """Decide ``cond_2(G) < _COND_MAX`` for the symmetric positive semi-definite ``G`` without
+    its eigenvalues when bounds suffice: +1 (certainly below), -1 (certainly above), 0 (too
+    close to tell, or ``G`` not numerically positive definite: ask the eigenvalues).
+
+    With the Cholesky factor ``G = L L^T`` (on the scratch ``A``) and ``X = L^-1``:
+    ``||G||_2 <= ||G||_F <= sqrt(n) ||G||_2`` and ``||G^-1||_2 = ||X||_2^2``, ``||X||_2^2 <=
+    ||X||_F^2 <= n ||X||_2^2``, so ``cond_2(G) <= u = ||G||_F ||X||_F^2 <= n^1.5 cond_2(G)``.
+    A 0.1% margin on either side covers the rounding of the bounds and of the eigenvalues the
+    decision would otherwise come from (relative error ~ 1e-16 cond_2 = 1e-6 at the threshold)."""
+    n = G.shape[0]
+    fro = 0.0
+    for i in range(n):
+        for j in range(n):
+            fro += G[i, j] * G[i, j]
+    fro = np.sqrt(fro)
+    for j in range(n):
+        s = G[j, j]
+        for q in range(j):
+            s -= A[j, q] * A[j, q]
+        if not s > 0.0:
+            return 0
+        d = np.sqrt(s)
+        A[j, j] = d
+        for i in range(j + 1, n):
+            t = G[i, j]
+            for q in range(j):
+                t -= A[i, q] * A[j, q]
+            A[i, j] = t / d
+    # X = L^-1 (lower triangular) into the upper triangle of A: X[i, j] (i > j) at A[j, i], X[j, j] = 1 / L[j, j]
+    xf = 0.0
+    for j in range(n):
+        xjj = 1.0 / A[j, j]
+        xf += xjj * xjj
+        for i in range(j + 1, n):
+            t = A[i, j] * xjj
+            for q in range(j + 1, i):
+                t += A[i, q] * A[j, q]  # L[i, q] X[q, j], X[q, j] stored at A[j, q]
+            x = -t / A[i, i]
+            A[j, i] = x
+            xf += x * x
+    u = fro * xf
+    if u < _COND_MAX * (1.0 - 1e-3):
+        return 1
+    if u > _COND_MAX * (1.0 + 1e-3) * n * np.sqrt(n):
+        return -1
+    return 0
+
+
 @njit(inline="always")
 def _cholesky_first(G, r):
     """First component of the solution of ``G c = r`` (``G`` symmetric positive definite; both
@@ -146,8 +199,11 @@ def _anchors_nb(P, Nrm, F, idx, out):
                 r[a, 0] += row[a] * z[t]
                 for b in range(6):
                     G[a, b] += row[a] * row[b]
-        lo, hi = _sym_eig_range(G, A)  # 2-norm condition number of the symmetric G
-        if lo > 0.0 and hi < 1e10 * lo:
+        dec = _cond_decision(G, A)  # cond_2(G) < 1e10 from Cholesky bounds, else from eigenvalues
+        if dec == 0:
+            lo, hi = _sym_eig_range(G, A)  # 2-norm condition number of the symmetric G
+            dec = 1 if (lo > 0.0 and hi < _COND_MAX * lo) else -1
+        if dec > 0:
             f = _cholesky_first(G, r[:, 0])
             out[i, 0] += f * Nrm[i, 0]
             out[i, 1] += f * Nrm[i, 1]
