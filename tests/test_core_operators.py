@@ -83,3 +83,23 @@ def test_laplacian_is_translation_invariant():
     L2 = hf.laplacian(hf.PointCloud(P + [0.3, -0.2, 1.5]))
     assert abs(L1.C - L2.C).max() <= 1e-9 * abs(L1.C).max()
     assert abs(L1.M - L2.M).max() <= 1e-9 * L1.M.max()
+
+
+@pytest.mark.parametrize("k", [None, 9])
+def test_compiled_gradient_equals_the_numpy_assembly(k):
+    """The compiled rows of the surface gradient against the numpy/scipy twin: the same sorted
+    CSR pattern, entries equal up to rounding (a random sphere and a jittered square)."""
+    from heatfields._numba import HAVE_NUMBA
+    from heatfields.operators.gradient import _build_gradient, _gradient_numpy
+
+    if not HAVE_NUMBA:
+        pytest.skip("numba disabled: the compiled path is the numpy one")
+    for P in (fibonacci_sphere(1500) @ random_rotation(2).T, jittered_square(30)):
+        c = hf.PointCloud(P)
+        dist, idx = c.knn if k is None else c.query(P, k)
+        a = _build_gradient(c, k).G
+        b = _gradient_numpy(c.points, c.frames, idx[:, 1:], dist[:, 1:]).G
+        b.sort_indices()
+        np.testing.assert_array_equal(a.indptr, b.indptr)
+        np.testing.assert_array_equal(a.indices, b.indices)
+        np.testing.assert_allclose(a.data, b.data, rtol=1e-11, atol=1e-12 * np.abs(b.data).max())
