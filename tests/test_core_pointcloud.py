@@ -144,3 +144,44 @@ def test_compiled_orientation_equals_the_scipy_path_on_the_bottle(shared_data):
     n0 = pca_normals(P, idx)
     for a, b in zip(_mst_signs(n0, idx), _mst_signs_scipy(n0, idx)):
         np.testing.assert_array_equal(a, b)
+
+
+def test_knn_shares_one_query_with_the_neighbour_table():
+    """knn (k = 16) comes from one query of SHARED_NEIGHBOURS neighbours that also fills the
+    table of neighbours(31): equal to a direct 16-query when distances are distinct; with ties
+    (a regular grid) the direct query answers and the table waits for its own query."""
+    from heatfields.geometry.pointcloud import SHARED_NEIGHBOURS
+    from heatfields.spatial import KDTree
+
+    P = fibonacci_sphere(6000) @ random_rotation(4).T
+    c = hf.PointCloud(P)
+    d, i = c.knn
+    d0, i0 = KDTree(P).query(P, k=16)
+    np.testing.assert_array_equal(i, i0)
+    np.testing.assert_array_equal(d, d0)
+    assert "_neighbour_table" in c.__dict__ and c.neighbours(SHARED_NEIGHBOURS)[0].shape[1] == SHARED_NEIGHBOURS
+    np.testing.assert_array_equal(c.neighbours(31)[1], KDTree(P).query(P, k=31)[1])
+    g = np.linspace(0.0, 1.0, 25)
+    X, Y = np.meshgrid(g, g)
+    G = np.c_[X.ravel(), Y.ravel(), 0.1 * X.ravel() ** 2]
+    cg = hf.PointCloud(G)
+    dg, ig = cg.knn
+    assert "_neighbour_table" not in cg.__dict__  # ties among the first 17: no shared table
+    np.testing.assert_array_equal(ig, KDTree(G).query(G, k=16)[1])
+
+
+def test_components_from_the_normals_equal_the_graph_components():
+    """The orientation's spanning forest hands its pieces to PointCloud.components: the same
+    count and labels as the connected components of the k-NN graph."""
+    import scipy.sparse as sp
+
+    P = np.vstack([fibonacci_sphere(1200), 0.5 * fibonacci_sphere(700) + [4.0, 0.0, 0.0], jittered_square(20) + 9.0])
+    c = hf.PointCloud(P)
+    _ = c.normals
+    n, lab = c.components
+    idx = c.knn[1]
+    G = sp.coo_matrix((np.ones(idx.size), (np.repeat(np.arange(len(P)), idx.shape[1]), idx.ravel())),
+                      shape=(len(P), len(P)))
+    n0, lab0 = sp.csgraph.connected_components(G.tocsr(), directed=False)
+    assert n == n0 == 3
+    np.testing.assert_array_equal(lab, lab0)

@@ -19,6 +19,10 @@ from ..errors import GeometryError, HeatfieldsWarning, InputError, RenamedArgume
 from ..spatial import KDTree
 from ._moved import laplacian_moved
 
+#: neighbours per point that :attr:`PointCloud.knn` fetches in its one query (the fast Laplacian
+#: takes 30 + self, the walker's neighbour lists 31): the cloud is queried once, not twice
+SHARED_NEIGHBOURS = 31
+
 __all__ = ["PointCloud", "pca_normals", "orient_normals", "oriented_normals_with_rule", "boundary_mask",
            "tangent_frames_from_normals"]
 
@@ -139,10 +143,18 @@ def oriented_normals_with_rule(points, normals, nbr_idx, viewpoint=None, viewpoi
     with a consistent orientation of the surface; low values mean a merged multi-view cloud or
     a wrong viewpoint). Pieces under ``min_piece`` points point outward.
     """
+    out, report, _ = _orient_with_rule(points, normals, nbr_idx, viewpoint, viewpoint_source, min_piece)
+    return out, report
+
+
+def _orient_with_rule(points, normals, nbr_idx, viewpoint, viewpoint_source: str, min_piece: int = 50):
+    """:func:`oriented_normals_with_rule` and the spanning tree's pieces ``(n_comp, labels)``:
+    the connected components of the k-NN graph, numbered like scipy's (by smallest index)."""
     from .viewpoint import camera_side
 
     n0 = np.asarray(normals, dtype=np.float64)
     sign, labels, n_comp = _mst_signs(n0, nbr_idx)
+    pieces = (int(n_comp), labels)
     mst = n0 * sign[:, None]
     if viewpoint is not None:
         v = as_finite_array(viewpoint, "viewpoint", shape=(3,))
@@ -156,7 +168,7 @@ def oriented_normals_with_rule(points, normals, nbr_idx, viewpoint=None, viewpoi
         detail = (f"normals face the camera at {np.round(v, 4).tolist()} ({viewpoint_source} viewpoint; "
                   f"{100 * frac:.1f}% agree with a consistent orientation)")
         return out, {"rule": viewpoint_source, "detail": detail, "ambiguous": False, "viewpoint": v.tolist(),
-                     "agreement": frac}
+                     "agreement": frac}, pieces
     sizes = np.bincount(labels, minlength=n_comp)
     # the boundary test does not depend on the normals' signs: pieces without open boundary
     # (closed surfaces) point outward without the visibility programme
@@ -190,7 +202,7 @@ def oriented_normals_with_rule(points, normals, nbr_idx, viewpoint=None, viewpoi
         detail += (f" ({len(amb)} open single-view piece(s) of {amb[:3]} points: the camera side cannot be told from "
                    "the points, the convex side was assumed)")
     return n0 * sign[:, None], {"rule": "auto", "detail": detail, "ambiguous": bool(amb), "viewpoint": None,
-                                "agreement": None, "pieces": names}
+                                "agreement": None, "pieces": names}, pieces
 
 
 def tangent_frames_from_normals(normals: np.ndarray) -> np.ndarray:
@@ -396,8 +408,24 @@ class PointCloud:
 
     @cached_property
     def knn(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(dist, idx)`` of the ``k`` nearest points of each point (self first), ``(N, k)``."""
-        return self._tree.query(self._points, k=self.k)
+        """``(dist, idx)`` of the ``k`` nearest points of each point (self first), ``(N, k)``.
+
+        One query fetches :data:`SHARED_NEIGHBOURS` neighbours and fills the shared table of
+        :meth:`neighbours` (the fast Laplacian's fans and the walker's neighbour lists): the
+        first ``k`` columns are the ``k``-query's answer whenever the distances of the first
+        ``k + 1`` neighbours are distinct (else the ``k`` nearest are not unique, or their order
+        is not, and a ``k``-query answers as before)."""
+        k = self.k
+        K = min(max(k, SHARED_NEIGHBOURS), self.n_points)
+        if K > k and "_neighbour_table" not in self.__dict__:
+            d, i = self._tree.query(self._points, k=K)
+            d, i = np.asarray(d, dtype=np.float64), np.asarray(i, dtype=np.int64)
+            if np.all(d[:, 1:k + 1] > d[:, :k]):
+                d.setflags(write=False)
+                i.setflags(write=False)
+                self.__dict__["_neighbour_table"] = (d, i)
+                return np.ascontiguousarray(d[:, :k]), np.ascontiguousarray(i[:, :k])
+        return self._tree.query(self._points, k=k)
 
     @cached_property
     def normals(self) -> np.ndarray:
@@ -409,8 +437,10 @@ class PointCloud:
                 "viewpoint": None, "agreement": None}
         else:
             idx = self.knn[1]
-            out, self.normals_report = oriented_normals_with_rule(
+            out, self.normals_report, pieces = _orient_with_rule(
                 self._points, pca_normals(self._points, idx), idx, self.viewpoint, self.viewpoint_source)
+            # the spanning forest's pieces are the k-NN graph's components: no second graph search
+            self.__dict__.setdefault("components", pieces)
             _warn_normals(self.normals_report, self.name, self.warn_ambiguous)
         out = np.ascontiguousarray(out)
         out.setflags(write=False)
