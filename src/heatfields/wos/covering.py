@@ -39,7 +39,7 @@ from .._numba import HAVE_NUMBA
 from .._validation import check_int
 from ..errors import InputError
 
-__all__ = ["estimate_covering_radius", "covering_probe_distances"]
+__all__ = ["estimate_covering_radius", "covering_probe_distances", "cloud_forest"]
 
 
 def _spiral(n: int) -> np.ndarray:
@@ -92,6 +92,19 @@ def covering_probe_distances(points: np.ndarray, tree, sel: np.ndarray, k: int =
     return np.asarray(d).reshape(base.shape[0], n_probes)
 
 
+def cloud_forest(cloud, leafsize: int = 32):
+    """The :class:`~heatfields.spatial.KDForest` of one cloud's points (``leafsize``), built once
+    and cached in ``cloud.operator_cache``: the covering-radius probes and the walker's forest
+    of a one-cloud scene are the same tree (read-only; the forest keeps no query state)."""
+    from ..spatial import KDForest
+
+    key = ("kdforest", int(leafsize))
+    cache = cloud.operator_cache
+    if key not in cache:
+        cache[key] = KDForest.build([cloud.points], leafsize=int(leafsize))
+    return cache[key]
+
+
 def estimate_covering_radius(cloud, *, quantile: float = 0.999, k: int = 8, n_probes: int = 16,
                              max_samples: int = 4000) -> float:
     """Covering radius ``delta`` [m] of a :class:`~heatfields.geometry.pointcloud.PointCloud`
@@ -113,11 +126,7 @@ def estimate_covering_radius(cloud, *, quantile: float = 0.999, k: int = 8, n_pr
     # compiled forest for the probes: the same numbers, 2-3x faster than k-d tree batches
     table = cloud.__dict__.get("_neighbour_table")
     knn = table if (table is not None and table[0].shape[1] >= k + 1) else None
-    forest = None
-    if HAVE_NUMBA:
-        from ..spatial import KDForest
-
-        forest = KDForest.build([P], leafsize=32)
+    forest = cloud_forest(cloud, 32) if HAVE_NUMBA else None
     d = covering_probe_distances(P, cloud.tree, sel, k=k, n_probes=n_probes, knn=knn, forest=forest)
     if d.size == 0:
         dd, _ = cloud.tree.query(P, k=2)

@@ -51,7 +51,7 @@ from .._numba import HAVE_NUMBA
 from .._validation import as_finite_array, as_points, as_rng, check_int, check_positive
 from ..errors import HeatfieldsWarning, InputError
 from ._kernels import CAPPED, ESCAPED, TERMINATED
-from .covering import estimate_covering_radius
+from .covering import cloud_forest, estimate_covering_radius
 from .scene import Scene, _to_quaternions
 
 __all__ = ["WalkOnSpheres", "WoSResult"]
@@ -369,7 +369,10 @@ class WalkOnSpheres:
             clouds = [i for i, b in enumerate(self.boundaries) if b.kind == "cloud"]
             prims = [i for i, b in enumerate(self.boundaries) if b.kind == "primitive"]
             meshes = [i for i, b in enumerate(self.boundaries) if _is_mesh(b)]
-            forest = KDForest.build([self.boundaries[i].shape.points for i in clouds], leafsize=self.leafsize)
+            if len(clouds) == 1 and hasattr(self.boundaries[clouds[0]].shape, "operator_cache"):
+                forest = cloud_forest(self.boundaries[clouds[0]].shape, self.leafsize)  # shared with the covering probes
+            else:
+                forest = KDForest.build([self.boundaries[i].shape.points for i in clouds], leafsize=self.leafsize)
             p_code = np.array([self.boundaries[i].shape._code for i in prims], dtype=np.int64)
             p_params = np.zeros((len(prims), 16))
             for r, i in enumerate(prims):
