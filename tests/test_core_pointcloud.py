@@ -132,7 +132,8 @@ def test_compiled_orientation_equals_the_scipy_path(name):
 
 
 def test_compiled_orientation_equals_the_scipy_path_on_the_bottle(shared_data):
-    """The issue's scene (12k points of bottle.obj): the same spanning-tree signs and labels."""
+    """The issue's scene (12k points of bottle.obj): the 16 nearest of the shared query, the same
+    spanning-tree signs and labels."""
     from heatfields.geometry.pointcloud import _mst_signs, _mst_signs_scipy, pca_normals
 
     f = shared_data / "bottle.obj"
@@ -140,7 +141,10 @@ def test_compiled_orientation_equals_the_scipy_path_on_the_bottle(shared_data):
         pytest.skip("bottle.obj not in ../shared/data")
     V = np.asarray(hf.geometry.load(f, as_cloud=True, on_duplicates="merge").points)
     P = V[np.random.default_rng(0).choice(V.shape[0], 12000, replace=False)]
+    from heatfields.spatial import KDTree
+
     idx = hf.PointCloud(P).knn[1]
+    np.testing.assert_array_equal(idx, KDTree(P).query(P, k=16)[1])  # the shared query's first 16 columns
     n0 = pca_normals(P, idx)
     for a, b in zip(_mst_signs(n0, idx), _mst_signs_scipy(n0, idx)):
         np.testing.assert_array_equal(a, b)
@@ -148,8 +152,9 @@ def test_compiled_orientation_equals_the_scipy_path_on_the_bottle(shared_data):
 
 def test_knn_shares_one_query_with_the_neighbour_table():
     """knn (k = 16) comes from one query of SHARED_NEIGHBOURS neighbours that also fills the
-    table of neighbours(31): equal to a direct 16-query when distances are distinct; with ties
-    (a regular grid) the direct query answers and the table waits for its own query."""
+    table of neighbours(31): equal to a direct 16-query when distances are distinct, and with
+    equidistant neighbours inside the 16 (pykdtree); with the 16th and 17th tied (a regular
+    grid) the direct query answers and the table waits for its own query."""
     from heatfields.geometry.pointcloud import SHARED_NEIGHBOURS
     from heatfields.spatial import KDTree
 
@@ -161,6 +166,19 @@ def test_knn_shares_one_query_with_the_neighbour_table():
     np.testing.assert_array_equal(d, d0)
     assert "_neighbour_table" in c.__dict__ and c.neighbours(SHARED_NEIGHBOURS)[0].shape[1] == SHARED_NEIGHBOURS
     np.testing.assert_array_equal(c.neighbours(31)[1], KDTree(P).query(P, k=31)[1])
+    # a mirror-symmetric sphere (pykdtree's batch path): points on the mirror plane (in close
+    # pairs, so that the 16th and 17th neighbours are not a mirror pair) see the others in
+    # equidistant mirror pairs inside their 16 nearest
+    x = np.random.default_rng(3).normal(size=(12000, 3))
+    x = x[x[:, 0] > 0.02] / np.linalg.norm(x[x[:, 0] > 0.02], axis=1, keepdims=True)
+    t = np.linspace(0.0, 6.0, 9)
+    pl = np.c_[np.zeros(9), np.cos(t), np.sin(t)]
+    M = np.vstack([x, x * [-1.0, 1.0, 1.0], pl, 0.999 * pl])
+    dm, im = KDTree(M).query(M, k=31)
+    assert np.all(dm[:, 16] > dm[:, 15]) and np.any(dm[:, 1:16] == dm[:, :15])
+    cm = hf.PointCloud(M)
+    np.testing.assert_array_equal(cm.knn[1], KDTree(M).query(M, k=16)[1])
+    assert ("_neighbour_table" in cm.__dict__) == (KDTree(M).backend == "pykdtree")
     g = np.linspace(0.0, 1.0, 25)
     X, Y = np.meshgrid(g, g)
     G = np.c_[X.ravel(), Y.ravel(), 0.1 * X.ravel() ** 2]

@@ -16,7 +16,7 @@ import scipy.sparse as sp
 from .._numba import HAVE_NUMBA
 from .._validation import as_finite_array, as_index_array, as_points, check_int
 from ..errors import GeometryError, HeatfieldsWarning, InputError, RenamedArgumentError
-from ..spatial import KDTree
+from ..spatial import SMALL_BATCH, KDTree
 from ._moved import laplacian_moved
 
 #: neighbours per point that :attr:`PointCloud.knn` fetches in its one query (the fast Laplacian
@@ -411,16 +411,20 @@ class PointCloud:
         """``(dist, idx)`` of the ``k`` nearest points of each point (self first), ``(N, k)``.
 
         One query fetches :data:`SHARED_NEIGHBOURS` neighbours and fills the shared table of
-        :meth:`neighbours` (the fast Laplacian's fans and the walker's neighbour lists): the
-        first ``k`` columns are the ``k``-query's answer whenever the distances of the first
-        ``k + 1`` neighbours are distinct (else the ``k`` nearest are not unique, or their order
-        is not, and a ``k``-query answers as before)."""
+        :meth:`neighbours` (the fast Laplacian's fans and the walker's neighbour lists); its
+        first ``k`` columns are the ``k``-query's answer when the ``k``-th and ``(k+1)``-th
+        distances differ in every row (the ``k`` nearest are then unique) and equidistant
+        neighbours among them come in the same order: always for pykdtree, which visits the
+        nodes of both queries in one depth-first order and inserts equal distances after the
+        earlier ones; for scipy's tree (batches up to ``SMALL_BATCH``) only when no distances
+        tie. Otherwise a ``k``-query answers, as before."""
         k = self.k
         K = min(max(k, SHARED_NEIGHBOURS), self.n_points)
         if K > k and "_neighbour_table" not in self.__dict__:
             d, i = self._tree.query(self._points, k=K)
             d, i = np.asarray(d, dtype=np.float64), np.asarray(i, dtype=np.int64)
-            if np.all(d[:, 1:k + 1] > d[:, :k]):
+            stable = self._tree.backend == "pykdtree" and self.n_points > SMALL_BATCH
+            if np.all(d[:, k] > d[:, k - 1]) and (stable or np.all(d[:, 1:k] > d[:, :k - 1])):
                 d.setflags(write=False)
                 i.setflags(write=False)
                 self.__dict__["_neighbour_table"] = (d, i)
