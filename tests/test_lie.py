@@ -478,3 +478,15 @@ def test_so3_exp_unchecked_is_so3_exp():
 
     w = np.random.default_rng(3).normal(size=(5, 3))
     np.testing.assert_array_equal(so3_exp_unchecked(w), so3_exp(w))
+
+
+def test_rotation_check_determinant_equals_lapack_and_rejects_reflections():
+    """as_rotations' closed-form 3 x 3 determinant (Sarrus) against LAPACK's, and a reflection
+    (orthonormal, det = -1) still rejected."""
+    from heatfields.errors import InputError
+    from heatfields.lie.validation import _det3, as_rotations
+
+    A = np.random.default_rng(7).normal(size=(200, 3, 3))
+    np.testing.assert_allclose(_det3(A), np.linalg.det(A), rtol=1e-12, atol=1e-12)
+    with pytest.raises(InputError, match="not rotations"):
+        as_rotations(np.diag([1.0, 1.0, -1.0])[None])

@@ -23,6 +23,15 @@ def as_vectors(x: Any, dim: int, name: str) -> np.ndarray:
     return arr
 
 
+def _det3(A: np.ndarray) -> np.ndarray:
+    """Determinants ``(*)`` of ``(*, 3, 3)`` matrices by the rule of Sarrus (cofactors of the
+    first row): vectorised, ~20x faster than a batched LU for many small matrices."""
+    a, b, c = A[..., 0, 0], A[..., 0, 1], A[..., 0, 2]
+    d, e, f = A[..., 1, 0], A[..., 1, 1], A[..., 1, 2]
+    g, h, i = A[..., 2, 0], A[..., 2, 1], A[..., 2, 2]
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+
+
 def as_rotations(R: Any, name: str = "R", *, atol: float = ORTHO_ATOL) -> np.ndarray:
     """Finite ``(*, 3, 3)`` array of proper rotation matrices (orthonormal, det = +1).
 
@@ -35,7 +44,7 @@ def as_rotations(R: Any, name: str = "R", *, atol: float = ORTHO_ATOL) -> np.nda
     if arr.size:
         gram = np.einsum("...ji,...jk->...ik", arr, arr)
         err = np.abs(gram - np.eye(3)).max(axis=(-2, -1))
-        det = np.linalg.det(arr)
+        det = _det3(arr)
         bad = (err > atol) | (np.abs(det - 1.0) > atol)
         if np.any(bad):
             k = int(np.flatnonzero(bad.ravel())[0])
