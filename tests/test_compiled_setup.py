@@ -116,3 +116,27 @@ def test_shared_neighbour_table_slices_equal_fresh_queries():
     assert np.mean(i25 == iq) > 0.999  # ties aside
     assert np.shares_memory(d25, d31)  # one table
     assert not d31.flags.writeable
+
+
+def test_compiled_geodesics_equal_scipy_dijkstra(cloud):
+    """The progress' graph geodesics (compiled adjacency + heap Dijkstra) are scipy's
+    dijkstra(min_only) on the field's k-NN graph bit for bit: one and several sources (with a
+    repeat), and unreachable points (a second, separate piece) at infinity."""
+    import scipy.sparse as sp
+
+    from heatfields._numba import HAVE_NUMBA
+    from heatfields.fields import OrientationField
+
+    if not HAVE_NUMBA:
+        pytest.skip("numba disabled: scipy answers")
+    f = OrientationField(cloud)
+    for src in (f.keypoints.start, np.array([3, 700, 700, 1999])):
+        ref = sp.csgraph.dijkstra(f._graph, directed=False, indices=src, min_only=True)
+        np.testing.assert_array_equal(f._geodesic(src), ref)
+    P = np.vstack([np.asarray(cloud.points), np.asarray(cloud.points)[:300] + 10.0])
+    g = OrientationField.__new__(OrientationField)  # only the graph of a two-piece cloud is needed
+    g.cloud = PointCloud(P)
+    ref = sp.csgraph.dijkstra(g._graph, directed=False, indices=np.array([0]), min_only=True)
+    got = g._geodesic(np.array([0]))
+    np.testing.assert_array_equal(got, ref)
+    assert np.isinf(got[-300:]).all() and np.isfinite(got[:-300]).all()

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import scipy.sparse as sp
 
+from .._numba import HAVE_NUMBA, njit
 from .._validation import as_points, check_int, check_positive
 from ..errors import DegenerateResultWarning, GeometryError, HeatfieldsWarning, InputError
 from ..operators import laplacian, surface_gradient_operator
@@ -47,6 +48,120 @@ SINGULAR_FAIL_FRACTION = 0.5
 
 # |grad u| below this fraction of its maximum counts as vanishing (a singular point).
 _GRAD_TOL = 1e-9
+
+
+@njit
+def knn_graph_adjacency(d, idx):
+    """``(indptr, indices, weights)`` of the symmetric k-NN graph of :attr:`OrientationField._graph`
+    (self loops left out: they never shorten a path): edge ``{i, j}`` listed by ``i`` and/or
+    ``j`` weighs the larger of its listed lengths ``d + 1e-300``, like ``A.maximum(A.T)``."""
+    N, k = idx.shape
+    ei = np.empty(N * k, dtype=np.int64)
+    ej = np.empty(N * k, dtype=np.int64)
+    ew = np.empty(N * k)
+    deg = np.zeros(N + 1, dtype=np.int64)
+    e = 0
+    for i in range(N):
+        for a in range(k):
+            j = idx[i, a]
+            if j == i:
+                continue
+            w = d[i, a] + 1e-300
+            back = -1
+            for b in range(k):
+                if idx[j, b] == i:
+                    back = b
+                    break
+            if back >= 0:
+                if j < i:
+                    continue  # emitted from j's row
+                w = max(w, d[j, back] + 1e-300)
+            ei[e] = i
+            ej[e] = j
+            ew[e] = w
+            deg[i + 1] += 1
+            deg[j + 1] += 1
+            e += 1
+    for v in range(N):
+        deg[v + 1] += deg[v]
+    fill = deg[:N].copy()
+    nbr = np.empty(2 * e, dtype=np.int64)
+    wt = np.empty(2 * e)
+    for q in range(e):
+        nbr[fill[ei[q]]] = ej[q]
+        wt[fill[ei[q]]] = ew[q]
+        fill[ei[q]] += 1
+        nbr[fill[ej[q]]] = ei[q]
+        wt[fill[ej[q]]] = ew[q]
+        fill[ej[q]] += 1
+    return deg, nbr, wt
+
+
+@njit
+def dijkstra_kernel(indptr, nbr, wt, sources):
+    """``(N,)`` distance to the nearest source (all at 0) by Dijkstra with a binary heap (lazy
+    deletion); ``inf`` where unreachable. Each distance is the minimum over paths of the
+    left-to-right float sum of their edge weights, as in any Dijkstra with ``d_u + w < d_v``
+    relaxations and positive weights."""
+    N = indptr.shape[0] - 1
+    dist = np.full(N, np.inf)
+    done = np.zeros(N, dtype=np.bool_)
+    cap = nbr.shape[0] + sources.shape[0] + 1
+    hk = np.empty(cap)
+    hv = np.empty(cap, dtype=np.int64)
+    n = 0
+    for s in sources:
+        if dist[s] > 0.0:
+            dist[s] = 0.0
+            # push (0, s)
+            c = n
+            n += 1
+            while c > 0 and hk[(c - 1) // 2] > 0.0:
+                hk[c] = hk[(c - 1) // 2]
+                hv[c] = hv[(c - 1) // 2]
+                c = (c - 1) // 2
+            hk[c] = 0.0
+            hv[c] = s
+    while n > 0:
+        du = hk[0]
+        u = hv[0]
+        # pop: move the last entry down from the root
+        n -= 1
+        lk = hk[n]
+        lv = hv[n]
+        c = 0
+        while True:
+            ch = 2 * c + 1
+            if ch >= n:
+                break
+            if ch + 1 < n and hk[ch + 1] < hk[ch]:
+                ch += 1
+            if hk[ch] < lk:
+                hk[c] = hk[ch]
+                hv[c] = hv[ch]
+                c = ch
+            else:
+                break
+        if n > 0:
+            hk[c] = lk
+            hv[c] = lv
+        if done[u] or du > dist[u]:
+            continue
+        done[u] = True
+        for q in range(indptr[u], indptr[u + 1]):
+            v = nbr[q]
+            nd = du + wt[q]
+            if nd < dist[v]:
+                dist[v] = nd
+                c = n
+                n += 1
+                while c > 0 and hk[(c - 1) // 2] > nd:
+                    hk[c] = hk[(c - 1) // 2]
+                    hv[c] = hv[(c - 1) // 2]
+                    c = (c - 1) // 2
+                hk[c] = nd
+                hv[c] = v
+    return dist
 
 
 def frames_from_directions(x_dir: np.ndarray, normals: np.ndarray, tree_points: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -350,13 +465,12 @@ class OrientationField:
         kp = self.keypoints
         if kp is None:
             raise InputError("this field has no keypoints, so it has no geodesic progress")
-        G = self._graph
         ds: np.ndarray | None = None
         dg: Any = None  # a Keypoints has at least one start or goal point, so dg is set whenever ds is None
         if kp.start.size:
-            ds = sp.csgraph.dijkstra(G, directed=False, indices=kp.start, min_only=True)
+            ds = self._geodesic(kp.start)
         if kp.goal.size:
-            dg = sp.csgraph.dijkstra(G, directed=False, indices=kp.goal, min_only=True)
+            dg = self._geodesic(kp.goal)
         if ds is not None and dg is not None:
             tot = ds + dg
             out = np.where(tot > 0, ds / np.where(tot > 0, tot, 1.0), 0.0)
@@ -371,6 +485,20 @@ class OrientationField:
         out.setflags(write=False)
         self.timings["progress"] = time.perf_counter() - t0
         return out
+
+    def _geodesic(self, sources: np.ndarray) -> np.ndarray:
+        """``(N,)`` graph geodesic distance [m] to the nearest of ``sources`` on the symmetric
+        k-NN graph of :attr:`_graph`: compiled (:func:`knn_graph_adjacency`,
+        :func:`dijkstra_kernel`: the same float sums, so the same distances as scipy's
+        ``dijkstra(_graph, min_only=True)``, which answers without numba)."""
+        if not HAVE_NUMBA:
+            return sp.csgraph.dijkstra(self._graph, directed=False, indices=sources, min_only=True)
+        adj = self.__dict__.get("_adjacency")
+        if adj is None:
+            d, idx = self.cloud.knn
+            adj = self.__dict__["_adjacency"] = knn_graph_adjacency(
+                np.ascontiguousarray(d, dtype=np.float64), np.ascontiguousarray(idx, dtype=np.int64))
+        return dijkstra_kernel(adj[0], adj[1], adj[2], np.ascontiguousarray(sources, dtype=np.int64))
 
     @cached_property
     def _graph(self) -> sp.csr_matrix:
