@@ -140,3 +140,27 @@ def test_compiled_geodesics_equal_scipy_dijkstra(cloud):
     got = g._geodesic(np.array([0]))
     np.testing.assert_array_equal(got, ref)
     assert np.isinf(got[-300:]).all() and np.isfinite(got[:-300]).all()
+
+
+def test_covering_probes_from_the_neighbour_table_equal_the_forest(cloud):
+    """The covering radius' probe distances answered from each sample's neighbour table (with
+    the exactness test, the rest by the forest) are the forest's for every probe, bit for bit;
+    the compiled offset covariances equal numpy's einsum."""
+    from heatfields._numba import HAVE_NUMBA
+    from heatfields.wos.covering import _offset_covariances, cloud_forest, covering_probe_distances
+
+    if not HAVE_NUMBA:
+        pytest.skip("numba disabled: the forest/numpy path answers")
+    P = np.asarray(cloud.points)
+    tab = cloud.neighbours(31)
+    sel = np.arange(0, P.shape[0], 2)
+    f = cloud_forest(cloud, 32)
+    got = covering_probe_distances(P, cloud.tree, sel, knn=tab, forest=f)
+    ref = covering_probe_distances(P, cloud.tree, sel, knn=(tab[0][:, :9], tab[1][:, :9]), forest=f)  # forest only
+    assert got.shape[0] > 500
+    np.testing.assert_array_equal(got, ref)
+    np.testing.assert_allclose(got, covering_probe_distances(P, cloud.tree, sel), rtol=0, atol=1e-15)  # k-d tree
+    nb = P[tab[1][sel, 1:9]] - P[sel][:, None, :]
+    cen = nb - nb.mean(axis=1, keepdims=True)
+    # bit for bit here (the same summation order); allclose keeps the test independent of einsum's kernels
+    np.testing.assert_allclose(_offset_covariances(nb), np.einsum("ski,skj->sij", cen, cen), rtol=1e-13, atol=1e-22)

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._numba import HAVE_NUMBA
+from .._numba import HAVE_NUMBA, njit
 from .._validation import check_int
 from ..errors import InputError
 
@@ -63,8 +63,11 @@ def covering_probe_distances(points: np.ndarray, tree, sel: np.ndarray, k: int =
     else:
         dk, idx = tree.query(P[sel], k=k + 1)
     nb = P[idx[:, 1:]] - P[sel][:, None, :]  # (S, k, 3)
-    cen = nb - nb.mean(axis=1, keepdims=True)
-    cov = np.einsum("ski,skj->sij", cen, cen)
+    if HAVE_NUMBA:
+        cov = _offset_covariances(nb)
+    else:
+        cen = nb - nb.mean(axis=1, keepdims=True)
+        cov = np.einsum("ski,skj->sij", cen, cen)
     _, vecs = np.linalg.eigh(cov)
     t1 = vecs[:, :, 2]
     t2 = vecs[:, :, 1]
@@ -85,11 +88,91 @@ def covering_probe_distances(points: np.ndarray, tree, sel: np.ndarray, k: int =
     px = c[:, None] * sp[None, :, 0] - s[:, None] * sp[None, :, 1]
     py = s[:, None] * sp[None, :, 0] + c[:, None] * sp[None, :, 1]
     probes = base[:, None, :] + rad[:, None, None] * (px[:, :, None] * t1[:, None, :] + py[:, :, None] * t2[:, None, :])
-    if forest is not None:
-        d = forest.min_distance(probes.reshape(-1, 3))
+    flat = probes.reshape(-1, 3)
+    if forest is not None and knn is not None and HAVE_NUMBA and np.shape(knn[1])[1] >= k + 2:
+        # most probes are answered exactly from their sample's neighbour table; the rest by the forest
+        rows = np.asarray(sel)[interior]
+        d, done = _table_min_distances(P, np.ascontiguousarray(np.asarray(knn[1])[rows], dtype=np.int64),
+                                       np.ascontiguousarray(np.asarray(knn[0])[rows], dtype=np.float64),
+                                       np.ascontiguousarray(probes))
+        if not done.all():
+            d[~done] = forest.min_distance(flat[~done])
+    elif forest is not None:
+        d = forest.min_distance(flat)
     else:
-        d, _ = tree.query(probes.reshape(-1, 3), k=1)
+        d, _ = tree.query(flat, k=1)
     return np.asarray(d).reshape(base.shape[0], n_probes)
+
+
+@njit
+def _offset_covariances(nb):
+    """``(S, 3, 3)`` covariances of the offsets ``nb`` ``(S, k, 3)`` about their means: numpy's
+    ``einsum("ski,skj->sij", c, c)`` of ``c = nb - nb.mean(axis=1)``, summed in the same order."""
+    S, k = nb.shape[0], nb.shape[1]
+    cov = np.empty((S, 3, 3))
+    c = np.empty((k, 3))
+    for s in range(S):
+        for a in range(3):
+            m = 0.0
+            for t in range(k):
+                m += nb[s, t, a]
+            m /= k
+            for t in range(k):
+                c[t, a] = nb[s, t, a] - m
+        for a in range(3):
+            for b in range(a, 3):
+                v = 0.0
+                for t in range(k):
+                    v += c[t, a] * c[t, b]
+                cov[s, a, b] = v
+                cov[s, b, a] = v
+    return cov
+
+
+@njit
+def _table_min_distances(P, nbr, nd, probes):
+    """Nearest-sample distances of the probes ``(S, m, 3)`` around samples whose neighbour table
+    rows are ``nbr`` / ``nd`` ``(S, W)`` (self first, ascending distances), and ``(S m,)`` the
+    probes answered exactly.
+
+    A sample ``q`` outside the table of the probe's sample ``b`` has ``|q - b| >= nd[W-1]``, so
+    ``|q - p| >= nd[W-1] - |p - b|``: when the best table distance ``d`` has ``|p - b| + d <
+    nd[W-1]`` (with a 1e-9 relative margin), no sample beyond the table is nearer and ``d`` is
+    the exact nearest distance -- the same squared sum and square root as the forest's, so the
+    same number. The table is scanned by increasing ``|q - b|`` and left once ``|q - b| -
+    |p - b|`` exceeds the best distance found. Other probes are flagged for the forest."""
+    S, m = probes.shape[0], probes.shape[1]
+    W = nbr.shape[1]
+    out = np.empty(S * m)
+    done = np.zeros(S * m, dtype=np.bool_)
+    for s in range(S):
+        b = nbr[s, 0]
+        far = nd[s, W - 1]
+        for t in range(m):
+            x0 = probes[s, t, 0]
+            x1 = probes[s, t, 1]
+            x2 = probes[s, t, 2]
+            e0 = P[b, 0] - x0
+            e1 = P[b, 1] - x1
+            e2 = P[b, 2] - x2
+            r = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            best = np.inf
+            bd = np.inf
+            for c in range(W):
+                if nd[s, c] - r > bd * (1.0 + 1e-9):
+                    break
+                j = nbr[s, c]
+                d0 = P[j, 0] - x0
+                d1 = P[j, 1] - x1
+                d2 = P[j, 2] - x2
+                dd = d0 * d0 + d1 * d1 + d2 * d2
+                if dd < best:
+                    best = dd
+                    bd = np.sqrt(best)
+            q = s * m + t
+            out[q] = bd
+            done[q] = (r + bd) * (1.0 + 1e-9) < far
+    return out, done
 
 
 def cloud_forest(cloud, leafsize: int = 32):
