@@ -203,3 +203,17 @@ def test_components_from_the_normals_equal_the_graph_components():
     n0, lab0 = sp.csgraph.connected_components(G.tocsr(), directed=False)
     assert n == n0 == 3
     np.testing.assert_array_equal(lab, lab0)
+
+
+def test_boundary_from_the_orientation_rule_equals_the_oriented_frames_boundary():
+    """The automatic rule's boundary mask (unoriented PCA normals) is kept as PointCloud.boundary:
+    the same mask as the boundary test on the oriented frames (an open square, a sphere)."""
+    from heatfields.geometry.pointcloud import boundary_mask
+
+    for P in (jittered_square(40), fibonacci_sphere(2000)):
+        c = hf.PointCloud(P)
+        _ = c.normals
+        assert "boundary" in c.__dict__
+        ref = boundary_mask(c.points, c.frames, c.knn[1])
+        np.testing.assert_array_equal(c.boundary, ref)
+    assert c.boundary.sum() == 0 and hf.PointCloud(jittered_square(40)).boundary.sum() > 0

@@ -143,13 +143,16 @@ def oriented_normals_with_rule(points, normals, nbr_idx, viewpoint=None, viewpoi
     with a consistent orientation of the surface; low values mean a merged multi-view cloud or
     a wrong viewpoint). Pieces under ``min_piece`` points point outward.
     """
-    out, report, _ = _orient_with_rule(points, normals, nbr_idx, viewpoint, viewpoint_source, min_piece)
+    out, report, _, _ = _orient_with_rule(points, normals, nbr_idx, viewpoint, viewpoint_source, min_piece)
     return out, report
 
 
 def _orient_with_rule(points, normals, nbr_idx, viewpoint, viewpoint_source: str, min_piece: int = 50):
-    """:func:`oriented_normals_with_rule` and the spanning tree's pieces ``(n_comp, labels)``:
-    the connected components of the k-NN graph, numbered like scipy's (by smallest index)."""
+    """:func:`oriented_normals_with_rule`, the spanning tree's pieces ``(n_comp, labels)`` (the
+    connected components of the k-NN graph, numbered like scipy's, by smallest index) and the
+    boundary mask of the automatic rule (None with a viewpoint). The mask does not depend on
+    the normals' signs: flipping ``n`` keeps ``t1`` and negates ``t2`` exactly, so the angles
+    negate and the gaps are the same (the wrap-around gap up to its last bit)."""
     from .viewpoint import camera_side
 
     n0 = np.asarray(normals, dtype=np.float64)
@@ -168,7 +171,7 @@ def _orient_with_rule(points, normals, nbr_idx, viewpoint, viewpoint_source: str
         detail = (f"normals face the camera at {np.round(v, 4).tolist()} ({viewpoint_source} viewpoint; "
                   f"{100 * frac:.1f}% agree with a consistent orientation)")
         return out, {"rule": viewpoint_source, "detail": detail, "ambiguous": False, "viewpoint": v.tolist(),
-                     "agreement": frac}, pieces
+                     "agreement": frac}, pieces, None
     sizes = np.bincount(labels, minlength=n_comp)
     # the boundary test does not depend on the normals' signs: pieces without open boundary
     # (closed surfaces) point outward without the visibility programme
@@ -202,7 +205,7 @@ def _orient_with_rule(points, normals, nbr_idx, viewpoint, viewpoint_source: str
         detail += (f" ({len(amb)} open single-view piece(s) of {amb[:3]} points: the camera side cannot be told from "
                    "the points, the convex side was assumed)")
     return n0 * sign[:, None], {"rule": "auto", "detail": detail, "ambiguous": bool(amb), "viewpoint": None,
-                                "agreement": None, "pieces": names}, pieces
+                                "agreement": None, "pieces": names}, pieces, edge
 
 
 def tangent_frames_from_normals(normals: np.ndarray) -> np.ndarray:
@@ -441,10 +444,14 @@ class PointCloud:
                 "viewpoint": None, "agreement": None}
         else:
             idx = self.knn[1]
-            out, self.normals_report, pieces = _orient_with_rule(
+            out, self.normals_report, pieces, edge = _orient_with_rule(
                 self._points, pca_normals(self._points, idx), idx, self.viewpoint, self.viewpoint_source)
-            # the spanning forest's pieces are the k-NN graph's components: no second graph search
+            # the spanning forest's pieces are the k-NN graph's components, and the rule's boundary
+            # mask is the boundary of the oriented frames: no second graph search or angle sort
             self.__dict__.setdefault("components", pieces)
+            if edge is not None and "boundary" not in self.__dict__:
+                edge.setflags(write=False)
+                self.__dict__["boundary"] = edge
             _warn_normals(self.normals_report, self.name, self.warn_ambiguous)
         out = np.ascontiguousarray(out)
         out.setflags(write=False)
