@@ -164,3 +164,21 @@ def test_covering_probes_from_the_neighbour_table_equal_the_forest(cloud):
     cen = nb - nb.mean(axis=1, keepdims=True)
     # bit for bit here (the same summation order); allclose keeps the test independent of einsum's kernels
     np.testing.assert_allclose(_offset_covariances(nb), np.einsum("ski,skj->sij", cen, cen), rtol=1e-13, atol=1e-22)
+
+
+def test_compiled_rim_directions_equal_numpy():
+    """Outward rim directions of an open scan (a sphere cut below its equator): the compiled
+    kernel against the numpy steps, up to rounding; rim samples and their neighbours get unit
+    vectors, pointing away from the scan (up, out of the cut) at the rim."""
+    from heatfields.fields.openscan import _rim_numpy, rim_directions
+
+    x = np.random.default_rng(2).normal(size=(6000, 3))
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    c = PointCloud(x[x[:, 2] < -0.2])
+    a = rim_directions(c)
+    b = _rim_numpy(c.points, c.normals, c.knn[1], np.asarray(c.boundary))
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-14)
+    rim = np.asarray(c.boundary) & (c.points[:, 2] > -0.25)
+    assert rim.sum() > 20
+    np.testing.assert_allclose(np.linalg.norm(a[rim], axis=1), 1.0, atol=1e-12)
+    assert np.mean(a[rim, 2] > 0.5) > 0.9

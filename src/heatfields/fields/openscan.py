@@ -214,11 +214,20 @@ def rim_directions(cloud) -> np.ndarray:
     """``(N, 3)`` outward unit tangent at the boundary samples of ``cloud`` (``cloud.boundary``)
     and their neighbours, zero rows elsewhere (module docstring)."""
     P, Nrm = cloud.points, cloud.normals
-    out = np.zeros_like(P)
     bi = np.flatnonzero(cloud.boundary)
     if bi.size == 0:
-        return out
-    idx = cloud.knn[1][bi, 1:]
+        return np.zeros_like(P)
+    if HAVE_NUMBA:  # the compiled twin of the numpy steps below (equal up to rounding, tested)
+        return _rim_nb(np.ascontiguousarray(P, dtype=np.float64), np.ascontiguousarray(Nrm, dtype=np.float64),
+                       np.ascontiguousarray(cloud.knn[1], dtype=np.int64), np.ascontiguousarray(cloud.boundary))
+    return _rim_numpy(P, Nrm, cloud.knn[1], np.asarray(cloud.boundary))
+
+
+def _rim_numpy(P, Nrm, knn_idx, boundary) -> np.ndarray:
+    """The numpy steps of :func:`rim_directions` (reference of :func:`_rim_nb`)."""
+    out = np.zeros_like(P)
+    bi = np.flatnonzero(boundary)
+    idx = knn_idx[bi, 1:]
     d = P[idx] - P[bi, None, :]
     m = d.mean(axis=1)
     n = Nrm[bi]
@@ -228,11 +237,54 @@ def rim_directions(cloud) -> np.ndarray:
     out[bi[ok]] = -m[ok] / ln[ok, None]
     # the boundary mask of a noisy scan has gaps along the rim: samples next to a boundary
     # sample take its direction, so a rim sample missed by the mask still counts
-    idx = cloud.knn[1]
-    isb = cloud.boundary[idx]
-    near = ~cloud.boundary & isb.any(axis=1)
+    idx = knn_idx
+    isb = boundary[idx]
+    near = ~boundary & isb.any(axis=1)
     first = np.argmax(isb[near], axis=1)
     out[near] = out[idx[near, first]]
+    return out
+
+
+@njit
+def _rim_nb(P, Nrm, idx, boundary):
+    """Compiled :func:`_rim_numpy`: the mean offset to the neighbours (self excluded), its
+    tangent part and direction at boundary samples; then interior samples with a boundary
+    sample among their neighbours copy the first one's direction."""
+    N, k = idx.shape
+    out = np.zeros((N, 3))
+    for i in range(N):
+        if not boundary[i]:
+            continue
+        m0 = 0.0
+        m1 = 0.0
+        m2 = 0.0
+        for t in range(1, k):
+            j = idx[i, t]
+            m0 += P[j, 0] - P[i, 0]
+            m1 += P[j, 1] - P[i, 1]
+            m2 += P[j, 2] - P[i, 2]
+        m0 /= k - 1
+        m1 /= k - 1
+        m2 /= k - 1
+        dn = m0 * Nrm[i, 0] + m1 * Nrm[i, 1] + m2 * Nrm[i, 2]
+        m0 = m0 - dn * Nrm[i, 0]
+        m1 = m1 - dn * Nrm[i, 1]
+        m2 = m2 - dn * Nrm[i, 2]
+        ln = np.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+        if ln > 1e-12:
+            out[i, 0] = -m0 / ln
+            out[i, 1] = -m1 / ln
+            out[i, 2] = -m2 / ln
+    for i in range(N):
+        if boundary[i]:
+            continue
+        for t in range(k):
+            j = idx[i, t]
+            if boundary[j]:
+                out[i, 0] = out[j, 0]
+                out[i, 1] = out[j, 1]
+                out[i, 2] = out[j, 2]
+                break
     return out
 
 
