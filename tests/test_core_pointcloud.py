@@ -217,3 +217,20 @@ def test_boundary_from_the_orientation_rule_equals_the_oriented_frames_boundary(
         ref = boundary_mask(c.points, c.frames, c.knn[1])
         np.testing.assert_array_equal(c.boundary, ref)
     assert c.boundary.sum() == 0 and hf.PointCloud(jittered_square(40)).boundary.sum() > 0
+
+
+@pytest.mark.parametrize("name", list(_orientation_clouds()))
+def test_compiled_boundary_test_equals_the_angle_sort(name):
+    """The sign-based gap test (pseudo-angle sort, u . v < 0 or u x v < 0) marks the same
+    boundary points as the sorted arctan2 angles, on clouds with and without open boundary."""
+    from heatfields._numba import HAVE_NUMBA
+    from heatfields.geometry.pointcloud import _boundary_mask_angles, boundary_mask
+
+    if not HAVE_NUMBA:
+        pytest.skip("numba disabled: the angle version answers")
+    P = _orientation_clouds()[name]
+    c = hf.PointCloud(P)
+    ref = _boundary_mask_angles(c.points, c.frames, c.knn[1])
+    np.testing.assert_array_equal(boundary_mask(c.points, c.frames, c.knn[1]), ref)
+    if name in ("square", "grid"):
+        assert 0 < ref.sum() < 0.5 * len(P)  # the edges of an open square

@@ -182,3 +182,65 @@ def mst_signs_kernel(n, ei, ej, w, order, N):
                 tail += 1
         n_comp += 1
     return sign, labels, n_comp
+
+
+@njit
+def boundary_gap_kernel(points, frames, nbr_idx, max_gap):
+    """``(N,)`` bool: the largest angular gap between consecutive neighbours (self, the first
+    column, excluded) in the tangent axes ``frames[:, :, 0]``, ``[:, :, 1]`` exceeds
+    ``max_gap`` (pi/2 only: the test is by signs, without angles).
+
+    The neighbours' directions are sorted by a pseudo-angle (monotone in the angle,
+    ``a = 1 - x / (|x| + |y|)`` for ``y >= 0``, ``4 - a`` below) and the counter-clockwise angle
+    from ``u`` to the next ``v`` exceeds pi/2 iff ``u . v < 0`` or ``u x v < 0``; the wrap-around
+    pair (last, first) closes the circle, and a single direction leaves a gap of 2 pi. The
+    same test as :func:`.pointcloud._boundary_mask_angles` up to the rounding of the angles."""
+    N, k = nbr_idx.shape
+    out = np.zeros(N, dtype=np.bool_)
+    m = k - 1
+    px = np.empty(m)
+    py = np.empty(m)
+    pa = np.empty(m)
+    for i in range(N):
+        t0, t1, t2 = frames[i, 0, 0], frames[i, 1, 0], frames[i, 2, 0]
+        u0, u1, u2 = frames[i, 0, 1], frames[i, 1, 1], frames[i, 2, 1]
+        c = 0
+        for a in range(1, k):
+            j = nbr_idx[i, a]
+            d0 = points[j, 0] - points[i, 0]
+            d1 = points[j, 1] - points[i, 1]
+            d2 = points[j, 2] - points[i, 2]
+            x = d0 * t0 + d1 * t1 + d2 * t2
+            y = d0 * u0 + d1 * u1 + d2 * u2
+            s = abs(x) + abs(y)
+            if s == 0.0:
+                q = 0.0  # arctan2(0, 0) = 0: the direction of +x
+                x = 1.0
+            else:
+                q = 1.0 - x / s
+                if y < 0.0:
+                    q = 4.0 - q
+            # insertion by pseudo-angle
+            t = c - 1
+            while t >= 0 and pa[t] > q:
+                pa[t + 1] = pa[t]
+                px[t + 1] = px[t]
+                py[t + 1] = py[t]
+                t -= 1
+            pa[t + 1] = q
+            px[t + 1] = x
+            py[t + 1] = y
+            c += 1
+        if c < 2:
+            out[i] = True  # one direction: a gap of 2 pi
+            continue
+        gap = False
+        for a in range(c):
+            b = a + 1 if a + 1 < c else 0
+            dot = px[a] * px[b] + py[a] * py[b]
+            cr = px[a] * py[b] - py[a] * px[b]
+            if dot < 0.0 or cr < 0.0:
+                gap = True
+                break
+        out[i] = gap
+    return out

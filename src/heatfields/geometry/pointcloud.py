@@ -225,7 +225,21 @@ def tangent_frames_from_normals(normals: np.ndarray) -> np.ndarray:
 
 def boundary_mask(points: np.ndarray, frames: np.ndarray, nbr_idx: np.ndarray, max_gap: float = np.pi / 2) -> np.ndarray:
     """Boundary points (Sec. 2.3.1): the largest angular gap between consecutive neighbours,
-    projected to the tangent plane, exceeds ``max_gap`` (default pi/2). Vectorised."""
+    projected to the tangent plane, exceeds ``max_gap`` (default pi/2). For pi/2 compiled
+    without angles (:func:`._orient.boundary_gap_kernel`, equal to the angle version up to
+    rounding, tested), else vectorised."""
+    if HAVE_NUMBA and max_gap == np.pi / 2 and np.shape(nbr_idx)[1] >= 2:
+        from ._orient import boundary_gap_kernel
+
+        return boundary_gap_kernel(np.ascontiguousarray(points, dtype=np.float64),
+                                   np.ascontiguousarray(frames, dtype=np.float64),
+                                   np.ascontiguousarray(nbr_idx, dtype=np.int64), float(max_gap))
+    return _boundary_mask_angles(points, frames, nbr_idx, max_gap)
+
+
+def _boundary_mask_angles(points: np.ndarray, frames: np.ndarray, nbr_idx: np.ndarray,
+                          max_gap: float = np.pi / 2) -> np.ndarray:
+    """:func:`boundary_mask` by sorted ``arctan2`` angles (vectorised; any ``max_gap``)."""
     d = points[nbr_idx[:, 1:]] - points[:, None, :]  # (N, k-1, 3), exclude self
     x = np.einsum("nkj,nj->nk", d, frames[:, :, 0])
     y = np.einsum("nkj,nj->nk", d, frames[:, :, 1])
