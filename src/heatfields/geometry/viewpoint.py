@@ -19,6 +19,10 @@ graph, Hoppe et al. 1992) still has one free sign per connected piece. The rules
 3. **auto: closed**: neither sign admits one camera (more than 5% back-facing from every
    camera of either sign: a closed or multi-view surface):
    normals point outward, ``sum_i n_i . (p_i - c) > 0`` with ``c`` the piece's centroid.
+   Before the programmes, an octree over the admissible cameras tries to prove it
+   (``_back_facing_bound``: cells where more than 5% of the points face away from every camera
+   in the cell); when it does for both signs the programmes could only conclude the same and
+   are skipped (a closed scan with a few boundary points, e.g. ``bottle.obj``: 180 -> 1 ms).
 4. **auto: convex side (ambiguous)**: both signs admit a camera (or the margin between
    them is too small to decide). This is the usual single-
    view scan: the visible part of a surface is a height field seen along the view axis, and
