@@ -98,3 +98,139 @@ def test_nearest_queries():
     d, idx = c.nearest(P[[3, 7]] * 1.1)
     np.testing.assert_array_equal(idx, [3, 7])
     np.testing.assert_allclose(d, 0.1, rtol=1e-12)
+
+
+def _orientation_clouds():
+    g = np.linspace(0.0, 1.0, 30)
+    X, Y = np.meshgrid(g, g)
+    grid = np.c_[X.ravel(), Y.ravel(), np.zeros(X.size)]  # exact ties in every weight and distance
+    two = np.vstack([fibonacci_sphere(1500), fibonacci_sphere(800) * 0.5 + [5.0, 0.0, 0.0]])
+    noise = np.random.default_rng(1).normal(size=(2500, 3))  # no surface: many near-ties, mixed signs
+    return {"sphere": fibonacci_sphere(3000), "square": jittered_square(50), "grid": grid, "two pieces": two,
+            "noise": noise}
+
+
+@pytest.mark.parametrize("name", list(_orientation_clouds()))
+def test_compiled_orientation_equals_the_scipy_path(name):
+    """The compiled covariances and spanning-tree signs are the numpy/scipy path's exactly: the
+    same tree (Kruskal in scipy's (w, i, j) order, ties included), signs and piece labels."""
+    from heatfields._numba import HAVE_NUMBA
+    from heatfields.geometry._orient import covariances_kernel
+    from heatfields.geometry.pointcloud import _covariances_numpy, _mst_signs, _mst_signs_scipy, pca_normals
+
+    if not HAVE_NUMBA:
+        pytest.skip("numba disabled: the compiled path is the scipy one")
+    P = _orientation_clouds()[name]
+    idx = hf.PointCloud(P).knn[1]
+    np.testing.assert_allclose(covariances_kernel(P, idx), _covariances_numpy(P, idx), rtol=1e-12, atol=1e-15)
+    n0 = pca_normals(P, idx)
+    s1, l1, c1 = _mst_signs(n0, idx)
+    s0, l0, c0 = _mst_signs_scipy(n0, idx)
+    assert c1 == c0 and (c0 == 2) == (name == "two pieces")
+    np.testing.assert_array_equal(l1, l0)
+    np.testing.assert_array_equal(s1, s0)
+
+
+def test_compiled_orientation_equals_the_scipy_path_on_the_bottle(shared_data):
+    """The issue's scene (12k points of bottle.obj): the 16 nearest of the shared query, the same
+    spanning-tree signs and labels."""
+    from heatfields.geometry.pointcloud import _mst_signs, _mst_signs_scipy, pca_normals
+
+    f = shared_data / "bottle.obj"
+    if not f.exists():
+        pytest.skip("bottle.obj not in ../shared/data")
+    V = np.asarray(hf.geometry.load(f, as_cloud=True, on_duplicates="merge").points)
+    P = V[np.random.default_rng(0).choice(V.shape[0], 12000, replace=False)]
+    from heatfields.spatial import KDTree
+
+    idx = hf.PointCloud(P).knn[1]
+    np.testing.assert_array_equal(idx, KDTree(P).query(P, k=16)[1])  # the shared query's first 16 columns
+    n0 = pca_normals(P, idx)
+    for a, b in zip(_mst_signs(n0, idx), _mst_signs_scipy(n0, idx)):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_knn_shares_one_query_with_the_neighbour_table():
+    """knn (k = 16) comes from one query of SHARED_NEIGHBOURS neighbours that also fills the
+    table of neighbours(31): equal to a direct 16-query when distances are distinct, and with
+    equidistant neighbours inside the 16 (pykdtree); with the 16th and 17th tied (a regular
+    grid) the direct query answers and the table waits for its own query."""
+    from heatfields.geometry.pointcloud import SHARED_NEIGHBOURS
+    from heatfields.spatial import KDTree
+
+    P = fibonacci_sphere(6000) @ random_rotation(4).T
+    c = hf.PointCloud(P)
+    d, i = c.knn
+    d0, i0 = KDTree(P).query(P, k=16)
+    np.testing.assert_array_equal(i, i0)
+    np.testing.assert_array_equal(d, d0)
+    assert "_neighbour_table" in c.__dict__ and c.neighbours(SHARED_NEIGHBOURS)[0].shape[1] == SHARED_NEIGHBOURS
+    np.testing.assert_array_equal(c.neighbours(31)[1], KDTree(P).query(P, k=31)[1])
+    # a mirror-symmetric sphere (pykdtree's batch path): points on the mirror plane (in close
+    # pairs, so that the 16th and 17th neighbours are not a mirror pair) see the others in
+    # equidistant mirror pairs inside their 16 nearest
+    x = np.random.default_rng(3).normal(size=(12000, 3))
+    x = x[x[:, 0] > 0.02] / np.linalg.norm(x[x[:, 0] > 0.02], axis=1, keepdims=True)
+    t = np.linspace(0.0, 6.0, 9)
+    pl = np.c_[np.zeros(9), np.cos(t), np.sin(t)]
+    M = np.vstack([x, x * [-1.0, 1.0, 1.0], pl, 0.999 * pl])
+    dm, im = KDTree(M).query(M, k=31)
+    assert np.all(dm[:, 16] > dm[:, 15]) and np.any(dm[:, 1:16] == dm[:, :15])
+    cm = hf.PointCloud(M)
+    np.testing.assert_array_equal(cm.knn[1], KDTree(M).query(M, k=16)[1])
+    assert ("_neighbour_table" in cm.__dict__) == (KDTree(M).backend == "pykdtree")
+    g = np.linspace(0.0, 1.0, 25)
+    X, Y = np.meshgrid(g, g)
+    G = np.c_[X.ravel(), Y.ravel(), 0.1 * X.ravel() ** 2]
+    cg = hf.PointCloud(G)
+    dg, ig = cg.knn
+    assert "_neighbour_table" not in cg.__dict__  # ties among the first 17: no shared table
+    np.testing.assert_array_equal(ig, KDTree(G).query(G, k=16)[1])
+
+
+def test_components_from_the_normals_equal_the_graph_components():
+    """The orientation's spanning forest hands its pieces to PointCloud.components: the same
+    count and labels as the connected components of the k-NN graph."""
+    import scipy.sparse as sp
+
+    P = np.vstack([fibonacci_sphere(1200), 0.5 * fibonacci_sphere(700) + [4.0, 0.0, 0.0], jittered_square(20) + 9.0])
+    c = hf.PointCloud(P)
+    _ = c.normals
+    n, lab = c.components
+    idx = c.knn[1]
+    G = sp.coo_matrix((np.ones(idx.size), (np.repeat(np.arange(len(P)), idx.shape[1]), idx.ravel())),
+                      shape=(len(P), len(P)))
+    n0, lab0 = sp.csgraph.connected_components(G.tocsr(), directed=False)
+    assert n == n0 == 3
+    np.testing.assert_array_equal(lab, lab0)
+
+
+def test_boundary_from_the_orientation_rule_equals_the_oriented_frames_boundary():
+    """The automatic rule's boundary mask (unoriented PCA normals) is kept as PointCloud.boundary:
+    the same mask as the boundary test on the oriented frames (an open square, a sphere)."""
+    from heatfields.geometry.pointcloud import boundary_mask
+
+    for P in (jittered_square(40), fibonacci_sphere(2000)):
+        c = hf.PointCloud(P)
+        _ = c.normals
+        assert "boundary" in c.__dict__
+        ref = boundary_mask(c.points, c.frames, c.knn[1])
+        np.testing.assert_array_equal(c.boundary, ref)
+    assert c.boundary.sum() == 0 and hf.PointCloud(jittered_square(40)).boundary.sum() > 0
+
+
+@pytest.mark.parametrize("name", list(_orientation_clouds()))
+def test_compiled_boundary_test_equals_the_angle_sort(name):
+    """The sign-based gap test (pseudo-angle sort, u . v < 0 or u x v < 0) marks the same
+    boundary points as the sorted arctan2 angles, on clouds with and without open boundary."""
+    from heatfields._numba import HAVE_NUMBA
+    from heatfields.geometry.pointcloud import _boundary_mask_angles, boundary_mask
+
+    if not HAVE_NUMBA:
+        pytest.skip("numba disabled: the angle version answers")
+    P = _orientation_clouds()[name]
+    c = hf.PointCloud(P)
+    ref = _boundary_mask_angles(c.points, c.frames, c.knn[1])
+    np.testing.assert_array_equal(boundary_mask(c.points, c.frames, c.knn[1]), ref)
+    if name in ("square", "grid"):
+        assert 0 < ref.sum() < 0.5 * len(P)  # the edges of an open square

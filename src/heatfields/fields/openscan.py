@@ -107,6 +107,59 @@ def _sym_eig_range(G, A):
     return lo, hi
 
 
+_COND_MAX = 1e10  # the anchors' quadric fit is kept when cond_2(G) < _COND_MAX
+
+
+@njit(inline="always")
+def _cond_decision(G, A):
+    """Decide ``cond_2(G) < _COND_MAX`` for the symmetric positive semi-definite ``G`` without
+    its eigenvalues when bounds suffice: +1 (certainly below), -1 (certainly above), 0 (too
+    close to tell, or ``G`` not numerically positive definite: ask the eigenvalues).
+
+    With the Cholesky factor ``G = L L^T`` (on the scratch ``A``) and ``X = L^-1``:
+    ``||G||_2 <= ||G||_F <= sqrt(n) ||G||_2`` and ``||G^-1||_2 = ||X||_2^2``, ``||X||_2^2 <=
+    ||X||_F^2 <= n ||X||_2^2``, so ``cond_2(G) <= u = ||G||_F ||X||_F^2 <= n^1.5 cond_2(G)``.
+    A 0.1% margin on either side covers the rounding of the bounds and of the eigenvalues the
+    decision would otherwise come from (relative error ~ 1e-16 cond_2 = 1e-6 at the threshold)."""
+    n = G.shape[0]
+    fro = 0.0
+    for i in range(n):
+        for j in range(n):
+            fro += G[i, j] * G[i, j]
+    fro = np.sqrt(fro)
+    for j in range(n):
+        s = G[j, j]
+        for q in range(j):
+            s -= A[j, q] * A[j, q]
+        if not s > 0.0:
+            return 0
+        d = np.sqrt(s)
+        A[j, j] = d
+        for i in range(j + 1, n):
+            t = G[i, j]
+            for q in range(j):
+                t -= A[i, q] * A[j, q]
+            A[i, j] = t / d
+    # X = L^-1 (lower triangular) into the upper triangle of A: X[i, j] (i > j) at A[j, i], X[j, j] = 1 / L[j, j]
+    xf = 0.0
+    for j in range(n):
+        xjj = 1.0 / A[j, j]
+        xf += xjj * xjj
+        for i in range(j + 1, n):
+            t = A[i, j] * xjj
+            for q in range(j + 1, i):
+                t += A[i, q] * A[j, q]  # L[i, q] X[q, j], X[q, j] stored at A[j, q]
+            x = -t / A[i, i]
+            A[j, i] = x
+            xf += x * x
+    u = fro * xf
+    if u < _COND_MAX * (1.0 - 1e-3):
+        return 1
+    if u > _COND_MAX * (1.0 + 1e-3) * n * np.sqrt(n):
+        return -1
+    return 0
+
+
 @njit(inline="always")
 def _cholesky_first(G, r):
     """First component of the solution of ``G c = r`` (``G`` symmetric positive definite; both
@@ -146,8 +199,11 @@ def _anchors_nb(P, Nrm, F, idx, out):
                 r[a, 0] += row[a] * z[t]
                 for b in range(6):
                     G[a, b] += row[a] * row[b]
-        lo, hi = _sym_eig_range(G, A)  # 2-norm condition number of the symmetric G
-        if lo > 0.0 and hi < 1e10 * lo:
+        dec = _cond_decision(G, A)  # cond_2(G) < 1e10 from Cholesky bounds, else from eigenvalues
+        if dec == 0:
+            lo, hi = _sym_eig_range(G, A)  # 2-norm condition number of the symmetric G
+            dec = 1 if (lo > 0.0 and hi < _COND_MAX * lo) else -1
+        if dec > 0:
             f = _cholesky_first(G, r[:, 0])
             out[i, 0] += f * Nrm[i, 0]
             out[i, 1] += f * Nrm[i, 1]
@@ -158,11 +214,20 @@ def rim_directions(cloud) -> np.ndarray:
     """``(N, 3)`` outward unit tangent at the boundary samples of ``cloud`` (``cloud.boundary``)
     and their neighbours, zero rows elsewhere (module docstring)."""
     P, Nrm = cloud.points, cloud.normals
-    out = np.zeros_like(P)
     bi = np.flatnonzero(cloud.boundary)
     if bi.size == 0:
-        return out
-    idx = cloud.knn[1][bi, 1:]
+        return np.zeros_like(P)
+    if HAVE_NUMBA:  # the compiled twin of the numpy steps below (equal up to rounding, tested)
+        return _rim_nb(np.ascontiguousarray(P, dtype=np.float64), np.ascontiguousarray(Nrm, dtype=np.float64),
+                       np.ascontiguousarray(cloud.knn[1], dtype=np.int64), np.ascontiguousarray(cloud.boundary))
+    return _rim_numpy(P, Nrm, cloud.knn[1], np.asarray(cloud.boundary))
+
+
+def _rim_numpy(P, Nrm, knn_idx, boundary) -> np.ndarray:
+    """The numpy steps of :func:`rim_directions` (reference of :func:`_rim_nb`)."""
+    out = np.zeros_like(P)
+    bi = np.flatnonzero(boundary)
+    idx = knn_idx[bi, 1:]
     d = P[idx] - P[bi, None, :]
     m = d.mean(axis=1)
     n = Nrm[bi]
@@ -172,11 +237,54 @@ def rim_directions(cloud) -> np.ndarray:
     out[bi[ok]] = -m[ok] / ln[ok, None]
     # the boundary mask of a noisy scan has gaps along the rim: samples next to a boundary
     # sample take its direction, so a rim sample missed by the mask still counts
-    idx = cloud.knn[1]
-    isb = cloud.boundary[idx]
-    near = ~cloud.boundary & isb.any(axis=1)
+    idx = knn_idx
+    isb = boundary[idx]
+    near = ~boundary & isb.any(axis=1)
     first = np.argmax(isb[near], axis=1)
     out[near] = out[idx[near, first]]
+    return out
+
+
+@njit
+def _rim_nb(P, Nrm, idx, boundary):
+    """Compiled :func:`_rim_numpy`: the mean offset to the neighbours (self excluded), its
+    tangent part and direction at boundary samples; then interior samples with a boundary
+    sample among their neighbours copy the first one's direction."""
+    N, k = idx.shape
+    out = np.zeros((N, 3))
+    for i in range(N):
+        if not boundary[i]:
+            continue
+        m0 = 0.0
+        m1 = 0.0
+        m2 = 0.0
+        for t in range(1, k):
+            j = idx[i, t]
+            m0 += P[j, 0] - P[i, 0]
+            m1 += P[j, 1] - P[i, 1]
+            m2 += P[j, 2] - P[i, 2]
+        m0 /= k - 1
+        m1 /= k - 1
+        m2 /= k - 1
+        dn = m0 * Nrm[i, 0] + m1 * Nrm[i, 1] + m2 * Nrm[i, 2]
+        m0 = m0 - dn * Nrm[i, 0]
+        m1 = m1 - dn * Nrm[i, 1]
+        m2 = m2 - dn * Nrm[i, 2]
+        ln = np.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+        if ln > 1e-12:
+            out[i, 0] = -m0 / ln
+            out[i, 1] = -m1 / ln
+            out[i, 2] = -m2 / ln
+    for i in range(N):
+        if boundary[i]:
+            continue
+        for t in range(k):
+            j = idx[i, t]
+            if boundary[j]:
+                out[i, 0] = out[j, 0]
+                out[i, 1] = out[j, 1]
+                out[i, 2] = out[j, 2]
+                break
     return out
 
 

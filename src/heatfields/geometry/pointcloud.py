@@ -13,10 +13,15 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from .._numba import HAVE_NUMBA
 from .._validation import as_finite_array, as_index_array, as_points, check_int
 from ..errors import GeometryError, HeatfieldsWarning, InputError, RenamedArgumentError
-from ..spatial import KDTree
+from ..spatial import SMALL_BATCH, KDTree
 from ._moved import laplacian_moved
+
+#: neighbours per point that :attr:`PointCloud.knn` fetches in its one query (the fast Laplacian
+#: takes 30 + self, the walker's neighbour lists 31): the cloud is queried once, not twice
+SHARED_NEIGHBOURS = 31
 
 __all__ = ["PointCloud", "pca_normals", "orient_normals", "oriented_normals_with_rule", "boundary_mask",
            "tangent_frames_from_normals"]
@@ -25,11 +30,22 @@ __all__ = ["PointCloud", "pca_normals", "orient_normals", "oriented_normals_with
 def pca_normals(points: np.ndarray, nbr_idx: np.ndarray) -> np.ndarray:
     """Unoriented unit normals ``(N, 3)``: smallest-eigenvalue eigenvector of the covariance
     of each point's neighbourhood ``points[nbr_idx[i]]`` (``nbr_idx`` of shape ``(N, k)``)."""
-    nb = points[nbr_idx]  # (N, k, 3)
-    centred = nb - nb.mean(axis=1, keepdims=True)
-    cov = np.einsum("nki,nkj->nij", centred, centred)
+    if HAVE_NUMBA:
+        from ._orient import covariances_kernel
+
+        cov = covariances_kernel(np.ascontiguousarray(points, dtype=np.float64),
+                                 np.ascontiguousarray(nbr_idx, dtype=np.int64))
+    else:
+        cov = _covariances_numpy(points, nbr_idx)
     _, vecs = np.linalg.eigh(cov)  # ascending eigenvalues, batched
     return np.ascontiguousarray(vecs[:, :, 0])
+
+
+def _covariances_numpy(points: np.ndarray, nbr_idx: np.ndarray) -> np.ndarray:
+    """The numpy twin of :func:`._orient.covariances_kernel`."""
+    nb = points[nbr_idx]  # (N, k, 3)
+    centred = nb - nb.mean(axis=1, keepdims=True)
+    return np.einsum("nki,nkj->nij", centred, centred)
 
 
 def orient_normals(
@@ -68,7 +84,22 @@ def orient_normals(
 
 def _mst_signs(n: np.ndarray, nbr_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
     """Relative signs ``(N,)`` that make ``n`` consistent along a minimum spanning tree of the
-    k-NN graph (weights ``1 - |n_i . n_j|``), the tree's piece labels ``(N,)`` and count."""
+    k-NN graph (weights ``1 - |n_i . n_j|``), the tree's piece labels ``(N,)`` and count.
+    Compiled (:mod:`._orient`: the same tree, signs and labels as :func:`_mst_signs_scipy`)."""
+    if not HAVE_NUMBA:
+        return _mst_signs_scipy(n, nbr_idx)
+    from ._orient import knn_edges, mst_signs_kernel
+
+    n = np.ascontiguousarray(n, dtype=np.float64)
+    ei, ej = knn_edges(np.ascontiguousarray(nbr_idx, dtype=np.int64))
+    w = 1.0 - np.abs(np.einsum("ij,ij->i", n[ei], n[ej])) + 1e-9
+    order = np.argsort(w).astype(np.int64)  # ties are put in scipy's order by the kernel
+    sign, labels, n_comp = mst_signs_kernel(n, ei, ej, w, order, n.shape[0])
+    return sign, labels.astype(np.int32), int(n_comp)
+
+
+def _mst_signs_scipy(n: np.ndarray, nbr_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """:func:`_mst_signs` through scipy's minimum spanning tree and breadth-first order."""
     N, k = nbr_idx.shape
     rows = np.repeat(np.arange(N), k)
     cols = nbr_idx.ravel()
@@ -112,10 +143,21 @@ def oriented_normals_with_rule(points, normals, nbr_idx, viewpoint=None, viewpoi
     with a consistent orientation of the surface; low values mean a merged multi-view cloud or
     a wrong viewpoint). Pieces under ``min_piece`` points point outward.
     """
+    out, report, _, _ = _orient_with_rule(points, normals, nbr_idx, viewpoint, viewpoint_source, min_piece)
+    return out, report
+
+
+def _orient_with_rule(points, normals, nbr_idx, viewpoint, viewpoint_source: str, min_piece: int = 50):
+    """:func:`oriented_normals_with_rule`, the spanning tree's pieces ``(n_comp, labels)`` (the
+    connected components of the k-NN graph, numbered like scipy's, by smallest index) and the
+    boundary mask of the automatic rule (None with a viewpoint). The mask does not depend on
+    the normals' signs: flipping ``n`` keeps ``t1`` and negates ``t2`` exactly, so the angles
+    negate and the gaps are the same (the wrap-around gap up to its last bit)."""
     from .viewpoint import camera_side
 
     n0 = np.asarray(normals, dtype=np.float64)
     sign, labels, n_comp = _mst_signs(n0, nbr_idx)
+    pieces = (int(n_comp), labels)
     mst = n0 * sign[:, None]
     if viewpoint is not None:
         v = as_finite_array(viewpoint, "viewpoint", shape=(3,))
@@ -129,7 +171,7 @@ def oriented_normals_with_rule(points, normals, nbr_idx, viewpoint=None, viewpoi
         detail = (f"normals face the camera at {np.round(v, 4).tolist()} ({viewpoint_source} viewpoint; "
                   f"{100 * frac:.1f}% agree with a consistent orientation)")
         return out, {"rule": viewpoint_source, "detail": detail, "ambiguous": False, "viewpoint": v.tolist(),
-                     "agreement": frac}
+                     "agreement": frac}, pieces, None
     sizes = np.bincount(labels, minlength=n_comp)
     # the boundary test does not depend on the normals' signs: pieces without open boundary
     # (closed surfaces) point outward without the visibility programme
@@ -163,7 +205,7 @@ def oriented_normals_with_rule(points, normals, nbr_idx, viewpoint=None, viewpoi
         detail += (f" ({len(amb)} open single-view piece(s) of {amb[:3]} points: the camera side cannot be told from "
                    "the points, the convex side was assumed)")
     return n0 * sign[:, None], {"rule": "auto", "detail": detail, "ambiguous": bool(amb), "viewpoint": None,
-                                "agreement": None, "pieces": names}
+                                "agreement": None, "pieces": names}, pieces, edge
 
 
 def tangent_frames_from_normals(normals: np.ndarray) -> np.ndarray:
@@ -183,7 +225,21 @@ def tangent_frames_from_normals(normals: np.ndarray) -> np.ndarray:
 
 def boundary_mask(points: np.ndarray, frames: np.ndarray, nbr_idx: np.ndarray, max_gap: float = np.pi / 2) -> np.ndarray:
     """Boundary points (Sec. 2.3.1): the largest angular gap between consecutive neighbours,
-    projected to the tangent plane, exceeds ``max_gap`` (default pi/2). Vectorised."""
+    projected to the tangent plane, exceeds ``max_gap`` (default pi/2). For pi/2 compiled
+    without angles (:func:`._orient.boundary_gap_kernel`, equal to the angle version up to
+    rounding, tested), else vectorised."""
+    if HAVE_NUMBA and max_gap == np.pi / 2 and np.shape(nbr_idx)[1] >= 2:
+        from ._orient import boundary_gap_kernel
+
+        return boundary_gap_kernel(np.ascontiguousarray(points, dtype=np.float64),
+                                   np.ascontiguousarray(frames, dtype=np.float64),
+                                   np.ascontiguousarray(nbr_idx, dtype=np.int64), float(max_gap))
+    return _boundary_mask_angles(points, frames, nbr_idx, max_gap)
+
+
+def _boundary_mask_angles(points: np.ndarray, frames: np.ndarray, nbr_idx: np.ndarray,
+                          max_gap: float = np.pi / 2) -> np.ndarray:
+    """:func:`boundary_mask` by sorted ``arctan2`` angles (vectorised; any ``max_gap``)."""
     d = points[nbr_idx[:, 1:]] - points[:, None, :]  # (N, k-1, 3), exclude self
     x = np.einsum("nkj,nj->nk", d, frames[:, :, 0])
     y = np.einsum("nkj,nj->nk", d, frames[:, :, 1])
@@ -369,8 +425,28 @@ class PointCloud:
 
     @cached_property
     def knn(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(dist, idx)`` of the ``k`` nearest points of each point (self first), ``(N, k)``."""
-        return self._tree.query(self._points, k=self.k)
+        """``(dist, idx)`` of the ``k`` nearest points of each point (self first), ``(N, k)``.
+
+        One query fetches :data:`SHARED_NEIGHBOURS` neighbours and fills the shared table of
+        :meth:`neighbours` (the fast Laplacian's fans and the walker's neighbour lists); its
+        first ``k`` columns are the ``k``-query's answer when the ``k``-th and ``(k+1)``-th
+        distances differ in every row (the ``k`` nearest are then unique) and equidistant
+        neighbours among them come in the same order: always for pykdtree, which visits the
+        nodes of both queries in one depth-first order and inserts equal distances after the
+        earlier ones; for scipy's tree (batches up to ``SMALL_BATCH``) only when no distances
+        tie. Otherwise a ``k``-query answers, as before."""
+        k = self.k
+        K = min(max(k, SHARED_NEIGHBOURS), self.n_points)
+        if K > k and "_neighbour_table" not in self.__dict__:
+            d, i = self._tree.query(self._points, k=K)
+            d, i = np.asarray(d, dtype=np.float64), np.asarray(i, dtype=np.int64)
+            stable = self._tree.backend == "pykdtree" and self.n_points > SMALL_BATCH
+            if np.all(d[:, k] > d[:, k - 1]) and (stable or np.all(d[:, 1:k] > d[:, :k - 1])):
+                d.setflags(write=False)
+                i.setflags(write=False)
+                self.__dict__["_neighbour_table"] = (d, i)
+                return np.ascontiguousarray(d[:, :k]), np.ascontiguousarray(i[:, :k])
+        return self._tree.query(self._points, k=k)
 
     @cached_property
     def normals(self) -> np.ndarray:
@@ -382,8 +458,14 @@ class PointCloud:
                 "viewpoint": None, "agreement": None}
         else:
             idx = self.knn[1]
-            out, self.normals_report = oriented_normals_with_rule(
+            out, self.normals_report, pieces, edge = _orient_with_rule(
                 self._points, pca_normals(self._points, idx), idx, self.viewpoint, self.viewpoint_source)
+            # the spanning forest's pieces are the k-NN graph's components, and the rule's boundary
+            # mask is the boundary of the oriented frames: no second graph search or angle sort
+            self.__dict__.setdefault("components", pieces)
+            if edge is not None and "boundary" not in self.__dict__:
+                edge.setflags(write=False)
+                self.__dict__["boundary"] = edge
             _warn_normals(self.normals_report, self.name, self.warn_ambiguous)
         out = np.ascontiguousarray(out)
         out.setflags(write=False)
