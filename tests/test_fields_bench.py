@@ -72,3 +72,24 @@ def test_surface_path_keeps_its_offset_and_step():
     assert np.all(d <= np.hypot(0.02, 3 * cloud.h)) and np.median(d) > 0.019
     steps = np.linalg.norm(np.diff(X, axis=0), axis=1)
     assert np.median(steps) == pytest.approx(2e-4, rel=0.05)
+
+
+@pytest.mark.slow
+def test_bench_fields_walk_count_records():
+    import numpy as np
+
+    from heatfields.bench import timeit
+    from heatfields.bench.fields import _walk_count_records, online_preprocessing_timings
+    from heatfields.experiments.timing import banana_points
+
+    _, field, scene = online_preprocessing_timings(banana_points(3000))
+    c = field.cloud
+    X = np.ascontiguousarray(c.points[:30] + 0.02 * c.normals[:30])
+    recs = _walk_count_records("banana3k", scene, scene.compiled_query(256), X, True,
+                               lambda fn: timeit(lambda: [fn(i) for i in range(30)], repeat=1) / 30)
+    by = {r.name.split("[")[0]: r for r in recs}
+    assert {f"query.compiled_1pt_{w}walks" for w in (128, 64, 32)} <= set(by)
+    for w in (256, 128, 64, 32):
+        med, p95 = by[f"query.angle_error_median_{w}walks"].value, by[f"query.angle_error_p95_{w}walks"].value
+        assert 0 <= med <= p95 <= 180
+    assert by["query.compiled_1pt_32walks"].baseline is not None

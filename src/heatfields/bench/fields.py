@@ -410,6 +410,8 @@ def _query_records(name: str, P: np.ndarray, quick: bool, cached: bool = False) 
     if n == 12000:
         add(f"query.compiled_1pt_target_ratio[{name}]", n, 1e3 * t_c / TARGET_SINGLE_QUERY_MS,
             "x target 0.3 ms (<= 1 meets it)")
+    if n == 12000:
+        recs += _walk_count_records(name, scene, cq, X, quick, per_point)
     with numba_threads(1):
         t_walk = per_point(lambda i: scene.wos.walk(X[i:i + 1], 256, i))
     add(f"query.walks_only_1pt_256walks[{name}]", n, 1e3 * t_walk, "ms per query (the walks alone, one core)")
@@ -446,6 +448,32 @@ def _query_records(name: str, P: np.ndarray, quick: bool, cached: bool = False) 
         add(f"cached.progress_error_p95[{tag}]", n, rep["progress_p95"], f"vs {ref_w} walks (baseline: live 256 walks)",
             baseline=rep["live_progress_p95"])
         recs += _lazy_path_records(tag, cq, gsp, quick, t_live)
+    return recs
+
+
+def _walk_count_records(name: str, scene, cq, X: np.ndarray, quick: bool, per_point) -> list[BenchRecord]:
+    """The fewer-walks trade-off of the live compiled query: latency at 32, 64 and 128 walks
+    (baseline: 256) and the angle error of each against a 4,096-walk query at the same points
+    (median and 95th percentile, degrees)."""
+    from ..fields.fastquery import CompiledQuery, _angle
+
+    n = scene.fields[0].cloud.n_points
+    m = 20 if quick else 60
+    ref = CompiledQuery(scene, 1024 if quick else 4096, seed=11)
+    R = [ref.query(X[i]).frame.copy() for i in range(m)]
+    recs: list[BenchRecord] = []
+    t256 = per_point(lambda i: cq.query(X[i]))
+    for w in (256, 128, 64, 32):
+        q = cq if w == cq.n_walks else CompiledQuery(scene, w, seed=5)
+        t = t256 if q is cq else per_point(lambda i, q=q: q.query(X[i]))
+        ang = np.degrees([_angle(q.query(X[i]).frame, R[i]) for i in range(m)])
+        if w != 256:
+            recs.append(BenchRecord(SUITE, f"query.compiled_1pt_{w}walks[{name}]", n, 1e3 * t,
+                                    "ms per query, one core (baseline: 256 walks)", baseline=1e3 * t256))
+        recs.append(BenchRecord(SUITE, f"query.angle_error_median_{w}walks[{name}]", n, float(np.median(ang)),
+                                f"deg vs {ref.n_walks} walks, {m} points"))
+        recs.append(BenchRecord(SUITE, f"query.angle_error_p95_{w}walks[{name}]", n, float(np.quantile(ang, 0.95)),
+                                f"deg vs {ref.n_walks} walks, {m} points"))
     return recs
 
 
