@@ -516,3 +516,23 @@ def test_library_messages_name_what_the_command_line_can_change(files, tmp_path,
     code, _, err = run(["cover", "--cloud", files / "banana.ply", "--target", files / "banana.ply", "--out",
                         tmp_path / "b", "-q"], capsys)
     assert code == 2 and "--target" in err and "not a .npy array file" in err and "allow_pickle" not in err, err
+
+
+def test_first_run_note_when_the_numba_cache_is_empty(tmp_path, capsys, monkeypatch):
+    import heatfields._numba as nb
+
+    pkg = tmp_path / "pkg"
+    (pkg / "sub" / "__pycache__").mkdir(parents=True)
+    (pkg / "sub" / "__pycache__" / "mod.cpython-311.pyc").write_bytes(b"")
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    assert nb.cache_is_cold(str(pkg)) == nb.HAVE_NUMBA  # only .pyc files: nothing compiled yet
+    (pkg / "sub" / "__pycache__" / "mod.kernel-12.py311.nbi").write_bytes(b"")
+    assert nb.cache_is_cold(str(pkg)) is False
+    # the CLI says so once per command, on stderr with the progress lines, and not with --quiet
+    monkeypatch.setattr(nb, "cache_is_cold", lambda root=None: True)
+    code, _, err = run(["info"], capsys)
+    assert code == 0 and "first run on this install: numba compiles" in err
+    code, _, err = run(["info", "--quiet"], capsys)
+    assert code == 0 and "first run" not in err
+    monkeypatch.setattr(nb, "cache_is_cold", lambda root=None: False)
+    assert "first run" not in run(["info"], capsys)[2]

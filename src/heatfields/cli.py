@@ -305,6 +305,11 @@ def _execute_in(args, argv: list[str], sub: argparse.ArgumentParser | None, sign
     started = time.time()
     _progress.set_enabled(not getattr(args, "quiet", False))
     _progress.reset_clock()
+    from ._numba import cache_is_cold
+
+    if cache_is_cold():
+        _progress.note("first run on this install: numba compiles the kernels this command uses and caches them "
+                       "(about a minute once; later runs start at once)")
     folder: RunFolder | None = None
     code, status, reason = EXIT_OK, "ok", None
     cap = Captured()
