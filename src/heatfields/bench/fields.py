@@ -455,7 +455,8 @@ def _walk_count_records(name: str, scene, cq, X: np.ndarray, quick: bool, per_po
     """The fewer-walks trade-off of the live compiled query: latency at 32, 64 and 128 walks
     (baseline: 256) and the angle error of each against a 4,096-walk query at the same points
     (median and 95th percentile, degrees)."""
-    from ..fields.fastquery import CompiledQuery, _angle
+    from ..fields.fastquery import CompiledQuery
+    from ..lie import rotation_angle
 
     n = scene.fields[0].cloud.n_points
     m = 20 if quick else 60
@@ -466,7 +467,7 @@ def _walk_count_records(name: str, scene, cq, X: np.ndarray, quick: bool, per_po
     for w in (256, 128, 64, 32):
         q = cq if w == cq.n_walks else CompiledQuery(scene, w, seed=5)
         t = t256 if q is cq else per_point(lambda i, q=q: q.query(X[i]))
-        ang = np.degrees([_angle(q.query(X[i]).frame, R[i]) for i in range(m)])
+        ang = np.degrees([rotation_angle(q.query(X[i]).frame, R[i]) for i in range(m)])
         if w != 256:
             recs.append(BenchRecord(SUITE, f"query.compiled_1pt_{w}walks[{name}]", n, 1e3 * t,
                                     "ms per query, one core (baseline: 256 walks)", baseline=1e3 * t256))
