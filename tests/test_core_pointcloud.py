@@ -234,3 +234,51 @@ def test_compiled_boundary_test_equals_the_angle_sort(name):
     np.testing.assert_array_equal(boundary_mask(c.points, c.frames, c.knn[1]), ref)
     if name in ("square", "grid"):
         assert 0 < ref.sum() < 0.5 * len(P)  # the edges of an open square
+
+
+def test_boundary_test_on_a_rotated_lattice_with_collinear_neighbours():
+    """A square lattice in a generic orientation: every interior point has collinear neighbours
+    ((1, 0) and (2, 0) steps: the same direction, up to the rounding of the projection) and
+    largest angular gap 45 degrees, so it is not a boundary point; the outer ring is (its
+    neighbours lie in a half-plane)."""
+    from heatfields.geometry.pointcloud import _boundary_mask_angles, boundary_mask
+
+    g = np.arange(30) * 1e-3
+    X, Y = np.meshgrid(g, g, indexing="ij")
+    flat = np.c_[X.ravel(), Y.ravel(), np.zeros(X.size)]
+    R = random_rotation(np.random.default_rng(8))
+    P = flat @ R.T + [0.3, -0.2, 0.7]
+    c = hf.PointCloud(P)
+    i, j = np.unravel_index(np.arange(P.shape[0]), X.shape)
+    interior = (i >= 2) & (i <= 27) & (j >= 2) & (j <= 27)
+    ring = (i == 0) | (i == 29) | (j == 0) | (j == 29)
+    for mask in (boundary_mask(c.points, c.frames, c.knn[1]), _boundary_mask_angles(c.points, c.frames, c.knn[1])):
+        assert not mask[interior].any()
+        assert mask[ring].all()
+    np.testing.assert_array_equal(boundary_mask(c.points, c.frames, c.knn[1]),
+                                  _boundary_mask_angles(c.points, c.frames, c.knn[1]))
+
+
+def test_compiled_boundary_test_with_two_neighbours_one_pseudo_angle_apart():
+    """Two neighbours in directions that differ by less than the pseudo-angle's rounding (the
+    farther one a hair clockwise, listed after the nearer one, as collinear samples of a scan
+    line come): the sort cannot order them, and reading the tiny clockwise step as a gap of
+    nearly 2 pi marked interior points of a scanned bunny as boundary. Eight more directions
+    every 45 degrees: the largest gap is 45 degrees, not a boundary point."""
+    from heatfields._numba import HAVE_NUMBA
+    from heatfields.geometry._orient import boundary_gap_kernel
+    from heatfields.geometry.pointcloud import _boundary_mask_angles
+
+    if not HAVE_NUMBA:
+        pytest.skip("numba disabled: the angle version answers")
+    near, far = [1.0, 0.0415, 0.0], [2.0, 0.083 - 8 * 2.0**-60, 0.0]
+    ring = [[3 * np.cos(a), 3 * np.sin(a), 0.0] for a in np.radians(np.arange(22.5, 360, 45))]
+    P = np.array([[0.0, 0.0, 0.0], near, *ring, far])
+    # the premise: one pseudo-angle, the farther direction clockwise of the nearer
+    q = [1 - p[0] / (abs(p[0]) + abs(p[1])) for p in (near, far)]
+    assert q[0] == q[1] and near[0] * far[1] - near[1] * far[0] < 0
+    frames = np.repeat(np.eye(3)[None], len(P), axis=0)
+    idx = np.array([np.arange(len(P))] + [np.arange(len(P))] * (len(P) - 1))
+    mine = boundary_gap_kernel(P, frames, idx, np.pi / 2)[0]
+    ref = _boundary_mask_angles(P, frames, idx)[0]
+    assert not ref and not mine

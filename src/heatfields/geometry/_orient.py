@@ -184,6 +184,11 @@ def mst_signs_kernel(n, ei, ej, w, order, N):
     return sign, labels, n_comp
 
 
+#: pseudo-angle difference below which two neighbour directions count as the same (the
+#: pseudo-angle changes by 0.5-1 per radian, so this is an angle of at most 2e-12 rad)
+PSEUDO_TIE = 1e-12
+
+
 @njit
 def boundary_gap_kernel(points, frames, nbr_idx, max_gap):
     """``(N,)`` bool: the largest angular gap between consecutive neighbours (self, the first
@@ -193,8 +198,10 @@ def boundary_gap_kernel(points, frames, nbr_idx, max_gap):
     The neighbours' directions are sorted by a pseudo-angle (monotone in the angle,
     ``a = 1 - x / (|x| + |y|)`` for ``y >= 0``, ``4 - a`` below) and the counter-clockwise angle
     from ``u`` to the next ``v`` exceeds pi/2 iff ``u . v < 0`` or ``u x v < 0``; the wrap-around
-    pair (last, first) closes the circle, and a single direction leaves a gap of 2 pi. The
-    same test as :func:`.pointcloud._boundary_mask_angles` up to the rounding of the angles."""
+    pair (last, first) closes the circle, and a single direction leaves a gap of 2 pi. Pairs
+    whose pseudo-angles differ by at most :data:`PSEUDO_TIE` are one direction (rounding may
+    order them either way). The same test as :func:`.pointcloud._boundary_mask_angles` up to
+    the rounding of the angles."""
     N, k = nbr_idx.shape
     out = np.zeros(N, dtype=np.bool_)
     m = k - 1
@@ -231,12 +238,18 @@ def boundary_gap_kernel(points, frames, nbr_idx, max_gap):
             px[t + 1] = x
             py[t + 1] = y
             c += 1
-        if c < 2:
-            out[i] = True  # one direction: a gap of 2 pi
+        if c < 2 or pa[c - 1] - pa[0] <= PSEUDO_TIE:
+            out[i] = True  # one direction (or all the same): a gap of 2 pi
             continue
         gap = False
         for a in range(c):
             b = a + 1 if a + 1 < c else 0
+            step = pa[b] - pa[a] if b > 0 else pa[b] + 4.0 - pa[a]
+            if step <= PSEUDO_TIE:
+                # the same direction up to rounding (collinear neighbours: scan lines, lattices):
+                # no gap, whichever way rounding ordered the pair (the cross product's sign
+                # would otherwise read a tiny clockwise step as a gap of nearly 2 pi)
+                continue
             dot = px[a] * px[b] + py[a] * py[b]
             cr = px[a] * py[b] - py[a] * px[b]
             if dot < 0.0 or cr < 0.0:
