@@ -301,3 +301,30 @@ def test_lazy_grid_prefetch_keeps_the_answer_and_bounds_the_work_per_query(banan
     assert pre.n_evaluated > plain.n_evaluated
     with pytest.raises(InputError, match="prefetch"):
         FrameGrid(cq, spacing=spacing, band=(0.012, 0.02), lazy=True, prefetch=-1)
+
+
+def test_lazy_grid_fill_near_a_path_prepares_its_cells_with_the_lazy_values(banana):
+    field, scene, _ = banana
+    cq = scene.compiled_query(64)
+    spacing = 0.006
+    rng = np.random.default_rng(7)
+    j = rng.choice(field.n_points, 3, replace=False)
+    path = field.cloud.points[j] + 0.015 * field.cloud.normals[j]
+    lazy = FrameGrid(cq, spacing=spacing, band=(0.012, 0.02), n_walks=32, seed=2, lazy=True)
+    pre = FrameGrid(cq, spacing=spacing, band=(0.012, 0.02), n_walks=32, seed=2, lazy=True)
+    pre.fill(near=path, radius=2 * spacing)
+    n = pre.n_evaluated
+    # every evaluated node lies within the radius of the path, and the path's cells are ready
+    done = pre._X[pre._done == 1]
+    assert n > 0 and np.all(np.min(np.linalg.norm(done[:, None] - path[None], axis=2), axis=1) <= 2 * spacing + 1e-12)
+    for x in path:
+        a = pre.query(x).copy()
+        if a.cached:
+            assert pre.n_evaluated == n  # nothing left to evaluate at query time
+        b = lazy.query(x)
+        assert a.cached == b.cached
+        assert np.allclose(a.frame, b.frame, atol=1e-12) and a.progress == pytest.approx(b.progress, abs=1e-12)
+    with pytest.raises(InputError, match="near"):
+        pre.fill(radius=0.01)
+    with pytest.raises(InputError):
+        pre.fill(near=path, radius=-1.0)

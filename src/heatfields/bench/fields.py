@@ -502,7 +502,8 @@ def surface_path(cloud, offset: float, step: float, n_steps: int, seed: int = 0)
 
 def _lazy_path_records(tag: str, cq, spacing: float, quick: bool, t_live: float) -> list[BenchRecord]:
     """The lazy FrameGrid on a control-loop path 3.5 spacings off the surface, 0.2 mm per tick
-    (0.2 m/s at 1 kHz), without and with prefetch (one node per tick): per-tick latency (mean,
+    (0.2 m/s at 1 kHz), without and with prefetch (one node per tick) and with the path's cells
+    filled before the loop (``fill(near=path)``): per-tick latency (mean,
     median, 99th percentile, the first tick, the worst later tick: those evaluate new nodes),
     the fraction of ticks over 1 ms, nodes evaluated, and its build (node classification)."""
     from ..fields.fastquery import FrameGrid
@@ -512,11 +513,17 @@ def _lazy_path_records(tag: str, cq, spacing: float, quick: bool, t_live: float)
     X = surface_path(cloud, 3.5 * spacing, 2e-4, 400 if quick else 3000)
     length = float(np.linalg.norm(np.diff(X, axis=0), axis=1).sum())
     recs = []
-    for prefetch in (0, 1):
+    for prefetch, prefill in ((0, False), (1, False), (0, True)):
         t0 = time.perf_counter()
         grid = FrameGrid(cq, spacing=spacing, band=(2 * spacing, 5 * spacing), n_walks=128 if not quick else 64,
                          lazy=True, prefetch=prefetch)
         t_build = time.perf_counter() - t0
+        if prefill:  # the planned path known before the loop starts: its cells evaluated first
+            t0 = time.perf_counter()
+            grid.fill(near=X, radius=2 * spacing)
+            recs.append(BenchRecord(SUITE, f"cached.lazy_prefill[{tag},path]", n, time.perf_counter() - t0,
+                                    f"s to evaluate the {grid.n_evaluated} nodes within 2 spacings of the path "
+                                    "(one core)"))
         lat = np.empty(X.shape[0])
         hits = 0
         for i, x in enumerate(X):
@@ -524,7 +531,7 @@ def _lazy_path_records(tag: str, cq, spacing: float, quick: bool, t_live: float)
             r = grid.query(x)
             lat[i] = time.perf_counter() - t1
             hits += bool(r.cached)
-        key = f"{tag},prefetch={prefetch}"
+        key = f"{tag},prefilled" if prefill else f"{tag},prefetch={prefetch}"
         recs += [
             BenchRecord(SUITE, f"cached.lazy_build[{key}]", n, 1e3 * t_build,
                         f"ms: node classification, {grid.n_nodes} band nodes, none evaluated"),

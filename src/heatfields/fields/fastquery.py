@@ -706,10 +706,33 @@ class FrameGrid:
             self._done[ks] = 1
         self.evaluate_seconds += time.perf_counter() - t0
 
-    def fill(self) -> FrameGrid:
-        """Evaluate every band node not evaluated yet, in batches on all numba threads (the
-        eager build's walk stream, not the per-node one of lazy queries); returns ``self``."""
-        self._fill_batches()
+    def fill(self, near=None, radius: float | None = None) -> FrameGrid:
+        """Evaluate band nodes not evaluated yet; returns ``self``.
+
+        Args:
+            near: ``None``: every remaining node, in batches on all numba threads (the eager
+                build's walk stream). Points ``(M, 3)`` [m] (a planned path, the tool's start
+                pose): only the nodes within ``radius`` of one of them, each with its own
+                per-node stream, so they get exactly the values lazy queries would compute
+                (serially, about one compiled query per node), and a loop that then follows
+                the path finds its cells ready.
+            radius: [m], with ``near`` (default two node spacings).
+        """
+        if near is None:
+            if radius is not None:
+                raise InputError("fill(radius=...) needs the points near= it is measured from")
+            self._fill_batches()
+            return self
+        from scipy.spatial import cKDTree
+
+        from .._validation import as_points
+
+        Q = as_points(near, "near")
+        r = 2.0 * self.spacing if radius is None else check_positive(radius, "radius")
+        todo = np.flatnonzero((self._done == 0) & (self._node_of[self._cell_of] >= 0))
+        if todo.size:
+            d = cKDTree(Q).query(self._X[todo], k=1)[0]
+            self._evaluate(todo[d <= r])
         return self
 
     def _interp(self, xa: np.ndarray) -> int:
