@@ -37,6 +37,9 @@ def test_bench_fields_online_records():
     g = by["geodesic_error.faces[sphere_fibonacci4k]"]
     assert g.value < 1.1 * g.baseline
     assert by["laplacian.fast_vs_robust_eig16_max_rel_diff[sphere_fibonacci4k]"].value < 0.01
+    # as operators: the same stiffness to 2% on the regular sphere (tests/test_fastlaplacian.py)
+    assert by["laplacian.fast_vs_robust_stiffness_rel_diff[sphere_fibonacci4k]"].value < 0.02
+    assert 0 < by["laplacian.fast_vs_robust_mass_rel_diff[sphere_fibonacci4k]"].value < 0.05
     assert all(np.isfinite(r.value) for r in recs)
 
 

@@ -652,12 +652,26 @@ def _geodesic_records(quick: bool) -> list[BenchRecord]:
         # spectrum: fast Laplacian vs robust_laplacian, and each against l(l+1)
         ef = SpectralBasis(laplacian(cloud, method="fast"), 17).eigenvalues[1:]
         er = SpectralBasis(laplacian(cloud, method="robust"), 17).eigenvalues[1:]
+        recs += _operator_difference_records(f"sphere_{label}{n // 1000}k", cloud)
         recs.append(BenchRecord(SUITE, f"laplacian.fast_vs_robust_eig16_max_rel_diff[sphere_{label}{n // 1000}k]", n,
                                 float(np.max(np.abs(ef / er - 1))), "fraction"))
         recs.append(BenchRecord(SUITE, f"laplacian.eig16_mean_rel_error_vs_exact[sphere_{label}{n // 1000}k]", n,
                                 float(np.mean(np.abs(ef / exact - 1))), "fraction, fast (baseline: robust_laplacian)",
                                 baseline=float(np.mean(np.abs(er / exact - 1)))))
     return recs
+
+
+def _operator_difference_records(tag: str, cloud) -> list[BenchRecord]:
+    """The fast Laplacian against robust_laplacian on the same cloud, as operators: relative
+    Frobenius difference of the stiffness matrices C and relative l2 difference of the masses."""
+    Lf, Lr = laplacian(cloud, method="fast"), laplacian(cloud, method="robust")
+    dC = float(np.sqrt((Lf.C - Lr.C).power(2).sum() / Lr.C.power(2).sum()))
+    dm = float(np.linalg.norm(Lf.mass - Lr.mass) / np.linalg.norm(Lr.mass))
+    n = cloud.n_points
+    return [BenchRecord(SUITE, f"laplacian.fast_vs_robust_stiffness_rel_diff[{tag}]", n, dC,
+                        "||C_fast - C_robust||_F / ||C_robust||_F"),
+            BenchRecord(SUITE, f"laplacian.fast_vs_robust_mass_rel_diff[{tag}]", n, dm,
+                        "||m_fast - m_robust|| / ||m_robust||")]
 
 
 def _bottle_records(data_dir) -> list[BenchRecord]:
@@ -680,6 +694,7 @@ def _bottle_records(data_dir) -> list[BenchRecord]:
     cloud = PointCloud(P)
     ef = SpectralBasis(laplacian(cloud, method="fast"), 17).eigenvalues[1:]
     er = SpectralBasis(laplacian(cloud, method="robust"), 17).eigenvalues[1:]
+    recs += _operator_difference_records("bottle12k", cloud)
     recs.append(BenchRecord(SUITE, "laplacian.fast_vs_robust_eig16_max_rel_diff[bottle12k]", P.shape[0],
                             float(np.max(np.abs(ef / er - 1))), "fraction"))
     return recs
