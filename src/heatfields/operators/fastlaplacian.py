@@ -30,8 +30,10 @@ import numpy as np
 import scipy.sparse as sp
 
 from .._numba import HAVE_NUMBA, njit, prange
+from ..errors import GeometryError
 
-__all__ = ["local_delaunay_fans", "fans_kernel", "fan_triangles", "triangle_soup_laplacian", "pointcloud_fans", "FaceGradient"]
+__all__ = ["local_delaunay_fans", "fans_kernel", "fan_triangles", "triangle_soup_laplacian", "pointcloud_fans", "FaceGradient",
+           "intrinsic_delaunay_cover"]
 
 
 def local_delaunay_fans(points, normals, nbr_idx, centres=None):
@@ -195,13 +197,32 @@ def fan_triangles(points: np.ndarray, normals: np.ndarray, nbr_idx: np.ndarray, 
     return np.stack([centre, fan[:, :, 0][keep], fan[:, :, 1][keep]], axis=1)
 
 
-def triangle_soup_laplacian(points: np.ndarray, T: np.ndarray, mollify_factor: float = 1e-5, cover: float = 3.0):
+def triangle_soup_laplacian(points: np.ndarray, T: np.ndarray, mollify_factor: float = 1e-5, cover: float = 3.0,
+                            flips: bool = False, return_flips: bool = False):
     """Cotangent weak Laplacian ``C`` (PSD) and lumped mass diagonal ``m`` of a triangle soup
     ``T`` ``(F, 3)`` over ``points`` ``(N, 3)``, from mollified edge lengths, both divided by
     ``cover`` (3 for the triple cover of the fans). Returns ``(C csr, m (N,))``: canonical CSR
     (sorted columns, duplicates summed, every diagonal entry stored). Compiled
     (:func:`soup_laplacian_kernel`; :func:`_triangle_soup_laplacian_numpy` is its twin, equal up
-    to the order in which duplicate entries are summed)."""
+    to the order in which duplicate entries are summed).
+
+    With ``flips=True`` the operator is that of the intrinsic Delaunay triangulation of the
+    soup's tufted cover (:func:`idt_laplacian_kernel`, ``robust_laplacian``'s construction;
+    mollification before the flips, as there); ``return_flips`` appends the number of flips.
+    Raises :class:`GeometryError` when the flips do not terminate."""
+    if flips:
+        P = np.ascontiguousarray(points, dtype=np.float64)
+        N = P.shape[0]
+        Ti = np.ascontiguousarray(T, dtype=np.int64).reshape(-1, 3)
+        indptr, indices, data, m, n_flips = idt_laplacian_kernel(P, Ti, float(mollify_factor), float(cover), 1e-10,
+                                                                 _max_flips(6 * Ti.shape[0]))
+        if n_flips < 0:
+            raise GeometryError("intrinsic Delaunay flipping did not terminate within "
+                                f"{_max_flips(6 * Ti.shape[0])} flips (degenerate edge lengths?)")
+        C = sp.csr_matrix((data, indices, indptr), shape=(N, N))
+        C.has_sorted_indices = True
+        C.has_canonical_format = True
+        return (C, m, int(n_flips)) if return_flips else (C, m)
     if not HAVE_NUMBA:
         return _triangle_soup_laplacian_numpy(points, T, mollify_factor, cover)
     P = np.ascontiguousarray(points, dtype=np.float64)
@@ -270,6 +291,16 @@ def soup_laplacian_kernel(points, T, mollify_factor, cover):
         for v in range(3):
             m[T[f, v]] += ma
             deg[T[f, v] + 1] += 2
+    indptr, indices, data = _csr_from_faces(N, T, off, deg)
+    return indptr, indices, data, m
+
+
+@njit
+def _csr_from_faces(N, T, off, deg):
+    """Canonical CSR ``(indptr, indices, data)`` of the weak Laplacian of faces ``T`` with the
+    off-diagonal entries ``off[f, c]`` at the edge opposite corner ``c`` (and transposed), rows
+    summing to zero; ``deg[v + 1]`` holds ``2 x`` the corners at ``v`` on entry (and is consumed)."""
+    F = T.shape[0]
     for v in range(N):
         deg[v + 1] += deg[v] + 1  # + the diagonal
     # raw entries per row (row v gets two entries per face corner at v: the two other corners)
@@ -320,7 +351,7 @@ def soup_laplacian_kernel(points, T, mollify_factor, cover):
             indices[t + 1] = cq
             data[t + 1] = xq
         indptr[v + 1] = out
-    return indptr, indices[:out].copy(), data[:out].copy(), m
+    return indptr, indices[:out].copy(), data[:out].copy()
 
 
 def _triangle_soup_laplacian_numpy(points: np.ndarray, T: np.ndarray, mollify_factor: float = 1e-5,
@@ -413,3 +444,289 @@ class FaceGradient:
         """``(N,)`` ``G^T W X`` for face vectors ``X`` ``(F, 3)``: the right-hand side of
         ``C phi = ...`` in the weak form of ``Delta phi = div X`` (C PSD)."""
         return self.G.T @ (np.asarray(X) * self.weight[:, None]).T.reshape(-1)
+
+
+# --- intrinsic Delaunay flips of the tufted cover (``flips=True``) ----------------------------------
+#
+# The cover: soup face f = (i, j, k) becomes two cover faces, 2f = (i, j, k) and 2f + 1 = (i, k, j)
+# (its two sides). Cover halfedge 3 g + c runs from corner c to corner c + 1 of cover face g. Around
+# every soup edge {u, v} with m incident soup faces the 2m sides are glued in the order of the faces'
+# angles about the edge (Sharp & Crane 2020, Sec. 4.1): the side of face a facing the wedge towards
+# face a + 1 to the side of face a + 1 facing back (cyclically; m = 1 glues a face's two sides).
+
+
+@njit
+def tufted_cover_kernel(points, T):
+    """``(V, tw, L, mean_edge)`` of the tufted cover of soup ``T`` (embedded lengths, not mollified):
+    ``V`` ``(2F, 3)`` cover faces, ``tw`` ``(6F,)`` twin halfedges, ``L`` ``(6F,)`` halfedge lengths,
+    ``mean_edge`` the mean length of the distinct soup edges."""
+    N = points.shape[0]
+    F = T.shape[0]
+    V = np.empty((2 * F, 3), dtype=np.int64)
+    for f in range(F):
+        V[2 * f, 0], V[2 * f, 1], V[2 * f, 2] = T[f, 0], T[f, 1], T[f, 2]
+        V[2 * f + 1, 0], V[2 * f + 1, 1], V[2 * f + 1, 2] = T[f, 0], T[f, 2], T[f, 1]
+    # soup sides (f, c) bucketed by their smaller vertex, then sorted by the larger one
+    cnt = np.zeros(N + 1, dtype=np.int64)
+    for f in range(F):
+        for c in range(3):
+            cnt[min(T[f, c], T[f, (c + 1) % 3]) + 1] += 1
+    for v in range(N):
+        cnt[v + 1] += cnt[v]
+    fill = cnt[:N].copy()
+    side = np.empty(3 * F, dtype=np.int64)
+    for f in range(F):
+        for c in range(3):
+            u = min(T[f, c], T[f, (c + 1) % 3])
+            side[fill[u]] = 3 * f + c
+            fill[u] += 1
+    tw = np.full(6 * F, -1, dtype=np.int64)
+    L = np.empty(6 * F)
+    tot = 0.0
+    n_edges = 0
+    ang = np.empty(3 * F)
+    for u in range(N):
+        s0, s1 = cnt[u], cnt[u + 1]
+        # insertion sort of the bucket by the other vertex
+        for q in range(s0 + 1, s1):
+            sq = side[q]
+            vq = max(T[sq // 3, sq % 3], T[sq // 3, (sq % 3 + 1) % 3])
+            t = q - 1
+            while t >= s0 and max(T[side[t] // 3, side[t] % 3], T[side[t] // 3, (side[t] % 3 + 1) % 3]) > vq:
+                side[t + 1] = side[t]
+                t -= 1
+            side[t + 1] = sq
+        q = s0
+        while q < s1:
+            v = max(T[side[q] // 3, side[q] % 3], T[side[q] // 3, (side[q] % 3 + 1) % 3])
+            r = q + 1
+            while r < s1 and max(T[side[r] // 3, side[r] % 3], T[side[r] // 3, (side[r] % 3 + 1) % 3]) == v:
+                r += 1
+            # the edge u -> v, an orthonormal frame (b1, b2) with b1 x b2 along it
+            e0 = points[v, 0] - points[u, 0]
+            e1 = points[v, 1] - points[u, 1]
+            e2 = points[v, 2] - points[u, 2]
+            le = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            tot += le
+            n_edges += 1
+            ex, ey, ez = e0 / le, e1 / le, e2 / le
+            if abs(ex) <= abs(ey) and abs(ex) <= abs(ez):
+                ax, ay, az = 1.0, 0.0, 0.0
+            elif abs(ey) <= abs(ez):
+                ax, ay, az = 0.0, 1.0, 0.0
+            else:
+                ax, ay, az = 0.0, 0.0, 1.0
+            d = ax * ex + ay * ey + az * ez
+            b10, b11, b12 = ax - d * ex, ay - d * ey, az - d * ez
+            nb = np.sqrt(b10 * b10 + b11 * b11 + b12 * b12)
+            b10, b11, b12 = b10 / nb, b11 / nb, b12 / nb
+            b20, b21, b22 = ey * b12 - ez * b11, ez * b10 - ex * b12, ex * b11 - ey * b10
+            for p in range(q, r):
+                s = side[p]
+                w = T[s // 3, (s % 3 + 2) % 3]
+                w0 = points[w, 0] - points[u, 0]
+                w1 = points[w, 1] - points[u, 1]
+                w2 = points[w, 2] - points[u, 2]
+                ang[p] = np.arctan2(w0 * b20 + w1 * b21 + w2 * b22, w0 * b10 + w1 * b11 + w2 * b12)
+            for p in range(q + 1, r):  # sort the faces about the edge by angle
+                sp_, ap = side[p], ang[p]
+                t = p - 1
+                while t >= q and ang[t] > ap:
+                    side[t + 1] = side[t]
+                    ang[t + 1] = ang[t]
+                    t -= 1
+                side[t + 1] = sp_
+                ang[t + 1] = ap
+            m = r - q
+            for p in range(m):
+                sa = side[q + p]
+                sb = side[q + (p + 1) % m]
+                fa, ca = sa // 3, sa % 3
+                fb, cb = sb // 3, sb % 3
+                # the halfedge u -> v of face a and v -> u of face b (copy 0 keeps the soup's
+                # direction; soup side c is reversed in copy 1 at slot 2 - c)
+                if T[fa, ca] == u:
+                    ha = 6 * fa + ca
+                else:
+                    ha = 6 * fa + 3 + (2 - ca)
+                if T[fb, cb] == u:
+                    hb = 6 * fb + 3 + (2 - cb)
+                else:
+                    hb = 6 * fb + cb
+                tw[ha] = hb
+                tw[hb] = ha
+                L[ha] = le
+                L[hb] = le
+            q = r
+    return V, tw, L, tot / max(n_edges, 1)
+
+
+@njit(inline="always")
+def _cot_opp(la, lb, lc):
+    """Cotangent of the angle opposite ``lc`` in the triangle with sides ``la, lb, lc``."""
+    a2, b2, c2 = la * la, lb * lb, lc * lc
+    s16 = 2 * (a2 * b2 + b2 * c2 + c2 * a2) - (a2 * a2 + b2 * b2 + c2 * c2)
+    ar4 = np.sqrt(max(s16, 0.0))  # 4 * area
+    if ar4 <= 0.0:
+        return 0.0
+    return (a2 + b2 - c2) / ar4
+
+
+@njit(inline="always")
+def _cot_sum(L, tw, h):
+    """Cotangent weight sum of the two angles opposite halfedge ``h`` and its twin."""
+    t = tw[h]
+    gh, ch = h // 3, h % 3
+    gt, ct = t // 3, t % 3
+    return (_cot_opp(L[3 * gh + (ch + 1) % 3], L[3 * gh + (ch + 2) % 3], L[h])
+            + _cot_opp(L[3 * gt + (ct + 1) % 3], L[3 * gt + (ct + 2) % 3], L[t]))
+
+
+@njit
+def flip_to_delaunay_kernel(V, tw, L, eps, max_flips):
+    """Intrinsic Delaunay flips of the cover ``(V, tw, L)`` in place (edge-length based, a work
+    stack of edges): an edge is flipped while the cotangents of its two opposite angles sum to
+    less than ``-eps``. Returns the number of flips, ``-1`` when ``max_flips`` was reached."""
+    H = tw.shape[0]
+    cap = H + 16
+    stack = np.empty(cap, dtype=np.int64)
+    top = 0
+    for h in range(H):
+        if h < tw[h]:
+            stack[top] = h
+            top += 1
+    flips = 0
+    while top > 0:
+        top -= 1
+        h = stack[top]
+        t = tw[h]
+        gA, gB = h // 3, t // 3
+        if gA == gB:
+            continue
+        if _cot_sum(L, tw, h) >= -eps:
+            continue
+        if flips >= max_flips:
+            return -1
+        cA, cB = h % 3, t % 3
+        # A = [a, b, x] from h = a -> b; B = [b, a, y] from t = b -> a
+        a = V[gA, cA]
+        b = V[gA, (cA + 1) % 3]
+        x = V[gA, (cA + 2) % 3]
+        y = V[gB, (cB + 2) % 3]
+        hn, hp = 3 * gA + (cA + 1) % 3, 3 * gA + (cA + 2) % 3
+        tn, tp = 3 * gB + (cB + 1) % 3, 3 * gB + (cB + 2) % 3
+        l_ab, l_bx, l_xa = L[h], L[hn], L[hp]
+        l_ay, l_yb = L[tn], L[tp]
+        o_bx, o_xa, o_ay, o_yb = tw[hn], tw[hp], tw[tn], tw[tp]
+        # the new diagonal x - y: the two triangles unfolded about ab (law of cosines at a)
+        ca1 = (l_ab * l_ab + l_xa * l_xa - l_bx * l_bx) / (2 * l_ab * l_xa)
+        ca2 = (l_ab * l_ab + l_ay * l_ay - l_yb * l_yb) / (2 * l_ab * l_ay)
+        ca1 = min(1.0, max(-1.0, ca1))
+        ca2 = min(1.0, max(-1.0, ca2))
+        sa1 = np.sqrt(1.0 - ca1 * ca1)
+        sa2 = np.sqrt(1.0 - ca2 * ca2)
+        cs = ca1 * ca2 - sa1 * sa2  # cos(alpha1 + alpha2)
+        l_xy = np.sqrt(max(l_xa * l_xa + l_ay * l_ay - 2 * l_xa * l_ay * cs, 0.0))
+        # A' = [y, x, a]: y->x, x->a, a->y;  B' = [x, y, b]: x->y, y->b, b->x
+        V[gA, 0], V[gA, 1], V[gA, 2] = y, x, a
+        V[gB, 0], V[gB, 1], V[gB, 2] = x, y, b
+        hA, hB = 3 * gA, 3 * gB
+        # the outer halfedges' twins; a twin may itself be one of the four rewritten slots
+        outer = ((hA + 1, o_xa, l_xa), (hA + 2, o_ay, l_ay), (hB + 1, o_yb, l_yb), (hB + 2, o_bx, l_bx))
+        for (slot, o, lo) in outer:
+            # map an old slot to its new place
+            if o == hp:
+                o = hA + 1
+            elif o == tn:
+                o = hA + 2
+            elif o == tp:
+                o = hB + 1
+            elif o == hn:
+                o = hB + 2
+            tw[slot] = o
+            tw[o] = slot
+            L[slot] = lo
+        tw[hA] = hB
+        tw[hB] = hA
+        L[hA] = l_xy
+        L[hB] = l_xy
+        flips += 1
+        for slot in (hA + 1, hA + 2, hB + 1, hB + 2):
+            if top >= cap:
+                grown = np.empty(2 * cap, dtype=np.int64)
+                grown[:cap] = stack
+                stack = grown
+                cap *= 2
+            stack[top] = slot
+            top += 1
+    return flips
+
+
+@njit
+def idt_laplacian_kernel(points, T, mollify_factor, cover, eps, max_flips):
+    """Compiled :func:`triangle_soup_laplacian` with ``flips=True``: ``(indptr, indices, data, m,
+    flips)``. Tufted cover, mollification (``delta = mollify_factor x`` the mean distinct-edge
+    length, every length shifted by ``max(0, max_f (delta - triangle-inequality slack))``),
+    intrinsic Delaunay flips, then cotangent weights and lumped masses of the cover divided by
+    ``2 cover`` (the cover holds both sides of every soup face)."""
+    N = points.shape[0]
+    V, tw, L, mean_edge = tufted_cover_kernel(points, T)
+    G = V.shape[0]
+    if mollify_factor > 0 and G > 0:
+        delta = mollify_factor * mean_edge
+        shift = 0.0
+        for g in range(G):
+            a, b, c = L[3 * g], L[3 * g + 1], L[3 * g + 2]
+            shift = max(shift, delta - min(min(a + b - c, b + c - a), c + a - b))
+        for h in range(3 * G):
+            L[h] += shift
+    flips = flip_to_delaunay_kernel(V, tw, L, eps, max_flips)
+    w = 0.5 / (2.0 * cover)
+    off = np.empty((G, 3))
+    m = np.zeros(N)
+    deg = np.zeros(N + 1, dtype=np.int64)
+    for g in range(G):
+        la, lb, lc = L[3 * g + 1], L[3 * g + 2], L[3 * g]  # opposite corners 0, 1, 2
+        a2, b2, c2 = la * la, lb * lb, lc * lc
+        s16 = 2 * (a2 * b2 + b2 * c2 + c2 * a2) - (a2 * a2 + b2 * b2 + c2 * c2)
+        area = 0.25 * np.sqrt(max(s16, 0.0))
+        inv = 1.0 / (4.0 * area) if area > 0 else 0.0
+        off[g, 0] = -w * ((b2 + c2 - a2) * inv)
+        off[g, 1] = -w * ((c2 + a2 - b2) * inv)
+        off[g, 2] = -w * ((a2 + b2 - c2) * inv)
+        ma = area / (3.0 * 2.0 * cover)
+        for v in range(3):
+            m[V[g, v]] += ma
+            deg[V[g, v] + 1] += 2
+    indptr, indices, data = _csr_from_faces(N, V, off, deg)
+    return indptr, indices, data, m, flips
+
+
+def intrinsic_delaunay_cover(points: np.ndarray, T: np.ndarray, mollify_factor: float = 1e-5, eps: float = 1e-10):
+    """The tufted cover of soup ``T`` after mollification and intrinsic Delaunay flips (the
+    triangulation :func:`triangle_soup_laplacian` uses with ``flips=True``), for inspection.
+
+    Returns ``(V, tw, L, flips)``: cover faces ``(2F, 3)``, twin halfedges ``(6F,)`` (halfedge
+    ``3 g + c`` runs from corner ``c`` to ``c + 1`` of face ``g``), halfedge lengths ``(6F,)`` and the
+    number of flips."""
+    P = np.ascontiguousarray(points, dtype=np.float64)
+    T = np.ascontiguousarray(T, dtype=np.int64).reshape(-1, 3)
+    V, tw, L, mean_edge = tufted_cover_kernel(P, T)
+    if mollify_factor > 0 and V.shape[0]:
+        a, b, c = L[0::3], L[1::3], L[2::3]
+        slack = np.minimum(np.minimum(a + b - c, b + c - a), c + a - b)
+        L = L + max(0.0, float(np.max(mollify_factor * mean_edge - slack)))
+    flips = _checked_flips(V, tw, L, eps)
+    return V, tw, L, flips
+
+
+def _max_flips(n_halfedges: int) -> int:
+    return 50 * n_halfedges + 1000
+
+
+def _checked_flips(V, tw, L, eps):
+    flips = int(flip_to_delaunay_kernel(V, tw, L, float(eps), _max_flips(tw.shape[0])))
+    if flips < 0:
+        raise GeometryError("intrinsic Delaunay flipping did not terminate within "
+                            f"{_max_flips(tw.shape[0])} flips (degenerate edge lengths?)")
+    return flips

@@ -1,6 +1,7 @@
 """Point-cloud Laplacian (Sec. 2.3.1): ``robust_laplacian``'s tufted intrinsic Delaunay operator
 (``method="robust"``, the reference) or the parallel local-Delaunay reimplementation of the same
-construction without intrinsic flips (``method="fast"``, :mod:`heatfields.operators.fastlaplacian`)."""
+construction without intrinsic flips (``method="fast"``, :mod:`heatfields.operators.fastlaplacian`)
+or with them (``method="fast_idt"``)."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from .laplacian import Laplacian
 
 __all__ = ["pointcloud_laplacian", "LAPLACIAN_METHODS", "DEFAULT_METHOD"]
 
-LAPLACIAN_METHODS = ("robust", "fast")
+LAPLACIAN_METHODS = ("robust", "fast", "fast_idt")
 #: robust_laplacian stays the default reference: ``fast`` matches its sphere spectrum (first 16
 #: eigenvalues within 1%, tested) but is not identical on non-manifold or noisy neighbourhoods.
 DEFAULT_METHOD = "robust"
@@ -35,7 +36,9 @@ def pointcloud_laplacian(
             Delaunay; the reference and default, see :data:`DEFAULT_METHOD`) or ``"fast"``
             (:mod:`heatfields.operators.fastlaplacian`: the same local Delaunay fans, triple
             cover and mollification, parallel, without the intrinsic flips; uses the cloud's
-            normals as tangent planes).
+            normals as tangent planes) or ``"fast_idt"`` (the same fans with the intrinsic
+            Delaunay flips of their tufted cover, as ``robust_laplacian``; not local, so the
+            incremental updater keeps ``"fast"``).
 
     Warns (:class:`HeatfieldsWarning`) when the k-NN graph has several pieces; raises
     :class:`GeometryError` when the library fails or a point receives zero area.
@@ -61,8 +64,8 @@ def pointcloud_laplacian(
                 HeatfieldsWarning,
                 stacklevel=3,
             )
-        if method == "fast":
-            cache[key] = _fast(cloud, nn, float(mollify_factor))
+        if method in ("fast", "fast_idt"):
+            cache[key] = _fast(cloud, nn, float(mollify_factor), flips=method == "fast_idt")
             return cache[key]
         import robust_laplacian
 
@@ -83,14 +86,14 @@ def pointcloud_laplacian(
     return cache[key]
 
 
-def _fast(cloud, nn: int, mollify_factor: float) -> Laplacian:
+def _fast(cloud, nn: int, mollify_factor: float, flips: bool = False) -> Laplacian:
     from .fastlaplacian import pointcloud_fans, triangle_soup_laplacian
 
     if not np.isfinite(mollify_factor) or mollify_factor < 0:
         raise InputError(f"mollify_factor must be finite and >= 0, got {mollify_factor!r}")
     P = cloud.points
     T = pointcloud_fans(cloud, nn)
-    C, m = triangle_soup_laplacian(P, T, mollify_factor=mollify_factor)
+    C, m = triangle_soup_laplacian(P, T, mollify_factor=mollify_factor, flips=flips)
     if np.any(m <= 0):
         bad = int(np.sum(m <= 0))
         raise GeometryError(f"{bad} points received zero area in the fast Laplacian (isolated or degenerate points)")
