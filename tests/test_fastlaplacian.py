@@ -155,3 +155,148 @@ def test_compiled_soup_assembly_equals_the_scipy_assembly(mollify):
     np.testing.assert_allclose(C1.data, C0.data, rtol=1e-12, atol=1e-12 * np.abs(C0.data).max())
     np.testing.assert_allclose(m1, m0, rtol=1e-13)
     np.testing.assert_allclose(C1 @ np.ones(Pu.shape[0]), 0.0, atol=1e-12 * np.abs(C0.data).max())
+
+
+# --- fast_idt: the intrinsic Delaunay flips of the tufted cover -------------------------------------
+
+
+def _rel_diff(A, B):
+    return (float(np.sqrt((A.C - B.C).power(2).sum() / B.C.power(2).sum())),
+            float(np.linalg.norm(A.mass - B.mass) / np.linalg.norm(B.mass)))
+
+
+def _positive_off_diagonals(C):
+    A = C.tocoo()
+    return int(np.sum((A.row != A.col) & (A.data > 0)))
+
+
+@pytest.mark.parametrize("shape, tol_C, tol_m", [("random", 0.06, 0.03), ("fibonacci", 0.01, 0.01)])
+def test_fast_idt_matches_robust_operator_on_spheres(shape, tol_C, tol_m):
+    # measured at 3k: random 4.9% (C) / 2.1% (mass), fast without flips 89% / 11%;
+    # Fibonacci 0.47% / 0.44% (fast 0.54% / 2.3%)
+    P = _random_sphere(3000, seed=1) if shape == "random" else fibonacci_sphere(3000)
+    cloud = hf.PointCloud(P)
+    Lr = pointcloud_laplacian(cloud, method="robust")
+    Li = pointcloud_laplacian(cloud, method="fast_idt")
+    dC, dm = _rel_diff(Li, Lr)
+    assert dC < tol_C and dm < tol_m
+    assert _positive_off_diagonals(Li.C) == 0 == _positive_off_diagonals(Lr.C)
+    if shape == "random":  # the flips are what closes the gap: without them C is far off
+        assert _rel_diff(pointcloud_laplacian(cloud, method="fast"), Lr)[0] > 0.3
+    assert Li.mass.sum() == pytest.approx(4 * np.pi, rel=2e-3)
+
+
+def test_fast_idt_spectrum_on_randomly_sampled_sphere():
+    # measured (3k): fast_idt 5.4% mean / 6.8% max off l(l+1), robust_laplacian 5.4% / 6.9%
+    # (fast without flips: 0.6% / 1.8%): the flips reproduce robust_laplacian, bias included
+    cloud = hf.PointCloud(_random_sphere(3000))
+    ei = SpectralBasis(pointcloud_laplacian(cloud, method="fast_idt"), 17).eigenvalues[1:]
+    er = SpectralBasis(pointcloud_laplacian(cloud, method="robust"), 17).eigenvalues[1:]
+    assert np.max(np.abs(ei / er - 1)) < 0.01
+    assert np.max(np.abs(ei / SPHERE_EIGS - 1)) < 0.08
+
+
+def test_fast_idt_is_psd_symmetric_and_separately_cached():
+    cloud = hf.PointCloud(_random_sphere(800, seed=2))
+    L = hf.laplacian(cloud, method="fast_idt")
+    assert L is hf.laplacian(cloud, method="fast_idt")
+    assert L is not hf.laplacian(cloud, method="fast")
+    assert abs(L.C - L.C.T).max() < 1e-12
+    np.testing.assert_allclose(np.asarray(L.C.sum(axis=1)).ravel(), 0.0, atol=1e-10)
+    assert np.all(L.mass > 0)
+    lam = np.linalg.eigvalsh(L.C.toarray())
+    assert lam[0] > -1e-9 * lam[-1]
+
+
+def test_flipped_cover_is_intrinsic_delaunay_and_keeps_area():
+    from heatfields.operators.fastlaplacian import intrinsic_delaunay_cover, tufted_cover_kernel
+
+    P = _random_sphere(1500, seed=5)
+    cloud = hf.PointCloud(P)
+    T = fan_triangles(P, cloud.normals, cloud.query(P, 31)[1])
+    V0, tw0, L0, _ = tufted_cover_kernel(P, T)
+    # the cover before flipping: every halfedge glued to an opposite one on the same edge
+    h = np.arange(tw0.size)
+    assert np.all(tw0 >= 0) and np.all(tw0[tw0] == h)
+    src = V0.reshape(-1)
+    dst = V0[:, [1, 2, 0]].reshape(-1)
+    assert np.all(src[tw0] == dst) and np.all(dst[tw0] == src)
+    V, tw, L, flips = intrinsic_delaunay_cover(P, T, mollify_factor=0.0)
+    assert flips > 100
+    assert np.all(tw[tw] == h) and np.array_equal(L, L[tw])
+    src, dst = V.reshape(-1), V[:, [1, 2, 0]].reshape(-1)
+    assert np.all(src[tw] == dst)
+
+    def cot_opposite(L):  # cotangent opposite each halfedge 3g + c (the angle at corner c + 2)
+        lc, la, lb = L[0::3], L[1::3], L[2::3]
+        a2, b2 = la * la, lb * lb
+        out = []
+        for x2, y2, z2 in ((a2, b2, lc * lc), (b2, lc * lc, a2), (lc * lc, a2, b2)):
+            area4 = np.sqrt(2 * (x2 * y2 + y2 * z2 + z2 * x2) - (x2 * x2 + y2 * y2 + z2 * z2))
+            out.append((x2 + y2 - z2) / area4)
+        return np.stack(out, axis=1).reshape(-1)
+
+    cot = cot_opposite(L)
+    interior = (h // 3) != (tw // 3)
+    assert np.min((cot + cot[tw])[interior]) >= -1e-10
+    # flips keep the total area (Heron on the lengths) and the triangle inequalities
+    def area(L):
+        a, b, c = L[0::3], L[1::3], L[2::3]
+        s = (a + b + c) / 2
+        return np.sqrt(np.maximum(s * (s - a) * (s - b) * (s - c), 0)).sum()
+
+    assert area(L) == pytest.approx(area(L0), rel=1e-10)
+    a, b, c = L[0::3], L[1::3], L[2::3]
+    assert np.all(a + b >= c) and np.all(b + c >= a) and np.all(c + a >= b)
+    # before flipping the same test fails: the soup's cover has non-Delaunay edges
+    cot0 = cot_opposite(L0)
+    assert np.min(cot0 + cot0[tw0]) < -0.1
+
+
+def test_flips_of_a_flat_manifold_mesh_give_its_planar_delaunay_laplacian():
+    # a planar grid triangulation with one fixed diagonal per (jittered) cell is not Delaunay;
+    # its tufted cover (cover=1: each triangle once) is flat, so the intrinsic flips end at the
+    # planar Delaunay triangulation: away from the border the rows of C and the masses equal
+    # those of scipy's Delaunay triangulation, and C x = 0 for linear x
+    n = 24
+    P = jittered_square(n, jitter=0.2, seed=7)
+    idx = np.arange(n * n).reshape(n, n)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    T = np.r_[np.c_[a, b, c], np.c_[a, c, d]]
+    C, m, flips = triangle_soup_laplacian(P, T, mollify_factor=0.0, cover=1.0, flips=True, return_flips=True)
+    Cd, md = triangle_soup_laplacian(P, Delaunay(P[:, :2]).simplices, mollify_factor=0.0, cover=1.0)
+    C0, _ = triangle_soup_laplacian(P, T, mollify_factor=0.0, cover=1.0)
+    inner = np.all(np.abs(P[:, :2]) < 0.5 - 3.0 / n, axis=1)
+    assert flips > 100
+    assert abs((C0 - Cd).tocsr()[inner]).max() > 0.1  # the grid triangulation differs
+    assert abs((C - Cd).tocsr()[inner]).max() < 1e-12 * abs(Cd).max()
+    np.testing.assert_allclose(m[inner], md[inner], rtol=1e-12)
+    for f in (P[:, 0], P[:, 1]):
+        np.testing.assert_allclose((C @ f)[inner], 0.0, atol=1e-12)
+    assert abs(C - C.T).max() < 1e-12 and _positive_off_diagonals(C) == 0
+
+
+def test_fast_idt_on_a_jittered_plane_is_close_to_robust():
+    # the fans' triple cover glues copies of one triangle to each other; robust_laplacian flips
+    # those folds too, so neither operator is exact on linear functions here (measured max
+    # |C x| 0.0095 for both); the operators agree to 1.6% (stiffness)
+    import robust_laplacian
+
+    P = jittered_square(24, jitter=0.2, seed=7)
+    cloud = hf.PointCloud(P)
+    C, m = triangle_soup_laplacian(P, fan_triangles(P, cloud.normals, cloud.query(P, 31)[1]), flips=True)
+    Cr, Mr = robust_laplacian.point_cloud_laplacian(P - P.mean(axis=0), mollify_factor=1e-5, n_neighbors=30)
+    assert np.sqrt((C - Cr).power(2).sum() / Cr.power(2).sum()) < 0.03
+    assert m.sum() == pytest.approx(Mr.diagonal().sum(), rel=0.01)
+    assert _positive_off_diagonals(C) == 0
+
+
+def test_fast_path_is_unchanged_by_the_flip_option():
+    P = _random_sphere(700, seed=9)
+    cloud = hf.PointCloud(P)
+    T = fan_triangles(P, cloud.normals, cloud.query(P, 31)[1])
+    C0, m0 = triangle_soup_laplacian(P, T)
+    C1, m1 = triangle_soup_laplacian(P, T, flips=False)
+    assert np.array_equal(C0.data, C1.data) and np.array_equal(m0, m1)
+    C2, _ = triangle_soup_laplacian(P, T, flips=True)
+    assert abs(C2 - C0).max() > 1e-3 * abs(C0).max()

@@ -40,6 +40,9 @@ def test_bench_fields_online_records():
     # as operators: the same stiffness to 2% on the regular sphere (tests/test_fastlaplacian.py)
     assert by["laplacian.fast_vs_robust_stiffness_rel_diff[sphere_fibonacci4k]"].value < 0.02
     assert 0 < by["laplacian.fast_vs_robust_mass_rel_diff[sphere_fibonacci4k]"].value < 0.05
+    # with the intrinsic flips the masses agree too (measured 0.4% at 3k-10k)
+    assert by["laplacian.fast_idt_vs_robust_stiffness_rel_diff[sphere_fibonacci4k]"].value < 0.02
+    assert 0 < by["laplacian.fast_idt_vs_robust_mass_rel_diff[sphere_fibonacci4k]"].value < 0.01
     assert all(np.isfinite(r.value) for r in recs)
 
 

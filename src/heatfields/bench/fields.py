@@ -662,16 +662,21 @@ def _geodesic_records(quick: bool) -> list[BenchRecord]:
 
 
 def _operator_difference_records(tag: str, cloud) -> list[BenchRecord]:
-    """The fast Laplacian against robust_laplacian on the same cloud, as operators: relative
-    Frobenius difference of the stiffness matrices C and relative l2 difference of the masses."""
-    Lf, Lr = laplacian(cloud, method="fast"), laplacian(cloud, method="robust")
-    dC = float(np.sqrt((Lf.C - Lr.C).power(2).sum() / Lr.C.power(2).sum()))
-    dm = float(np.linalg.norm(Lf.mass - Lr.mass) / np.linalg.norm(Lr.mass))
+    """The fast Laplacian, without and with the intrinsic Delaunay flips (``fast_idt``), against
+    robust_laplacian on the same cloud, as operators: relative Frobenius difference of the
+    stiffness matrices C and relative l2 difference of the masses."""
+    Lr = laplacian(cloud, method="robust")
     n = cloud.n_points
-    return [BenchRecord(SUITE, f"laplacian.fast_vs_robust_stiffness_rel_diff[{tag}]", n, dC,
-                        "||C_fast - C_robust||_F / ||C_robust||_F"),
-            BenchRecord(SUITE, f"laplacian.fast_vs_robust_mass_rel_diff[{tag}]", n, dm,
-                        "||m_fast - m_robust|| / ||m_robust||")]
+    recs = []
+    for method in ("fast", "fast_idt"):
+        Lf = laplacian(cloud, method=method)
+        dC = float(np.sqrt((Lf.C - Lr.C).power(2).sum() / Lr.C.power(2).sum()))
+        dm = float(np.linalg.norm(Lf.mass - Lr.mass) / np.linalg.norm(Lr.mass))
+        recs += [BenchRecord(SUITE, f"laplacian.{method}_vs_robust_stiffness_rel_diff[{tag}]", n, dC,
+                             f"||C_{method} - C_robust||_F / ||C_robust||_F"),
+                 BenchRecord(SUITE, f"laplacian.{method}_vs_robust_mass_rel_diff[{tag}]", n, dm,
+                             f"||m_{method} - m_robust|| / ||m_robust||")]
+    return recs
 
 
 def _bottle_records(data_dir) -> list[BenchRecord]:

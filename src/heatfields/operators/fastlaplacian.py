@@ -1,5 +1,6 @@
 """A parallel point-cloud Laplacian: the local tangent-plane Delaunay construction of
-``robust_laplacian`` (Sharp & Crane 2020) without its intrinsic flips (Sec. 2.3.1).
+``robust_laplacian`` (Sharp & Crane 2020) without its intrinsic flips (Sec. 2.3.1), or with
+them (``flips=True``, ``method="fast_idt"``).
 
 For each point ``i`` with neighbours ``j`` (its ``n_neighbors`` nearest), projected to the
 tangent plane of ``i`` as ``d_j`` (2-D), the triangles of the 2-D Delaunay triangulation of
@@ -22,6 +23,20 @@ The factor 1/3 undoes the triple cover. What is left out is the intrinsic Delaun
 the tufted cover: the fans are Delaunay in each centre's tangent plane already, and the
 difference to ``robust_laplacian`` is measured in the tests (spectrum on a sphere) and by
 ``heatfields bench fields``.
+
+With ``flips=True`` the missing step is done, in ``robust_laplacian``'s order: the soup's
+*tufted cover* (both sides of every soup face; around an edge with ``m`` incident faces, sorted
+by their angle about the edge, the ``2m`` sides are glued pairwise, each face's side facing
+the next face to that face's side facing back), mollification of its edge lengths
+(``delta = mollify_factor x`` the mean length of the distinct soup edges, every length shifted
+by ``max(0, max_f (delta - triangle-inequality slack))``), edge-length intrinsic Delaunay flips
+(work stack; an edge is flipped while the cotangents of its two opposite angles sum below
+``-1e-10``, the new diagonal from the law of cosines on the unfolded pair), then the cotangent
+weights and lumped masses of the flipped cover divided by ``2 x 3`` (two sides, triple cover).
+Measured against ``robust_laplacian`` (``||dC||_F / ||C||_F``, mass): random-sampled 10k sphere
+2.7% / 2.3% (no flips: 74% / 11%), Fibonacci 10k 0.5% / 0.4%, bottle scan 12k 26% / 6.9%
+(no flips: 158% / 12%; the rest sits in a few rows of near-degenerate neighbourhoods).
+The flips are global (a flip's effect travels), so the incremental updater keeps ``flips=False``.
 """
 
 from __future__ import annotations
