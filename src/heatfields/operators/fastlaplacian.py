@@ -35,7 +35,9 @@ by ``max(0, max_f (delta - triangle-inequality slack))``), edge-length intrinsic
 weights and lumped masses of the flipped cover divided by ``2 x 3`` (two sides, triple cover).
 Measured against ``robust_laplacian`` (``||dC||_F / ||C||_F``, mass): random-sampled 10k sphere
 2.7% / 2.3% (no flips: 74% / 11%), Fibonacci 10k 0.5% / 0.4%, bottle scan 12k 26% / 6.9%
-(no flips: 158% / 12%; the rest sits in a few rows of near-degenerate neighbourhoods).
+(no flips: 158% / 12%; the rest sits in rows of near-coincident point pairs, 0.1-2% of the
+median spacing apart, whose huge weights are sensitive to the tangent planes: without the 60
+worst of 12,000 rows the stiffness difference is 2.6%).
 The flips are global (a flip's effect travels), so the incremental updater keeps ``flips=False``.
 """
 
