@@ -29,7 +29,8 @@ def test_bench_fields_online_records():
 
     recs = _online_records("banana3k", banana_points(3000), quick=True) + _geodesic_records(quick=True)
     names = {r.name.split("[")[0] for r in recs}
-    assert {"online.total_to_ready_scene", "online.scene_setup", "laplacian.fast_total", "factorisation.superlu",
+    assert {"online.total_to_ready_scene", "online.scene_setup", "laplacian.fast_total", "laplacian.fast_idt_total",
+            "factorisation.superlu",
             "scene_setup.far_field_grid", "scene_setup.anchors_rim_progress_gradient",
             "update.laplacian", "update.heat_policy", "geodesic_error.faces"} <= names
     by = {r.name: r for r in recs}

@@ -288,6 +288,11 @@ def _online_records(name: str, P: np.ndarray, quick: bool, updates: bool = True)
     add(f"laplacian.fast_assembly[{name}]", n, 1e3 * t_asm, "ms")
     add(f"laplacian.fast_total[{name}]", n, 1e3 * (t_knn + t_fan + t_asm), "ms (baseline: robust_laplacian)",
         baseline=1e3 * t_rl)
+    t_idt = timeit(lambda: triangle_soup_laplacian(P, T, flips=True), repeat=rep + 2)
+    add(f"laplacian.fast_idt_assembly[{name}]", n, 1e3 * t_idt, "ms: tufted cover, intrinsic Delaunay flips and "
+        "assembly (baseline: the fast assembly without flips)", baseline=1e3 * t_asm)
+    add(f"laplacian.fast_idt_total[{name}]", n, 1e3 * (t_knn + t_fan + t_idt), "ms (baseline: robust_laplacian)",
+        baseline=1e3 * t_rl)
     # factorisation backends of M + tau C
     L = laplacian(cloud, method="fast")
     A = (L.M + 1000.0 * L.h**2 * L.C).tocsr()
