@@ -94,6 +94,21 @@ def _hull_push(H, h, floor, s, hx, hy):
     return h + 1
 
 
+@njit(inline="always")
+def _sort_by_key(key, val, lo, hi):
+    """Stable insertion sort of ``key[lo:hi]`` ascending, ``val[lo:hi]`` carried along (short
+    runs: a sparse row, the sides around one soup edge)."""
+    for q in range(lo + 1, hi):
+        kq, vq = key[q], val[q]
+        t = q - 1
+        while t >= lo and key[t] > kq:
+            key[t + 1] = key[t]
+            val[t + 1] = val[t]
+            t -= 1
+        key[t + 1] = kq
+        val[t + 1] = vq
+
+
 @njit(parallel=True)
 def fans_kernel(points, normals, nbr_idx, centres):
     """Compiled body of :func:`local_delaunay_fans` (all arguments required, contiguous)."""
@@ -357,16 +372,7 @@ def _csr_from_faces(N, T, off, deg):
         data[pos[v]] += dsum
         for q in range(start, out):
             pos[indices[q]] = -1
-        # insertion sort of the row by column
-        for q in range(start + 1, out):
-            cq, xq = indices[q], data[q]
-            t = q - 1
-            while t >= start and indices[t] > cq:
-                indices[t + 1] = indices[t]
-                data[t + 1] = data[t]
-                t -= 1
-            indices[t + 1] = cq
-            data[t + 1] = xq
+        _sort_by_key(indices, data, start, out)  # the row by column
         indptr[v + 1] = out
     return indptr, indices[:out].copy(), data[:out].copy()
 
@@ -492,10 +498,12 @@ def tufted_cover_kernel(points, T):
         cnt[v + 1] += cnt[v]
     fill = cnt[:N].copy()
     side = np.empty(3 * F, dtype=np.int64)
+    other = np.empty(3 * F, dtype=np.int64)  # the larger vertex of each bucketed side
     for f in range(F):
         for c in range(3):
             u = min(T[f, c], T[f, (c + 1) % 3])
             side[fill[u]] = 3 * f + c
+            other[fill[u]] = max(T[f, c], T[f, (c + 1) % 3])
             fill[u] += 1
     tw = np.full(6 * F, -1, dtype=np.int64)
     L = np.empty(6 * F)
@@ -504,20 +512,12 @@ def tufted_cover_kernel(points, T):
     ang = np.empty(3 * F)
     for u in range(N):
         s0, s1 = cnt[u], cnt[u + 1]
-        # insertion sort of the bucket by the other vertex
-        for q in range(s0 + 1, s1):
-            sq = side[q]
-            vq = max(T[sq // 3, sq % 3], T[sq // 3, (sq % 3 + 1) % 3])
-            t = q - 1
-            while t >= s0 and max(T[side[t] // 3, side[t] % 3], T[side[t] // 3, (side[t] % 3 + 1) % 3]) > vq:
-                side[t + 1] = side[t]
-                t -= 1
-            side[t + 1] = sq
+        _sort_by_key(other, side, s0, s1)  # the bucket by the other vertex
         q = s0
         while q < s1:
-            v = max(T[side[q] // 3, side[q] % 3], T[side[q] // 3, (side[q] % 3 + 1) % 3])
+            v = other[q]
             r = q + 1
-            while r < s1 and max(T[side[r] // 3, side[r] % 3], T[side[r] // 3, (side[r] % 3 + 1) % 3]) == v:
+            while r < s1 and other[r] == v:
                 r += 1
             # the edge u -> v, an orthonormal frame (b1, b2) with b1 x b2 along it
             e0 = points[v, 0] - points[u, 0]
@@ -545,15 +545,7 @@ def tufted_cover_kernel(points, T):
                 w1 = points[w, 1] - points[u, 1]
                 w2 = points[w, 2] - points[u, 2]
                 ang[p] = np.arctan2(w0 * b20 + w1 * b21 + w2 * b22, w0 * b10 + w1 * b11 + w2 * b12)
-            for p in range(q + 1, r):  # sort the faces about the edge by angle
-                sp_, ap = side[p], ang[p]
-                t = p - 1
-                while t >= q and ang[t] > ap:
-                    side[t + 1] = side[t]
-                    ang[t + 1] = ang[t]
-                    t -= 1
-                side[t + 1] = sp_
-                ang[t + 1] = ap
+            _sort_by_key(ang, side, q, r)  # the faces about the edge by angle
             m = r - q
             for p in range(m):
                 sa = side[q + p]
