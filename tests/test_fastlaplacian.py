@@ -85,11 +85,14 @@ def test_fast_spectrum_on_randomly_sampled_sphere():
     assert np.max(np.abs(ef / SPHERE_EIGS - 1)) < 0.025
 
 
-def test_fast_laplacian_is_psd_symmetric_and_cached():
+@pytest.mark.parametrize("method, other", [("fast", None), ("fast_idt", "fast")])
+def test_fast_laplacian_is_psd_symmetric_and_cached(method, other):
+    """``fast`` and ``fast_idt``: symmetric, rows summing to 0, positive masses, PSD, each cached
+    under its own method (not shared with the default or the other fast method)."""
     cloud = hf.PointCloud(_random_sphere(800, seed=2))
-    L = hf.laplacian(cloud, method="fast")
-    assert L is hf.laplacian(cloud, method="fast")
-    assert L is not hf.laplacian(cloud)
+    L = hf.laplacian(cloud, method=method)
+    assert L is hf.laplacian(cloud, method=method)
+    assert L is not (hf.laplacian(cloud) if other is None else hf.laplacian(cloud, method=other))
     assert abs(L.C - L.C.T).max() < 1e-12
     np.testing.assert_allclose(np.asarray(L.C.sum(axis=1)).ravel(), 0.0, atol=1e-10)
     assert np.all(L.mass > 0)
@@ -194,18 +197,6 @@ def test_fast_idt_spectrum_on_randomly_sampled_sphere():
     er = SpectralBasis(pointcloud_laplacian(cloud, method="robust"), 17).eigenvalues[1:]
     assert np.max(np.abs(ei / er - 1)) < 0.01
     assert np.max(np.abs(ei / SPHERE_EIGS - 1)) < 0.08
-
-
-def test_fast_idt_is_psd_symmetric_and_separately_cached():
-    cloud = hf.PointCloud(_random_sphere(800, seed=2))
-    L = hf.laplacian(cloud, method="fast_idt")
-    assert L is hf.laplacian(cloud, method="fast_idt")
-    assert L is not hf.laplacian(cloud, method="fast")
-    assert abs(L.C - L.C.T).max() < 1e-12
-    np.testing.assert_allclose(np.asarray(L.C.sum(axis=1)).ravel(), 0.0, atol=1e-10)
-    assert np.all(L.mass > 0)
-    lam = np.linalg.eigvalsh(L.C.toarray())
-    assert lam[0] > -1e-9 * lam[-1]
 
 
 def test_flipped_cover_is_intrinsic_delaunay_and_keeps_area():

@@ -30,6 +30,7 @@ primitive); other scenes raise :class:`~heatfields.errors.InputError` and keep u
 from __future__ import annotations
 
 import math
+import time
 import warnings
 
 import numpy as np
@@ -583,8 +584,6 @@ class FrameGrid:
 
     def __init__(self, compiled: CompiledQuery, spacing: float | None = None, band: tuple | None = None,
                  n_walks: int | None = None, seed: int = 1, lazy: bool = False, prefetch: int = 0):
-        import time
-
         t0 = time.perf_counter()
         self.compiled = compiled
         scene = compiled.scene
@@ -668,8 +667,6 @@ class FrameGrid:
     def _evaluate(self, ks) -> None:
         """Evaluate band nodes ``ks`` one by one with the compiled walks (node ``k``: walk ids
         ``k * max_walks ...`` of :attr:`seed`)."""
-        import time
-
         t0 = time.perf_counter()
         ncq = self._node_query()
         for k in ks:
@@ -685,8 +682,6 @@ class FrameGrid:
     def _fill_batches(self) -> None:
         """Evaluate every remaining node in batches through FieldScene.query (the parallel kernel;
         the same estimator), a batch with a node no walk reached node by node."""
-        import time
-
         from scipy.spatial.transform import Rotation
 
         t0 = time.perf_counter()
