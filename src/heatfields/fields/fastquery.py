@@ -738,13 +738,20 @@ class FrameGrid:
                            self._pg, cq._frame, cq._out, k[0], k[1], k[2], k[3], k[4], k[5], k[6], d[0], d[4], d[3],
                            d[5], d[9], d[2], d[6], d[7], d[8], cq._scratch[0], cq._scratch[1], cq._rim)
 
-    def _cell_nodes(self, xa: np.ndarray) -> np.ndarray:
-        """Band-node rows of the 8 corners of the cell of ``xa`` (inside the grid, all corners
-        band nodes: what :func:`_grid_query` checked before answering 2)."""
-        i = np.floor((xa - self._origin) / self.spacing).astype(np.int64)
-        n1, n2 = int(self._dims[1]), int(self._dims[2])
-        cells = [((i[0] + a) * n1 + (i[1] + b)) * n2 + (i[2] + c) for a in (0, 1) for b in (0, 1) for c in (0, 1)]
-        return self._node_of[cells]
+    def _cell(self, xa: np.ndarray) -> tuple[int, int, int]:
+        """Grid index of the cell containing ``xa`` (its lowest corner)."""
+        g = self.spacing
+        o = self._origin
+        return math.floor((xa[0] - o[0]) / g), math.floor((xa[1] - o[1]) / g), math.floor((xa[2] - o[2]) / g)
+
+    def _block_nodes(self, cell: tuple[int, int, int], lo: int, hi: int) -> np.ndarray:
+        """Band-node rows (-1: none) of the grid nodes ``cell + (lo ... hi - 1)`` per axis,
+        clipped to the grid: ``(0, 2)`` the 8 corners of the cell, ``(-1, 3)`` the block
+        around it."""
+        dims = self._dims
+        ax = [np.arange(max(c + lo, 0), min(c + hi, int(dims[i]))) for i, c in enumerate(cell)]
+        I0, I1, I2 = np.meshgrid(*ax, indexing="ij")
+        return self._node_of[((I0 * dims[1] + I1) * dims[2] + I2).ravel()]
 
     def query(self, x, seed: int | None = None) -> OnePointResult:
         """One point ``x`` ``(3,)`` [m]: interpolated from the grid when its cell has all 8 nodes
@@ -756,7 +763,7 @@ class FrameGrid:
             raise InputError(f"FrameGrid.query takes one point of shape (3,), got shape {xa.shape}")
         hit = self._interp(xa)
         if hit == 2:
-            ks = self._cell_nodes(xa)
+            ks = self._block_nodes(self._cell(xa), 0, 2)  # all band nodes: _grid_query checked
             self._evaluate(ks[self._done[ks] == 0])
             hit = self._interp(xa)
         if self.prefetch and self.lazy:
@@ -769,15 +776,10 @@ class FrameGrid:
         """Evaluate up to :attr:`prefetch` nodes of the 4 x 4 x 4 block around the cell of
         ``xa`` (listed, nearest first, when ``xa`` enters a new cell). The answer of this query
         is already in the result buffers: save and restore them around the evaluations."""
-        g = self.spacing
-        o = self._origin
-        cell = (math.floor((xa[0] - o[0]) / g), math.floor((xa[1] - o[1]) / g), math.floor((xa[2] - o[2]) / g))
+        cell = self._cell(xa)
         if cell != self._last_cell:
             self._last_cell = cell
-            dims = self._dims
-            ax = [np.arange(max(c - 1, 0), min(c + 3, int(dims[i]))) for i, c in enumerate(cell)]
-            I0, I1, I2 = np.meshgrid(*ax, indexing="ij")
-            ks = self._node_of[((I0 * dims[1] + I1) * dims[2] + I2).ravel()]
+            ks = self._block_nodes(cell, -1, 3)
             ks = ks[ks >= 0]
             ks = ks[self._done[ks] == 0]
             order = np.argsort(np.einsum("ij,ij->i", self._X[ks] - xa, self._X[ks] - xa))
