@@ -92,8 +92,11 @@ def test_bench_fields_walk_count_records():
     _, field, scene = online_preprocessing_timings(banana_points(3000))
     c = field.cloud
     X = np.ascontiguousarray(c.points[:30] + 0.02 * c.normals[:30])
-    recs = _walk_count_records("banana3k", scene, scene.compiled_query(256), X, True,
-                               lambda fn: timeit(lambda: [fn(i) for i in range(30)], repeat=1) / 30)
+    def per_point(fn):
+        return timeit(lambda: [fn(i) for i in range(30)], repeat=1) / 30
+
+    cq = scene.compiled_query(256)
+    recs = _walk_count_records("banana3k", scene, cq, X, True, per_point, per_point(lambda i: cq.query(X[i])))
     by = {r.name.split("[")[0]: r for r in recs}
     assert {f"query.compiled_1pt_{w}walks" for w in (128, 64, 32)} <= set(by)
     for w in (256, 128, 64, 32):

@@ -416,7 +416,7 @@ def _query_records(name: str, P: np.ndarray, quick: bool, cached: bool = False) 
         add(f"query.compiled_1pt_target_ratio[{name}]", n, 1e3 * t_c / TARGET_SINGLE_QUERY_MS,
             "x target 0.3 ms (<= 1 meets it)")
     if n == 12000:
-        recs += _walk_count_records(name, scene, cq, X, quick, per_point)
+        recs += _walk_count_records(name, scene, cq, X, quick, per_point, t_c)
     with numba_threads(1):
         t_walk = per_point(lambda i: scene.wos.walk(X[i:i + 1], 256, i))
     add(f"query.walks_only_1pt_256walks[{name}]", n, 1e3 * t_walk, "ms per query (the walks alone, one core)")
@@ -456,10 +456,12 @@ def _query_records(name: str, P: np.ndarray, quick: bool, cached: bool = False) 
     return recs
 
 
-def _walk_count_records(name: str, scene, cq, X: np.ndarray, quick: bool, per_point) -> list[BenchRecord]:
-    """The fewer-walks trade-off of the live compiled query: latency at 32, 64 and 128 walks
-    (baseline: 256) and the angle error of each against a 4,096-walk query at the same points
-    (median and 95th percentile, degrees)."""
+def _walk_count_records(name: str, scene, cq, X: np.ndarray, quick: bool, per_point,
+                        t_cq: float) -> list[BenchRecord]:
+    """The fewer-walks trade-off of the live compiled query ``cq`` (256 walks, ``t_cq`` [s] per
+    query as already timed on ``X``): latency at 32, 64 and 128 walks (baseline: ``cq``) and
+    the angle error of each against a 4,096-walk query at the same points (median and 95th
+    percentile, degrees)."""
     from ..fields.fastquery import CompiledQuery
     from ..lie import rotation_angle
 
@@ -468,14 +470,13 @@ def _walk_count_records(name: str, scene, cq, X: np.ndarray, quick: bool, per_po
     ref = CompiledQuery(scene, 1024 if quick else 4096, seed=11)
     R = [ref.query(X[i]).frame.copy() for i in range(m)]
     recs: list[BenchRecord] = []
-    t256 = per_point(lambda i: cq.query(X[i]))
     for w in (256, 128, 64, 32):
         q = cq if w == cq.n_walks else CompiledQuery(scene, w, seed=5)
-        t = t256 if q is cq else per_point(lambda i, q=q: q.query(X[i]))
+        if q is not cq:
+            recs.append(BenchRecord(SUITE, f"query.compiled_1pt_{w}walks[{name}]", n,
+                                    1e3 * per_point(lambda i, q=q: q.query(X[i])),
+                                    f"ms per query, one core (baseline: {cq.n_walks} walks)", baseline=1e3 * t_cq))
         ang = np.degrees([rotation_angle(q.query(X[i]).frame, R[i]) for i in range(m)])
-        if w != 256:
-            recs.append(BenchRecord(SUITE, f"query.compiled_1pt_{w}walks[{name}]", n, 1e3 * t,
-                                    "ms per query, one core (baseline: 256 walks)", baseline=1e3 * t256))
         recs.append(BenchRecord(SUITE, f"query.angle_error_median_{w}walks[{name}]", n, float(np.median(ang)),
                                 f"deg vs {ref.n_walks} walks, {m} points"))
         recs.append(BenchRecord(SUITE, f"query.angle_error_p95_{w}walks[{name}]", n, float(np.quantile(ang, 0.95)),
